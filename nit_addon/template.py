@@ -1,0 +1,83 @@
+"""The shipped template: topology, neutral body, mesh hierarchy and body parts, loaded from
+``assets/template.npz`` (built by ``python -m nit_addon.build_assets``). Loading needs numpy and
+scipy only, never anny.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+ASSETS = Path(__file__).parent / "assets"
+TEMPLATE_PATH = ASSETS / "template.npz"
+N_VERTICES = 13718
+N_FACES = 27420
+N_BASE_MESH_VERTICES = 19158
+
+
+@dataclass(frozen=True)
+class Level:
+    """One resolution of the hierarchy. Level 0 is the full template."""
+
+    vertices: np.ndarray  # (V_l, 3) float32, the neutral body at this resolution, metres
+    faces: np.ndarray  # (F_l, 3) int64
+    spirals: np.ndarray  # (V_l, S) int64 spiral neighbourhoods
+    down: sp.csr_matrix | None  # (V_l, V_{l-1}) selection from the finer level; None at level 0
+    up: sp.csr_matrix | None  # (V_{l-1}, V_l) barycentric up-sampling to the finer level
+    parts: np.ndarray  # (V_l,) int body-part label
+
+
+@dataclass(frozen=True)
+class Template:
+    neutral: np.ndarray  # (13718, 3) float32: all phenotypes 0.5, A-pose, metres, Z up, facing -Y
+    faces: np.ndarray  # (27420, 3) int64, anny's vertex order
+    components: np.ndarray  # (13718,) int: 0 body, 1 mouth, 2 and 3 the eyes
+    part_labels: np.ndarray  # (13718,) int index into part_names
+    part_names: tuple[str, ...]
+    base_mesh_vertex_indices: np.ndarray  # (13718,) int: template vertex i is base-mesh vertex [i]
+    levels: tuple[Level, ...]
+    meta: dict
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.neutral)
+
+
+@lru_cache(maxsize=None)
+def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
+    """Load and cache the template assets. Raises FileNotFoundError with the command that builds them."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"template assets not found at {path}; build them with "
+                                "`python -m nit_addon.build_assets` (needs `pip install .[train]`)")  # fmt: skip
+    with np.load(path) as z:
+        a = {k: z[k] for k in z.files}
+    meta = json.loads(a["meta_json"].tobytes().decode())
+    neutral = a["neutral_vertices"]
+    parts = a["part_labels"].astype(np.int64)
+    levels = [Level(neutral, a["faces"].astype(np.int64), a["spirals_0"].astype(np.int64), None, None, parts)]
+    for lvl in range(1, len(meta["levels"])):
+        kept = a[f"kept_{lvl}"].astype(np.int64)
+        finer = levels[-1]
+        n_fine, n = len(finer.vertices), len(kept)
+        down = sp.csr_matrix((np.ones(n, np.float32), (np.arange(n), kept)), shape=(n, n_fine))
+        up = sp.csr_matrix(
+            (a[f"up_{lvl}_vals"], (a[f"up_{lvl}_rows"], a[f"up_{lvl}_cols"])), shape=(n_fine, n)
+        )
+        levels.append(Level(finer.vertices[kept], a[f"faces_{lvl}"].astype(np.int64),
+                            a[f"spirals_{lvl}"].astype(np.int64), down, up, finer.parts[kept]))  # fmt: skip
+    return Template(
+        neutral=neutral,
+        faces=levels[0].faces,
+        components=a["components"].astype(np.int64),
+        part_labels=parts,
+        part_names=tuple(meta["part_names"]),
+        base_mesh_vertex_indices=a["base_mesh_vertex_indices"].astype(np.int64),
+        levels=tuple(levels),
+        meta=meta,
+    )
