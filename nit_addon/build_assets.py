@@ -32,7 +32,7 @@ PART_OF_BONE_PREFIX = [
     ("head", "head"), ("eye", "head"), ("neck", "neck"),
     ("spine01", "chest"), ("spine02", "chest"), ("spine03", "belly"), ("spine04", "belly"),
     ("spine05", "hips"), ("root", "hips"), ("pelvis", "hips"),
-    ("clavicle", "shoulder"), ("shoulder01", "shoulder"),
+    ("clavicle", "chest"), ("shoulder01", "chest"),  # alone they dominate only 16 vertices a side
     ("upperarm", "upperarm"), ("lowerarm", "forearm"),
     ("wrist", "hand"), ("finger", "hand"), ("metacarpal", "hand"),
     ("upperleg", "thigh"), ("lowerleg", "shin"), ("foot", "foot"), ("toe", "foot"),

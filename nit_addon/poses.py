@@ -25,7 +25,7 @@ SPINE_SHARE = (0.15, 0.2, 0.25, 0.2, 0.2)  # how a trunk bend spreads over the v
 # Degree of freedom -> (lower, upper) limit in degrees. The A-pose has the arms about 43° below the
 # horizontal, so shoulder abduction -45 puts the arms at the sides and +130 straight up.
 LIMITS: dict[str, tuple[float, float]] = {
-    "spine.flex": (-25, 80), "spine.side": (-35, 35), "spine.twist": (-45, 45),
+    "pelvis.tilt": (-20, 60), "spine.flex": (-25, 80), "spine.side": (-35, 35), "spine.twist": (-45, 45),
     "neck.flex": (-40, 45), "neck.side": (-30, 30), "neck.twist": (-60, 60),
 }  # fmt: skip
 for _s in SIDES:
@@ -44,15 +44,13 @@ FAMILIES = ("walk", "run", "squat", "sit", "kneel", "lunge", "reach", "arms_over
 
 
 def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
-    """(..., 3) rotation vectors in radians -> (..., 3, 3)."""
-    return torch.linalg.matrix_exp(torch.as_tensor(_skew(v))).numpy()
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)  # fmt: skip
+    """(3,) rotation vector in radians -> (3, 3) matrix (Rodrigues)."""
+    theta = float(np.linalg.norm(v))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = v / theta
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * (kx @ kx)
 
 
 def clip_to_limits(pose: dict[str, float]) -> dict[str, float]:
@@ -80,6 +78,7 @@ def pose_matrices(poses: list[dict[str, float]], bone_labels: list[str], referen
         def add(bone: str, ax: np.ndarray, deg: float) -> None:
             rot.setdefault(bone, []).append(np.radians(deg) * ax)
 
+        add("root", ex, p["pelvis.tilt"])  # tilts the whole body about the pelvis; legs follow
         for bone, share in zip(SPINE, SPINE_SHARE, strict=True):
             add(bone, ex, share * p["spine.flex"])
             add(bone, ey, share * p["spine.side"])
@@ -160,10 +159,12 @@ def family_pose(family: str, rng: np.random.Generator, strength: float | None = 
         p = {"spine.flex": 5 * s}
         for x in SIDES:
             p |= {f"hip.{x}.flex": 60 + 30 * s, f"knee.{x}.flex": 60 + 35 * s, f"shoulder.{x}.abd": -35,
-                  f"shoulder.{x}.flex": 20 + 20 * s, f"elbow.{x}.flex": 40 + 30 * s, f"hip.{x}.abd": 5}  # fmt: skip
+                  f"shoulder.{x}.flex": 15 + 15 * s, f"elbow.{x}.flex": 25 + 20 * s, f"hip.{x}.abd": 5}  # fmt: skip
     elif family == "kneel":
-        p = {**arms_down, f"hip.{side}.flex": 60 + 30 * s, f"knee.{side}.flex": 60 + 35 * s,
+        p = {f"hip.{side}.flex": 60 + 30 * s, f"knee.{side}.flex": 60 + 35 * s, "pelvis.tilt": 5 * s,
              f"hip.{other}.flex": -5 + 10 * s, f"knee.{other}.flex": 60 + 45 * s, f"ankle.{other}.flex": 35 * s}  # fmt: skip
+        p |= {f"shoulder.{x}.abd": -30 for x in SIDES} | {f"shoulder.{x}.flex": 25 + 15 * s for x in SIDES}
+        p |= {f"elbow.{x}.flex": 30 for x in SIDES}
     elif family == "lunge":
         p = {**arms_down, f"hip.{side}.flex": 50 + 40 * s, f"knee.{side}.flex": 50 + 45 * s,
              f"hip.{other}.flex": -20 * s, f"knee.{other}.flex": 15 + 35 * s, f"ankle.{other}.flex": 20 * s}  # fmt: skip
@@ -178,16 +179,21 @@ def family_pose(family: str, rng: np.random.Generator, strength: float | None = 
     elif family == "arms_crossed":
         p = {}
         for x in SIDES:
-            p |= {f"shoulder.{x}.abd": -25, f"shoulder.{x}.flex": 35 + 15 * s, f"shoulder.{x}.horiz": 40 + 25 * s,
-                  f"elbow.{x}.flex": 100 + 25 * s, f"shoulder.{x}.twist": 20}  # fmt: skip
+            # internal rotation of the upper arm swings the bent forearms across the chest; the arm on
+            # `side` reaches further forward so that its forearm lies over the other one
+            front = 15.0 if x == side else 0.0
+            p |= {f"shoulder.{x}.abd": -30, f"shoulder.{x}.flex": 25 + 10 * s + front,
+                  f"shoulder.{x}.horiz": 10 + 5 * s, f"elbow.{x}.flex": 85 + 10 * s - front / 2,
+                  f"shoulder.{x}.twist": -(30 + 15 * s) + front}  # fmt: skip
     elif family == "kick":
         p = {f"hip.{side}.flex": 40 + 60 * s, f"knee.{side}.flex": 30 * (1 - s), f"knee.{other}.flex": 10,
              "spine.flex": -10 * s, f"ankle.{side}.flex": 30 * s}  # fmt: skip
         p |= {f"shoulder.{x}.abd": 10 + 30 * s for x in SIDES}
     elif family == "bend":
-        p = {"spine.flex": 40 + 40 * s, "neck.flex": -20 * s, "spine.side": rng.uniform(-10, 10)}
+        tilt = 15 + 35 * s  # the pelvis tips forward and the hips extend back, so the legs stay upright
+        p = {"pelvis.tilt": tilt, "spine.flex": 20 + 30 * s, "neck.flex": -20 * s, "spine.side": rng.uniform(-10, 10)}
         for x in SIDES:
-            p |= {f"hip.{x}.flex": 20 + 50 * s, f"knee.{x}.flex": 10 * s, f"shoulder.{x}.flex": 30 + 40 * s,
+            p |= {f"hip.{x}.flex": tilt, f"knee.{x}.flex": 10 * s, f"shoulder.{x}.flex": 30 + 40 * s,
                   f"shoulder.{x}.abd": -35}  # fmt: skip
     elif family == "twist":
         d = 1.0 if rng.random() < 0.5 else -1.0

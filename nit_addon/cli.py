@@ -1,0 +1,73 @@
+"""The `nit` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+
+def _make_dataset(a: argparse.Namespace) -> None:
+    from .dataset import make_dataset
+
+    t = time.time()
+    out = make_dataset(a.out, identities=a.identities, poses=a.poses, weak_identities=a.weak_identities,
+                       weak_poses_per_identity=a.weak_poses_per_identity, seed=a.seed,
+                       test_identities=a.test_identities, test_poses=a.test_poses,
+                       extreme_identities=a.extreme_identities, dressed_identities=a.dressed_identities,
+                       overwrite=a.overwrite, progress=not a.quiet)  # fmt: skip
+    n = a.identities * a.poses + a.weak_identities * a.weak_poses_per_identity
+    dt = time.time() - t
+    print(f"wrote {out}: {n} meshes (+ OOD sets) in {dt:.1f} s ({n / dt:.0f} bodies/s overall)")
+
+
+def _preview_dataset(a: argparse.Namespace) -> None:
+    from .preview import preview_dataset
+
+    print(f"wrote {preview_dataset(a.dataset, a.output, max_identities=a.identities, max_poses=a.poses)}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="nit", description="Neural Identity Transfer for human meshes")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("make-dataset", help="generate the ExtAnny synthetic dataset from anny")
+    p.add_argument("out", type=Path, help="output folder (must not exist unless --overwrite)")
+    p.add_argument("--identities", type=int, default=24, help="labelled identities (every one in every pose)")
+    p.add_argument("--poses", type=int, default=32, help="labelled poses, pose 0 being the rest A-pose")
+    p.add_argument("--weak-identities", type=int, default=64, help="identities with identity labels only")
+    p.add_argument("--weak-poses-per-identity", type=int, default=16)
+    p.add_argument("--test-identities", type=int, default=None, help="default: 4/21 of --identities")
+    p.add_argument("--test-poses", type=int, default=None, help="default: 4/27 of --poses")
+    p.add_argument("--extreme-identities", type=int, default=4)
+    p.add_argument("--dressed-identities", type=int, default=4)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_make_dataset)
+
+    p = sub.add_parser("preview-dataset", help="draw a contact sheet of a dataset")
+    p.add_argument("dataset", type=Path)
+    p.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
+    p.add_argument("--identities", type=int, default=8)
+    p.add_argument("--poses", type=int, default=10)
+    p.set_defaults(func=_preview_dataset)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except (ValueError, FileNotFoundError, FileExistsError) as e:
+        print(f"nit {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"nit {args.command}: interrupted; nothing was written", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
