@@ -39,10 +39,13 @@ PART_OF_BONE_PREFIX = [
 ]  # fmt: skip
 
 
+MIDLINE_PARTS = ("head", "neck", "chest", "belly", "hips")
+
+
 def part_of_bone(bone: str) -> str:
     for prefix, part in PART_OF_BONE_PREFIX:
         if bone.startswith(prefix):
-            side = bone[-1] if bone.endswith((".L", ".R")) and part not in ("head", "hips") else ""
+            side = bone[-1] if bone.endswith((".L", ".R")) and part not in MIDLINE_PARTS else ""
             return f"{part}.{side}" if side else part
     raise KeyError(f"no body part for bone {bone!r}")
 

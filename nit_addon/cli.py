@@ -28,6 +28,19 @@ def _preview_dataset(a: argparse.Namespace) -> None:
     print(f"wrote {preview_dataset(a.dataset, a.output, max_identities=a.identities, max_poses=a.poses)}")
 
 
+def _dataset_stats(a: argparse.Namespace) -> None:
+    import json
+
+    from .dataset import load_dataset
+    from .evaluate import delta_loc_variation
+
+    ds = load_dataset(a.dataset)
+    stats = {"meshes": len(ds.vertices), "labelled": int((ds.pose >= 0).sum()),
+             "identities": int(len(set(ds.identity.tolist()))), "rejections": ds.meta.get("rejections"),
+             "delta_loc": delta_loc_variation(ds)}  # fmt: skip
+    print(json.dumps(stats, indent=1))
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="nit", description="Neural Identity Transfer for human meshes")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -53,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--identities", type=int, default=8)
     p.add_argument("--poses", type=int, default=10)
     p.set_defaults(func=_preview_dataset)
+
+    p = sub.add_parser("dataset-stats", help="sizes and the Δ_loc pose-vs-identity variation of a dataset")
+    p.add_argument("dataset", type=Path)
+    p.set_defaults(func=_dataset_stats)
     return ap
 
 

@@ -44,7 +44,9 @@ def scipy_to_torch(m: sp.spmatrix, dtype=torch.float32) -> torch.Tensor:
     """A scipy sparse matrix as a coalesced torch sparse COO tensor."""
     coo = m.tocoo()
     idx = torch.from_numpy(np.vstack([coo.row, coo.col]).astype(np.int64))
-    return torch.sparse_coo_tensor(idx, torch.from_numpy(coo.data).to(dtype), coo.shape).coalesce()
+    return torch.sparse_coo_tensor(
+        idx, torch.from_numpy(coo.data).to(dtype), coo.shape, check_invariants=False
+    ).coalesce()
 
 
 def sparse_apply(m: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -95,10 +97,15 @@ class LocalLaplacian:
         self.n_vertices = n_vertices
         self.faces = torch.as_tensor(np.asarray(faces, dtype=np.int64))
         self.ref = torch.as_tensor(reference_neighbors(faces, n_vertices))
-        self.laplacian = scipy_to_torch(uniform_laplacian(faces, n_vertices))
+        # L M = M - (A M) / deg with a 0/1 adjacency A: exact in any float type, so that a translation
+        # cancels to rounding error (a float32 copy of L's 1/deg entries would not sum rows to zero)
+        adj = vertex_adjacency(faces, n_vertices)
+        self.adjacency = scipy_to_torch(adj)
+        self.inv_degree = torch.from_numpy(1.0 / np.asarray(adj.sum(axis=1), dtype=np.float64))
 
     def __call__(self, verts: torch.Tensor) -> torch.Tensor:
-        lap = sparse_apply(self.laplacian.to(verts.dtype), verts)
+        mean = sparse_apply(self.adjacency.to(verts.dtype), verts) * self.inv_degree.to(verts.dtype)
+        lap = verts - mean
         frames = local_frames(verts, self.faces, self.ref)
         return torch.einsum("bvij,bvj->bvi", frames, lap)
 

@@ -54,22 +54,26 @@ def preview_dataset(path: str | Path, out_png: str | Path, max_identities: int =
     extent = fit_extent(np.asarray(ds.vertices[:: max(1, len(ds.vertices) // 200)]), "front", pad=0.05)
     n_cols = max(len(r[1]) for r in rows)
     w, h = cell
-    fig, axes = plt.subplots(len(rows), n_cols, figsize=(n_cols * w / 80, len(rows) * (h + 22) / 80), squeeze=False)
-    for r, (label, cells, src) in enumerate(rows):
-        for c in range(n_cols):
-            ax = axes[r, c]
-            ax.axis("off")
-            if c >= len(cells):
-                continue
-            k, title = cells[c]
-            ax.imshow(render(np.asarray(src.vertices[k]), src.faces, view="front", size=cell, extent=extent))
-            ax.set_title(title, fontsize=6)
-        axes[r, 0].text(-0.05, 0.5, label, transform=axes[r, 0].transAxes, fontsize=6, rotation=90,
-                        ha="right", va="center")  # fmt: skip
-    fig.suptitle(f"ExtAnny {ds.path.name}: seed {meta['seed']}, {len(ds.vertices)} meshes", fontsize=8)
-    fig.tight_layout()
+    label_w, title_h = 90, 14
+    canvas = np.ones((len(rows) * (h + title_h), label_w + n_cols * w, 3))
+    for r, (_, cells, src) in enumerate(rows):
+        for c, (k, _) in enumerate(cells):
+            y, x = r * (h + title_h) + title_h, label_w + c * w
+            canvas[y : y + h, x : x + w] = render(np.asarray(src.vertices[k]), src.faces, view="front",
+                                                  size=cell, extent=extent)  # fmt: skip
+    dpi = 100
+    fig = plt.figure(figsize=(canvas.shape[1] / dpi, canvas.shape[0] / dpi), dpi=dpi)
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.imshow(canvas, interpolation="nearest")
+    ax.axis("off")
+    for r, (label, cells, _) in enumerate(rows):
+        y0 = r * (h + title_h)
+        ax.text(4, y0 + title_h + h / 2, label, fontsize=6, va="center", ha="left", wrap=True)
+        for c, (_, title) in enumerate(cells):
+            ax.text(label_w + c * w + w / 2, y0 + title_h - 2, title, fontsize=5.5, ha="center", va="bottom")
+    ax.text(4, 10, f"ExtAnny {ds.path.name}: seed {meta['seed']}, {len(ds.vertices)} meshes", fontsize=6)
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=80)
+    fig.savefig(out_png, dpi=dpi)
     plt.close(fig)
     return out_png

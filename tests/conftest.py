@@ -1,0 +1,36 @@
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nit_addon.template import load_template
+
+
+@pytest.fixture(scope="session")
+def template():
+    return load_template()
+
+
+def random_rigid(rng, translate=1.0):
+    """(3, 3) proper rotation as applied to row vectors, and a (3,) translation."""
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    if np.linalg.det(q) < 0:
+        q[:, 0] *= -1
+    return q, rng.normal(size=3) * translate
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    """A small real ExtAnny, generated once per test session with anny (slow on a cold anny cache)."""
+    pytest.importorskip("anny")
+    from nit_addon.dataset import load_dataset, make_dataset
+
+    out = tmp_path_factory.mktemp("extanny") / "tiny"
+    make_dataset(out, identities=3, poses=5, weak_identities=2, weak_poses_per_identity=3, seed=7,
+                 test_identities=1, test_poses=1, extreme_identities=1, dressed_identities=2, progress=False)
+    return load_dataset(out)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+os.environ.setdefault("PYTHONUNBUFFERED", "1")
