@@ -75,7 +75,7 @@ def pose_matrices(poses: list[dict[str, float]], bone_labels: list[str], referen
         p = clip_to_limits(pose)
         rot: dict[str, list[np.ndarray]] = {}  # bone -> rotation vectors (radians), applied in order
 
-        def add(bone: str, ax: np.ndarray, deg: float) -> None:
+        def add(bone: str, ax: np.ndarray, deg: float, rot: dict = rot) -> None:
             rot.setdefault(bone, []).append(np.radians(deg) * ax)
 
         add("root", ex, p["pelvis.tilt"])  # tilts the whole body about the pelvis; legs follow
@@ -162,12 +162,14 @@ def family_pose(family: str, rng: np.random.Generator, strength: float | None = 
                   f"shoulder.{x}.flex": 15 + 15 * s, f"elbow.{x}.flex": 25 + 20 * s, f"hip.{x}.abd": 5}  # fmt: skip
     elif family == "kneel":
         p = {f"hip.{side}.flex": 60 + 30 * s, f"knee.{side}.flex": 60 + 35 * s, "pelvis.tilt": 5 * s,
-             f"hip.{other}.flex": -5 + 10 * s, f"knee.{other}.flex": 60 + 45 * s, f"ankle.{other}.flex": 35 * s}  # fmt: skip
+             f"hip.{other}.flex": -5 + 10 * s, f"knee.{other}.flex": 60 + 45 * s,
+             f"ankle.{other}.flex": 35 * s}  # fmt: skip
         p |= {f"shoulder.{x}.abd": -30 for x in SIDES} | {f"shoulder.{x}.flex": 25 + 15 * s for x in SIDES}
         p |= {f"elbow.{x}.flex": 30 for x in SIDES}
     elif family == "lunge":
         p = {**arms_down, f"hip.{side}.flex": 50 + 40 * s, f"knee.{side}.flex": 50 + 45 * s,
-             f"hip.{other}.flex": -20 * s, f"knee.{other}.flex": 15 + 35 * s, f"ankle.{other}.flex": 20 * s}  # fmt: skip
+             f"hip.{other}.flex": -20 * s, f"knee.{other}.flex": 15 + 35 * s,
+             f"ankle.{other}.flex": 20 * s}  # fmt: skip
     elif family == "reach":
         p = {f"shoulder.{other}.abd": -35, f"shoulder.{side}.flex": 70 + 80 * s, f"shoulder.{side}.abd": 30 * s,
              f"elbow.{side}.flex": 15 * (1 - s), "spine.side": -sgn * 15 * s, "spine.twist": -sgn * 15 * s,

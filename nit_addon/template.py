@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +48,7 @@ class Template:
         return len(self.neutral)
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
     """Load and cache the template assets. Raises FileNotFoundError with the command that builds them."""
     path = Path(path)

@@ -1,7 +1,13 @@
 import numpy as np
 import pytest
 
-from nit_addon.mesh_io import TopologyError, check_template_vertices, read_mesh, read_template_mesh, write_mesh
+from nit_addon.mesh_io import (
+    TopologyError,
+    check_template_vertices,
+    read_mesh,
+    read_template_mesh,
+    write_mesh,
+)
 
 
 @pytest.mark.parametrize("suffix", [".obj", ".ply"])

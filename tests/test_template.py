@@ -9,8 +9,9 @@ def test_full_resolution_template_is_anny_default_topology(template):
     assert template.faces.min() == 0 and template.faces.max() == N_VERTICES - 1
     assert template.meta["units"] == "metres"
     # Z up, facing -Y: the head is the highest point, the nose is in front (-Y) of the back of the head
-    head = template.neutral[template.part_labels == template.part_names.index("head")]
-    assert template.neutral[:, 2].argmax() in np.flatnonzero(template.part_labels == template.part_names.index("head"))
+    is_head = template.part_labels == template.part_names.index("head")
+    head = template.neutral[is_head]
+    assert is_head[template.neutral[:, 2].argmax()]
     assert head[:, 1].min() < -0.05 + head[:, 1].mean()
     assert 1.5 < np.ptp(template.neutral[:, 2]) < 1.9
 
