@@ -167,12 +167,14 @@ def family_pose(family: str, rng: np.random.Generator, strength: float | None = 
         p |= {f"shoulder.{x}.abd": -30 for x in SIDES} | {f"shoulder.{x}.flex": 25 + 15 * s for x in SIDES}
         p |= {f"elbow.{x}.flex": 30 for x in SIDES}
     elif family == "lunge":
-        p = {**arms_down, f"hip.{side}.flex": 50 + 40 * s, f"knee.{side}.flex": 50 + 45 * s,
+        p = {f"hip.{side}.flex": 50 + 40 * s, f"knee.{side}.flex": 50 + 45 * s,
              f"hip.{other}.flex": -20 * s, f"knee.{other}.flex": 15 + 35 * s,
              f"ankle.{other}.flex": 20 * s}  # fmt: skip
+        # hands forward of the raised thigh, not through it
+        p |= {f"shoulder.{x}.abd": -25 for x in SIDES} | {f"shoulder.{x}.flex": 20 + 10 * s for x in SIDES}
     elif family == "reach":
-        p = {f"shoulder.{other}.abd": -35, f"shoulder.{side}.flex": 70 + 80 * s, f"shoulder.{side}.abd": 30 * s,
-             f"elbow.{side}.flex": 15 * (1 - s), "spine.side": -sgn * 15 * s, "spine.twist": -sgn * 15 * s,
+        p = {f"shoulder.{other}.abd": -20, f"shoulder.{side}.flex": 70 + 80 * s, f"shoulder.{side}.abd": 30 * s,
+             f"elbow.{side}.flex": 15 * (1 - s), "spine.side": -sgn * 8 * s, "spine.twist": -sgn * 15 * s,
              "spine.flex": 15 * s}  # fmt: skip
     elif family == "arms_overhead":
         p = {"neck.flex": -10 * s}

@@ -54,11 +54,11 @@ def preview_dataset(path: str | Path, out_png: str | Path, max_identities: int =
     extent = fit_extent(np.asarray(ds.vertices[:: max(1, len(ds.vertices) // 200)]), "front", pad=0.05)
     n_cols = max(len(r[1]) for r in rows)
     w, h = cell
-    label_w, title_h = 90, 14
-    canvas = np.ones((len(rows) * (h + title_h), label_w + n_cols * w, 3))
+    label_w, title_h, top = 90, 14, 18
+    canvas = np.ones((top + len(rows) * (h + title_h), label_w + n_cols * w, 3))
     for r, (_, cells, src) in enumerate(rows):
         for c, (k, _) in enumerate(cells):
-            y, x = r * (h + title_h) + title_h, label_w + c * w
+            y, x = top + r * (h + title_h) + title_h, label_w + c * w
             canvas[y : y + h, x : x + w] = render(np.asarray(src.vertices[k]), src.faces, view="front",
                                                   size=cell, extent=extent)  # fmt: skip
     dpi = 100
@@ -67,7 +67,7 @@ def preview_dataset(path: str | Path, out_png: str | Path, max_identities: int =
     ax.imshow(canvas, interpolation="nearest")
     ax.axis("off")
     for r, (label, cells, _) in enumerate(rows):
-        y0 = r * (h + title_h)
+        y0 = top + r * (h + title_h)
         ax.text(4, y0 + title_h + h / 2, label, fontsize=6, va="center", ha="left", wrap=True)
         for c, (_, title) in enumerate(cells):
             ax.text(label_w + c * w + w / 2, y0 + title_h - 2, title, fontsize=5.5, ha="center", va="bottom")

@@ -11,6 +11,7 @@ import scipy.sparse as sp
 import torch
 
 from . import poses as P
+from .geometry import vertex_normals
 from .template import load_template
 
 PHENOTYPES = ("gender", "age", "muscle", "weight", "height", "proportions")
@@ -188,18 +189,19 @@ class CollisionCheck:
         pos = {v: i for i, v in enumerate(self.level_idx[self.body])}
         lvl2 = level_indices(template, 2)
         self.probe = np.array([pos[v] for v in lvl2[template.components[lvl2] == 0]])
+        self._faces_t = torch.from_numpy(self.faces)
         self._far = torch.from_numpy(~self.near[self.parts[self.probe][:, None], self.parts[None, :]])
 
-    def depth(self, verts: np.ndarray, chunk: int = 8) -> np.ndarray:
+    def depth(self, verts: np.ndarray, chunk: int = 2) -> np.ndarray:
         """verts (B, 13718, 3) -> (B,) deepest penetration in metres, 0 where none.
 
         For every probe vertex p, take the nearest level-1 vertex q of a far part; p is inside the body
         when it lies behind q's surface (and the two surfaces face each other)."""
         out = np.zeros(len(verts))
         for s in range(0, len(verts), chunk):
-            lv = np.asarray(verts[s : s + chunk])[:, self.level_idx]
-            n_all = torch.from_numpy(np.stack([_vertex_normals(v, self.faces)[self.body] for v in lv]))
-            q_all = torch.from_numpy(lv[:, self.body])
+            lv = torch.from_numpy(np.asarray(verts[s : s + chunk])[:, self.level_idx])
+            n_all = vertex_normals(lv, self._faces_t)[:, self.body]
+            q_all = lv[:, self.body]
             p, n = q_all[:, self.probe], n_all[:, self.probe]
             d = torch.cdist(p, q_all).masked_fill_(~self._far, float("inf"))
             dist, q = d.min(dim=2)
