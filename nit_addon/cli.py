@@ -41,6 +41,46 @@ def _dataset_stats(a: argparse.Namespace) -> None:
     print(json.dumps(stats, indent=1))
 
 
+def _evaluate(a: argparse.Namespace) -> None:
+    import json
+
+    from .dataset import load_dataset
+    from .evaluate import baseline_methods, cumulative_plot, evaluate, markdown_table, result_sheet, triplets
+
+    ds = load_dataset(a.dataset)
+    sets = a.set or ["pose-test", "id-test", "extreme", "dressed"]
+    by_set = {}
+    for name in sets:
+        cases = triplets(ds, name, max_triplets=a.max_triplets)
+        by_set[name] = evaluate(cases, baseline_methods())
+        for m, r in by_set[name].items():
+            fam = ", ".join(f"{f} {e:.1f}" for f, e in r["per_family_mm"].items())
+            print(f"{name:9s} {m:28s} mean {r['mean_mm']:6.1f} mm  median {r['median_mm']:5.1f}  "
+                  f"PMD {r['pmd_e4']:6.1f}e-4  ({r['triplets']} triplets)  per family: {fam}")  # fmt: skip
+        if a.plot:
+            stem = Path(a.plot)
+            path = stem if len(sets) == 1 else stem.with_name(f"{stem.stem}_{name}{stem.suffix}")
+            cumulative_plot(by_set[name], path, title=f"ExtAnny {name}")
+            print(f"wrote {path}")
+        if a.sheet:
+            stem = Path(a.sheet)
+            path = stem if len(sets) == 1 else stem.with_name(f"{stem.stem}_{name}{stem.suffix}")
+            methods = {k: v for k, v in baseline_methods().items() if k != "copy source"}
+            result_sheet(cases, methods, path)
+            print(f"wrote {path}")
+    print(markdown_table(by_set))
+    if a.json:
+        slim = {s: {m: {k: v for k, v in r.items() if k != "per_vertex_mm"} for m, r in res.items()}
+                for s, res in by_set.items()}  # fmt: skip
+        Path(a.json).write_text(json.dumps(slim, indent=1))
+
+
+def _bench(a: argparse.Namespace) -> None:
+    from .bench import run
+
+    run()
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="nit", description="Neural Identity Transfer for human meshes")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -66,6 +106,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--identities", type=int, default=8)
     p.add_argument("--poses", type=int, default=10)
     p.set_defaults(func=_preview_dataset)
+
+    p = sub.add_parser("evaluate", help="errors of the methods on the test sets (section 4 of the paper)")
+    p.add_argument("--dataset", type=Path, default=Path("data/extanny"), help="an ExtAnny folder")
+    p.add_argument("--set", action="append", choices=["pose-test", "id-test", "extreme", "dressed"],
+                   help="repeat for several; default all")  # fmt: skip
+    p.add_argument("--max-triplets", type=int, default=200)
+    p.add_argument("--plot", type=Path, help="cumulative error curve PNG (one per set)")
+    p.add_argument("--json", type=Path, help="write the figures as JSON")
+    p.add_argument("--sheet", type=Path, help="PNG of results coloured by error (one per set)")
+    p.set_defaults(func=_evaluate)
+
+    p = sub.add_parser("bench", help="speed and memory figures on this machine")
+    p.set_defaults(func=_bench)
 
     p = sub.add_parser("dataset-stats", help="sizes and the Δ_loc pose-vs-identity variation of a dataset")
     p.add_argument("dataset", type=Path)

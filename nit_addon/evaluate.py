@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -28,3 +30,180 @@ def delta_loc_variation(ds: Dataset, batch: int = 32) -> dict[str, float]:
     across_poses, across_ids = spread(ids), spread(poses)
     return {"across_poses_of_one_identity_mm": across_poses, "across_identities_in_one_pose_mm": across_ids,
             "ratio_identity_over_pose": across_ids / across_poses}  # fmt: skip
+
+
+SETS = ("pose-test", "id-test", "extreme", "dressed")
+
+
+@dataclass
+class Triplet:
+    """One evaluation case: source in a pose, identity target in its rest pose, and the ground truth."""
+
+    source: np.ndarray  # (V, 3)
+    source_rest: np.ndarray  # (V, 3) the source identity's rest pose: only the oracle may look at it
+    identity: np.ndarray  # (V, 3) the identity target in the rest pose
+    truth: np.ndarray  # (V, 3) the identity in the source's pose
+    identity_key: tuple  # caches per-identity work (a factorisation, a fine-tune)
+    family: str
+
+
+def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) -> list[Triplet]:
+    """All (source identity a, target identity b, pose p) cases of a set, a != b.
+
+    pose-test: held-out identities in held-out poses. id-test: held-out identities in training poses.
+    extreme / dressed: the OOD identity as target, the held-out labelled identities as sources, in the
+    held-out poses (``OUT/extreme``, ``OUT/dressed``).
+    """
+    meta = ds.meta
+    tids, tposes = meta["test_identities"], meta["test_poses"]
+    v = ds.vertices
+    out: list[Triplet] = []
+    if which in ("pose-test", "id-test"):
+        if which == "pose-test":
+            poses = tposes
+        else:
+            poses = [p for p in range(1, len(meta["poses"])) if p not in tposes]
+        for b in tids:
+            for a in tids:
+                if a == b:
+                    continue
+                for p in poses:
+                    out.append(Triplet(v[ds.find(a, p)], v[ds.find(a, 0)], v[ds.find(b, 0)], v[ds.find(b, p)],
+                                       ("main", b), meta["poses"][p]["family"]))  # fmt: skip
+    elif which in ("extreme", "dressed"):
+        from .dataset import load_dataset
+
+        sub = load_dataset(ds.path / which)
+        for b in range(len(sub.meta["identities"])):
+            for j, pose in enumerate(sub.meta["poses"]):
+                if j == 0:
+                    continue
+                for a in tids:
+                    k = pose["parent_pose"]
+                    out.append(Triplet(v[ds.find(a, k)], v[ds.find(a, 0)], sub.vertices[sub.find(b, 0)],
+                                       sub.vertices[sub.find(b, j)], (which, b), pose["family"]))  # fmt: skip
+    else:
+        raise ValueError(f"unknown evaluation set {which!r}; known: {', '.join(SETS)}")
+    if len(out) > max_triplets:
+        keep = np.sort(np.random.default_rng(seed).choice(len(out), max_triplets, replace=False))
+        out = [out[i] for i in keep]
+    return out
+
+
+def baseline_methods() -> dict:
+    """name -> factory(identity (V, 3)) -> callable(source, source_rest) -> result (V, 3)."""
+    from .prior import RotationPrior, deformation_transfer
+
+    return {
+        "copy source": lambda ident: (lambda src, src_rest: src),
+        "oracle deformation transfer": lambda ident: (lambda src, src_rest: deformation_transfer(src_rest, src, ident)),
+        "rotation prior": lambda ident: _bind(RotationPrior(ident)),
+    }
+
+
+def _bind(prior):
+    return lambda src, src_rest: prior.pose_like(src)
+
+
+def evaluate(cases: list[Triplet], methods: dict) -> dict:
+    """Per method: mean and median per-vertex error (mm, after Procrustes), PMD x 1e4 (NPT's unit),
+    the mean per pose family, and the per-vertex errors for cumulative plots."""
+    from .geometry import per_vertex_error_mm, pmd
+
+    results = {}
+    for name, factory in methods.items():
+        per_case, per_vertex, pmds, cache = [], [], [], {}
+        for c in cases:
+            if c.identity_key not in cache:
+                cache = {c.identity_key: factory(np.asarray(c.identity, dtype=np.float64))}
+            out = cache[c.identity_key](np.asarray(c.source, dtype=np.float64), np.asarray(c.source_rest))
+            err = per_vertex_error_mm(out, np.asarray(c.truth))
+            per_case.append(err.mean())
+            per_vertex.append(err.astype(np.float32))
+            pmds.append(pmd(out, np.asarray(c.truth)) * 1e4)
+        fam = np.array([c.family for c in cases])
+        pc = np.array(per_case)
+        results[name] = {
+            "mean_mm": float(pc.mean()), "median_mm": float(np.median(np.concatenate(per_vertex))),
+            "pmd_e4": float(np.mean(pmds)), "triplets": len(cases),
+            "per_family_mm": {f: float(pc[fam == f].mean()) for f in sorted(set(fam.tolist()))},
+            "per_vertex_mm": np.concatenate(per_vertex),
+        }  # fmt: skip
+    return results
+
+
+def cumulative_plot(results: dict, path, title: str = "") -> None:
+    """Fig. 3 of the paper: the fraction of per-vertex errors below each error value."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.4), dpi=110)
+    for name, r in results.items():
+        e = np.sort(r["per_vertex_mm"])
+        ax.plot(e, np.arange(1, len(e) + 1) / len(e), label=f"{name} ({r['mean_mm']:.1f} mm)")
+    ax.set_xlim(0, 60)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("per-vertex error after Procrustes (mm)")
+    ax.set_ylabel("fraction of vertices")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def markdown_table(results_by_set: dict[str, dict]) -> str:
+    methods = list(next(iter(results_by_set.values())))
+    head = "| method | " + " | ".join(f"{s} mean / median mm (PMD×1e4)" for s in results_by_set) + " |"
+    rows = [head, "|---|" + "---|" * len(results_by_set)]
+    for m in methods:
+        cells = [f"{r[m]['mean_mm']:.1f} / {r[m]['median_mm']:.1f} ({r[m]['pmd_e4']:.1f})"
+                 for r in results_by_set.values()]  # fmt: skip
+        rows.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def result_sheet(cases: list[Triplet], methods: dict, path, n: int = 6, vmax: float = 40.0) -> None:
+    """A picture of n cases: source, identity, ground truth, then each method's result coloured by
+    its per-vertex error (white-blue 0 mm, yellow vmax/2, red >= vmax)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .geometry import per_vertex_error_mm, procrustes_align
+    from .render import error_colors, fit_extent, render
+    from .template import load_template
+
+    faces = load_template().faces
+    pick = [cases[i] for i in np.linspace(0, len(cases) - 1, min(n, len(cases))).round().astype(int)]
+    cols = ["pose source", "identity", "ground truth", *methods]
+    fig, axes = plt.subplots(len(pick), len(cols), figsize=(1.5 * len(cols), 2.3 * len(pick)), dpi=100,
+                             squeeze=False)  # fmt: skip
+    for r, c in enumerate(pick):
+        truth = np.asarray(c.truth, dtype=np.float64)
+        ext = fit_extent(np.stack([np.asarray(c.source), truth]), "front")
+        imgs = [render(np.asarray(c.source), faces, extent=ext), render(np.asarray(c.identity), faces),
+                render(truth, faces, extent=ext)]  # fmt: skip
+        titles = [c.family, "rest", ""]
+        for factory in methods.values():
+            out = factory(np.asarray(c.identity, dtype=np.float64))(np.asarray(c.source, dtype=np.float64),
+                                                                    np.asarray(c.source_rest))  # fmt: skip
+            err = per_vertex_error_mm(out, truth)
+            aligned = procrustes_align(out, truth)
+            imgs.append(render(aligned, faces, extent=ext, colors=error_colors(err, vmax)))
+            titles.append(f"{err.mean():.1f} mm")
+        for k, (img, t) in enumerate(zip(imgs, titles, strict=True)):
+            axes[r, k].imshow(img)
+            axes[r, k].axis("off")
+            axes[r, k].set_title(t, fontsize=7)
+    for k, name in enumerate(cols):
+        axes[0, k].text(0.5, 1.18, name, transform=axes[0, k].transAxes, ha="center", fontsize=7, weight="bold")
+    fig.text(0.5, 0.005, f"error colour: white-blue 0 mm, yellow {vmax / 2:.0f} mm, red >= {vmax:.0f} mm",
+             ha="center", fontsize=7)  # fmt: skip
+    fig.tight_layout(rect=(0, 0.02, 1, 0.97))
+    fig.savefig(path)
+    plt.close(fig)

@@ -8,30 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .template import N_BASE_MESH_VERTICES, N_VERTICES, load_template
+from .template import load_template
+from .validate import TopologyError, as_body
+
+__all__ = ["TopologyError", "read_mesh", "read_template_mesh", "write_mesh"]
 
 FORMATS = (".obj", ".ply")
-
-
-class TopologyError(ValueError):
-    """A mesh that is not on the NIT template topology."""
-
-
-def check_template_vertices(verts: np.ndarray, what: str = "mesh") -> np.ndarray:
-    """Return verts as (13718, 3) float32 on the template; a 19,158-vertex MakeHuman base mesh is
-    mapped through the shipped index map. Anything else raises TopologyError naming both counts."""
-    v = np.asarray(verts)
-    if v.ndim != 2 or v.shape[1] != 3:
-        raise TopologyError(f"{what}: expected an array of shape (vertices, 3), got {v.shape}")
-    if len(v) == N_BASE_MESH_VERTICES:
-        v = v[load_template().base_mesh_vertex_indices]
-    elif len(v) != N_VERTICES:
-        raise TopologyError(
-            f"{what} has {len(v)} vertices; NIT needs the anny/MakeHuman template topology: "
-            f"{N_VERTICES} vertices in anny order, or the {N_BASE_MESH_VERTICES}-vertex MakeHuman/MPFB "
-            "base mesh with helpers"
-        )
-    return v.astype(np.float32)
 
 
 def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -48,9 +30,9 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def read_template_mesh(path: str | Path) -> np.ndarray:
-    """(13718, 3) float32 vertices of a mesh file on the template topology (see check_template_vertices)."""
+    """(13718, 3) float32 vertices of a mesh file on the template topology (see validate.as_body)."""
     verts, _ = read_mesh(path)
-    return check_template_vertices(verts, what=str(path))
+    return as_body(verts, what=str(path))
 
 
 def write_mesh(path: str | Path, verts: np.ndarray, faces: np.ndarray | None = None) -> Path:

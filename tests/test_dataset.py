@@ -17,12 +17,12 @@ FILES = ("vertices.npy", "identity.npy", "pose.npy", "faces.npy", "meta.json")
 
 def test_format(tiny_dataset):
     ds = tiny_dataset
-    n_lab, n_weak = 3 * 5, 2 * 3
+    n_lab, n_weak = 4 * 5, 2 * 3
     assert ds.vertices.shape == (n_lab + n_weak, 13718, 3) and ds.vertices.dtype == np.float32
     assert ds.identity.dtype == np.int32 and ds.pose.dtype == np.int32
     assert ds.faces.shape == (27420, 3)
     assert (ds.pose[:n_lab] >= 0).all() and (ds.pose[n_lab:] == -1).all()  # labelled first
-    assert ds.meta["seed"] == 7 and len(ds.meta["identities"]) == 5 and len(ds.meta["poses"]) == 5
+    assert ds.meta["seed"] == 7 and len(ds.meta["identities"]) == 6 and len(ds.meta["poses"]) == 5
     assert np.isfinite(ds.vertices).all()
     heights = np.ptp(ds.vertices[:n_lab:5, :, 2], axis=1)  # identities in the rest pose
     assert (heights > 0.9).all() and (heights < 2.3).all()  # metres, not centimetres
@@ -34,7 +34,7 @@ def test_labels_mean_what_they_say(tiny_dataset, template):
 
     ds = tiny_dataset
     assert ds.meta["poses"][0]["family"] == "rest"
-    for i in range(3):
+    for i in range(4):
         assert ds.identity[ds.find(i, 0)] == i
     rest_a, rest_b = ds.vertices[ds.find(0, 0)], ds.vertices[ds.find(1, 0)]
     assert mean_vertex_error_mm(rest_a, rest_b) > 5  # two identities differ
@@ -86,7 +86,7 @@ def _digest(path):
 
 
 def test_same_seed_gives_byte_identical_files(tmp_path, tiny_dataset):
-    kw = dict(identities=3, poses=5, weak_identities=2, weak_poses_per_identity=3, seed=7, test_identities=1,
+    kw = dict(identities=4, poses=5, weak_identities=2, weak_poses_per_identity=3, seed=7, test_identities=2,
               test_poses=1, extreme_identities=1, dressed_identities=2, progress=False)
     again = make_dataset(tmp_path / "again", **kw)
     assert _digest(again) == _digest(tiny_dataset.path)

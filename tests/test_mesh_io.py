@@ -1,13 +1,8 @@
 import numpy as np
 import pytest
 
-from nit_addon.mesh_io import (
-    TopologyError,
-    check_template_vertices,
-    read_mesh,
-    read_template_mesh,
-    write_mesh,
-)
+from nit_addon.mesh_io import TopologyError, read_mesh, read_template_mesh, write_mesh
+from nit_addon.validate import as_body
 
 
 @pytest.mark.parametrize("suffix", [".obj", ".ply"])
@@ -30,9 +25,9 @@ def test_wrong_vertex_count_names_both_counts(template, tmp_path):
 
 
 def test_makehuman_base_mesh_is_mapped_to_the_template(template):
-    base = np.zeros((19158, 3), dtype=np.float32)
+    base = np.zeros((19158, 3), dtype=np.float32)  # helpers at the origin
     base[template.base_mesh_vertex_indices] = template.neutral
-    assert np.array_equal(check_template_vertices(base), template.neutral)
+    assert np.array_equal(as_body(base), template.neutral)
 
 
 def test_unsupported_format_is_refused(template, tmp_path):

@@ -1,0 +1,205 @@
+"""A geometric prior: rotation-only deformation transfer (after Sumner & Popović 2004).
+
+Every triangle of the pose source is compared with the same triangle of a generic neutral body in the
+rest pose. The rotation part of that deformation gradient is applied to the identity's own rest
+triangles, and a sparse Poisson system on the identity's rest mesh glues the rotated triangles back
+into a mesh. No training, full resolution. It throws away the stretch of the deformation (the
+pose-dependent bulging that a network can learn) and compares against the neutral body rather than
+the source's own rest shape (which NIT is never given).
+
+The same solver with full deformation gradients from the source's *rest* mesh is classical
+deformation transfer, used as an oracle baseline in evaluation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import torch
+
+from .template import Template, load_template
+from .validate import as_body
+
+
+def triangle_frames(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Sumner-Popović frames [v2-v1, v3-v1, v4-v1] with v4 = v1 + c/sqrt(|c|), c = (v2-v1) x (v3-v1).
+    verts (..., V, 3), faces (F, 3) -> (..., F, 3, 3), the three edge vectors as columns."""
+    v1, v2, v3 = (verts[..., faces[:, k], :] for k in range(3))
+    e1, e2 = v2 - v1, v3 - v1
+    c = torch.cross(e1, e2, dim=-1)
+    e3 = c / torch.sqrt(torch.linalg.vector_norm(c, dim=-1, keepdim=True).clamp_min(1e-30))
+    return torch.stack([e1, e2, e3], dim=-1)
+
+
+def _inv_transpose(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(..., 3, 3) -> (inverse transpose, determinant), in closed form (cofactors)."""
+    a, b, c = x[..., :, 0], x[..., :, 1], x[..., :, 2]
+    bc, ca, ab = torch.cross(b, c, dim=-1), torch.cross(c, a, dim=-1), torch.cross(a, b, dim=-1)
+    det = (a * bc).sum(-1)
+    return torch.stack([bc, ca, ab], dim=-1) / det[..., None, None], det
+
+
+def polar_rotation(f: torch.Tensor, max_iters: int = 30, tol: float = 1e-12) -> torch.Tensor:
+    """The rotation R of the polar decomposition F = R S, for (..., 3, 3) matrices.
+
+    Scaled Newton iteration (Higham 1986), R <- (g R + (g R)^-T) / 2 with g = |det R|^(-1/3): a few
+    element-wise passes over the whole batch, where an SVD per matrix is the slow part. It stops once
+    no entry moves by more than tol; body deformations converge in 6 iterations. Matrices with
+    det <= 0 (degenerate or reflected triangles) fall back to an SVD with the determinant fix.
+    """
+    _, det0 = _inv_transpose(f)
+    good = det0 > 1e-30
+    r = torch.where(good[..., None, None], f, torch.eye(3, dtype=f.dtype).expand_as(f))
+    for _ in range(max_iters):
+        inv_t, det = _inv_transpose(r)
+        g = det.abs().clamp_min(1e-30) ** (-1.0 / 3.0)
+        nxt = 0.5 * (g[..., None, None] * r + inv_t / g[..., None, None])
+        done = bool((nxt - r).abs().max() < tol)
+        r = nxt
+        if done:
+            break
+    if not bool(good.all()):
+        u, _, vt = torch.linalg.svd(f[~good])
+        d = torch.sign(torch.linalg.det(u @ vt))
+        u = u.clone()
+        u[..., :, 2] *= d[..., None]
+        r[~good] = u @ vt
+    return r
+
+
+@dataclass
+class _Anchor:
+    piece: np.ndarray  # vertex indices of a small piece (mouth, eye)
+    triangle: int  # the body triangle it rides on
+
+
+class PoissonSolver:
+    """Factorised least squares on one rest mesh: find X whose per-triangle gradients best match
+    given 3x3 targets, Σ_t area_t |∇_t X - M_t P_t|², where P_t projects onto the rest triangle's
+    plane. The system matrix is the cotangent Laplacian of the rest mesh, factorised once here with
+    one vertex pinned per connected piece.
+
+    rest (V, 3) float metres; faces (F, 3); components (V,) piece label per vertex.
+    """
+
+    def __init__(self, rest: np.ndarray, faces: np.ndarray, components: np.ndarray):
+        rest = np.asarray(rest, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        nv, nf = len(rest), len(self.faces)
+        p1, p2, p3 = (rest[self.faces[:, k]] for k in range(3))
+        e = np.stack([p2 - p1, p3 - p1], axis=-1)  # (F, 3, 2)
+        gram = np.einsum("fki,fkj->fij", e, e)
+        pinv = np.linalg.solve(gram, np.transpose(e, (0, 2, 1)))  # (F, 2, 3) = (EᵀE)⁻¹Eᵀ
+        self.proj = torch.from_numpy(np.einsum("fik,fkj->fij", e, pinv))  # (F, 3, 3) tangent projection
+        g = np.stack([-pinv[:, 0] - pinv[:, 1], pinv[:, 0], pinv[:, 1]], axis=1)  # (F, 3 corners, 3 dims)
+        area = 0.5 * np.linalg.norm(np.cross(p2 - p1, p3 - p1), axis=1)
+        rows = (np.arange(nf)[:, None, None] * 3 + np.arange(3)[None, None, :]).repeat(3, axis=1)
+        cols = np.broadcast_to(self.faces[:, :, None], (nf, 3, 3))
+        self.grad = sp.csr_matrix((g.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * nf, nv))
+        self.gt_w = (self.grad.T @ sp.diags(np.repeat(area, 3))).tocsr()  # Gᵀ W, (V, 3F)
+        lap = (self.gt_w @ self.grad).tocsc()
+        comps = np.asarray(components)
+        self.pins = np.array([np.flatnonzero(comps == c)[0] for c in np.unique(comps)])
+        self.free = np.setdiff1d(np.arange(nv), self.pins)
+        self.lu = spla.splu(lap[self.free][:, self.free].tocsc())
+        self.n_vertices = nv
+
+    def solve(self, targets: torch.Tensor) -> np.ndarray:
+        """targets (F, 3, 3) -> X (V, 3) float64, each piece at an arbitrary translation."""
+        m = (targets.to(self.proj.dtype) @ self.proj).numpy()  # (F, 3, 3)
+        b = np.transpose(m, (0, 2, 1)).reshape(-1, 3)  # row (t, j) holds column j of M_t P_t
+        rhs = self.gt_w @ b
+        x = np.zeros((self.n_vertices, 3))
+        x[self.free] = self.lu.solve(rhs[self.free])
+        return x
+
+
+class RotationPrior:
+    """Rotation-only deformation transfer from the neutral body onto one identity.
+
+    Build once per identity target (it factorises the identity's mesh, ~0.1 s), then call
+    ``pose_like`` for every pose source (~20 ms). The identity may be given in any pose: each of its
+    triangles is first turned back by its own rotation against the neutral body, then turned by the
+    source's, in one solve (M_t = R_source,t R_identity,tᵀ). A source that is the identity itself
+    therefore comes back exactly.
+    """
+
+    def __init__(self, identity: np.ndarray, template: Template | None = None):
+        self.t = template or load_template()
+        self.faces_t = torch.as_tensor(self.t.faces)
+        neutral = torch.from_numpy(self.t.neutral).double()
+        self.neutral_inv = torch.linalg.inv(triangle_frames(neutral, self.faces_t))
+        self.identity = np.asarray(identity, dtype=np.float64)
+        self.solver = PoissonSolver(self.identity, self.t.faces, self.t.components)
+        self.unrotate = self.rotations(self.identity).transpose(-1, -2)
+        self.hips = np.flatnonzero(self.t.part_labels == self.t.part_names.index("hips"))
+        self.anchors = _piece_anchors(self.t)
+        self.offsets = [self.identity[a.piece].mean(0) - self.identity[self.t.faces[a.triangle]].mean(0)
+                        for a in self.anchors]  # fmt: skip
+
+    def rotations(self, posed: np.ndarray) -> torch.Tensor:
+        """(F, 3, 3) float64 rotations of the deformation gradients neutral -> posed, (V, 3) metres."""
+        frames = triangle_frames(torch.as_tensor(np.asarray(posed), dtype=torch.float64), self.faces_t)
+        return polar_rotation(frames @ self.neutral_inv)
+
+    def pose_like(self, source: np.ndarray) -> np.ndarray:
+        """The identity in the pose of ``source`` (13718, 3), its hips on the source's. (13718, 3) float64."""
+        rot = self.rotations(source) @ self.unrotate
+        x = self.solver.solve(rot)
+        return place_pieces(x, rot.numpy(), self.t, self.anchors, self.offsets, np.asarray(source), self.hips)
+
+
+def _piece_anchors(t: Template) -> list[_Anchor]:
+    """Each small piece (mouth, eyes) rides on the body triangle nearest its centroid."""
+    body_faces = np.flatnonzero(t.components[t.faces[:, 0]] == 0)
+    centres = t.neutral[t.faces[body_faces]].mean(axis=1)
+    out = []
+    for c in range(1, int(t.components.max()) + 1):
+        piece = np.flatnonzero(t.components == c)
+        nearest = body_faces[np.argmin(np.linalg.norm(centres - t.neutral[piece].mean(0), axis=1))]
+        out.append(_Anchor(piece, int(nearest)))
+    return out
+
+
+def place_pieces(x, rot, t, anchors, rest_offsets, source, hips) -> np.ndarray:
+    """Translate the solved body so its hips centroid is the source's, and every small piece so that
+    its centroid keeps its rest offset from its anchor triangle, rotated with that triangle."""
+    x = x.copy()
+    body = t.components == 0
+    x[body] += np.asarray(source, dtype=np.float64)[hips].mean(0) - x[hips].mean(0)
+    for a, off in zip(anchors, rest_offsets, strict=True):
+        want = x[t.faces[a.triangle]].mean(0) + rot[a.triangle] @ off
+        x[a.piece] += want - x[a.piece].mean(0)
+    return x
+
+
+def deformation_transfer(source_rest: np.ndarray, source_posed: np.ndarray, identity_rest: np.ndarray,
+                         template: Template | None = None) -> np.ndarray:  # fmt: skip
+    """Classical deformation transfer (Sumner & Popović 2004): the full deformation gradients from the
+    source's rest mesh to its posed mesh, applied to the identity's rest mesh. An oracle baseline: it
+    needs the source's rest pose, which NIT is never given."""
+    t = template or load_template()
+    faces = torch.as_tensor(t.faces)
+    grads = triangle_frames(torch.as_tensor(source_posed, dtype=torch.float64), faces) @ torch.linalg.inv(
+        triangle_frames(torch.as_tensor(source_rest, dtype=torch.float64), faces)
+    )
+    solver = PoissonSolver(identity_rest, t.faces, t.components)
+    x = solver.solve(grads)
+    hips = np.flatnonzero(t.part_labels == t.part_names.index("hips"))
+    anchors = _piece_anchors(t)
+    rest = np.asarray(identity_rest, dtype=np.float64)
+    offsets = [rest[a.piece].mean(0) - rest[t.faces[a.triangle]].mean(0) for a in anchors]
+    return place_pieces(x, polar_rotation(grads).numpy(), t, anchors, offsets, source_posed, hips)
+
+
+def prior_transfer(pose, identity) -> np.ndarray:
+    """The identity's body in the pose source's pose, by rotation-only deformation transfer (no network,
+    no training). pose, identity: (13718, 3) arrays in metres on the template (the identity in any
+    pose). Returns (13718, 3) float32 placed where the pose source is: translate it or turn it about Z
+    and the result follows. Raises ValueError on bad input (see ``validate.as_body``)."""
+    src = as_body(pose, "pose source")
+    ident = as_body(identity, "identity target")
+    return RotationPrior(ident).pose_like(src).astype(np.float32)

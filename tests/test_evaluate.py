@@ -1,0 +1,41 @@
+import numpy as np
+import pytest
+
+from nit_addon.evaluate import baseline_methods, cumulative_plot, evaluate, markdown_table, triplets
+
+pytestmark = pytest.mark.slow
+
+
+def test_pose_test_triplets_pair_distinct_held_out_identities(tiny_dataset):
+    ds = tiny_dataset
+    cases = triplets(ds, "pose-test")
+    tids, tposes = ds.meta["test_identities"], ds.meta["test_poses"]
+    assert len(cases) == len(tids) * (len(tids) - 1) * len(tposes)
+    for c in cases:
+        assert not np.array_equal(c.source_rest, c.identity)  # source and target differ
+        assert c.family == ds.meta["poses"][tposes[0]]["family"]
+
+
+def test_ood_triplets_use_the_ood_identity_as_target(tiny_dataset):
+    from nit_addon.dataset import load_dataset
+
+    sub = load_dataset(tiny_dataset.path / "dressed")
+    cases = triplets(tiny_dataset, "dressed")
+    assert len(cases) == len(sub.meta["identities"]) * 1 * len(tiny_dataset.meta["test_identities"])
+    assert any(np.array_equal(cases[0].identity, sub.vertices[k]) for k in range(len(sub.vertices)))
+
+
+def test_unknown_set_is_named(tiny_dataset):
+    with pytest.raises(ValueError, match="unknown evaluation set 'motion'"):
+        triplets(tiny_dataset, "motion")
+
+
+def test_baselines_rank_as_expected(tiny_dataset, tmp_path):
+    """The oracle (given the source's rest pose) beats the prior, which beats copying the source."""
+    res = evaluate(triplets(tiny_dataset, "id-test"), baseline_methods())
+    copy, oracle, prior = (res[k]["mean_mm"] for k in ("copy source", "oracle deformation transfer", "rotation prior"))
+    assert oracle < prior < copy
+    assert res["rotation prior"]["per_vertex_mm"].shape[0] == res["rotation prior"]["triplets"] * 13718
+    cumulative_plot(res, tmp_path / "curve.png")
+    assert (tmp_path / "curve.png").stat().st_size > 10_000
+    assert "rotation prior" in markdown_table({"id-test": res})

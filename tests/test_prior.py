@@ -1,0 +1,85 @@
+import numpy as np
+import pytest
+import torch
+from conftest import random_rigid
+
+from nit_addon import prior_transfer
+from nit_addon.geometry import mean_vertex_error_mm
+from nit_addon.prior import RotationPrior, deformation_transfer, polar_rotation
+
+
+def test_polar_rotation_matches_the_svd_polar_factor():
+    rng = np.random.default_rng(0)
+    f = torch.from_numpy(rng.normal(size=(500, 3, 3)) + 2 * np.eye(3))
+    f[::7, :, 0] *= -1  # some reflections: the determinant fix must still give rotations
+    r = polar_rotation(f)
+    assert torch.allclose(r @ r.transpose(-1, -2), torch.eye(3, dtype=r.dtype).expand_as(r), atol=1e-9)
+    assert torch.allclose(torch.linalg.det(r), torch.ones(500, dtype=r.dtype), atol=1e-9)
+    u, _, vt = torch.linalg.svd(f)
+    proper = torch.linalg.det(f) > 0
+    assert torch.allclose(r[proper], (u @ vt)[proper], atol=1e-9)  # the polar factor itself
+    fix = torch.ones(500, 3, dtype=f.dtype)
+    fix[:, 2] = torch.sign(torch.linalg.det(u @ vt))
+    assert torch.allclose(r[~proper], (u * fix[:, None, :] @ vt)[~proper], atol=1e-9)  # nearest rotation
+
+
+def test_the_identity_itself_as_pose_source_comes_back(template):
+    body = template.neutral * np.array([1.1, 1.05, 0.95], dtype=np.float32)  # not the neutral shape
+    out = prior_transfer(body, body)
+    assert np.abs(out - body).max() < 1e-3  # within 1 mm everywhere
+
+
+def test_posed_identity_as_its_own_source_comes_back(tiny_dataset):
+    posed = np.asarray(tiny_dataset.vertices[tiny_dataset.find(0, 3)])
+    assert np.abs(prior_transfer(posed, posed) - posed).max() < 1e-3
+
+
+def test_rigidly_moved_source_gives_a_rigidly_moved_result(tiny_dataset):
+    ds = tiny_dataset
+    src, ident = (np.asarray(ds.vertices[ds.find(i, p)], dtype=np.float64) for i, p in ((0, 2), (1, 0)))
+    r, t = random_rigid(np.random.default_rng(3), translate=4.0)
+    prior = RotationPrior(ident)
+    base = prior.pose_like(src)
+    moved = prior.pose_like(src @ r + t)
+    assert np.abs(moved - (base @ r + t)).max() < 1e-5
+
+
+def test_prior_transfers_identity_far_better_than_copying_the_source(tiny_dataset):
+    ds = tiny_dataset
+    test_id, poses = ds.meta["test_identities"][0], list(range(1, 5))
+    other = [i for i in range(4) if i != test_id][0]
+    ident = np.asarray(ds.vertices[ds.find(test_id, 0)])
+    prior = RotationPrior(ident)
+    for p in poses:
+        src, gt = np.asarray(ds.vertices[ds.find(other, p)]), np.asarray(ds.vertices[ds.find(test_id, p)])
+        copy_err = mean_vertex_error_mm(src, gt)
+        prior_err = mean_vertex_error_mm(prior.pose_like(src), gt)
+        assert prior_err < 0.6 * copy_err, (p, prior_err, copy_err)
+        assert prior_err < 40
+
+
+def test_oracle_deformation_transfer_onto_the_source_itself_is_exact(tiny_dataset):
+    ds = tiny_dataset
+    rest, posed = (np.asarray(ds.vertices[ds.find(2, p)]) for p in (0, 4))
+    assert mean_vertex_error_mm(deformation_transfer(rest, posed, rest), posed) < 0.01
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (np.zeros((0, 3)), "empty"),
+        (np.zeros((100, 3)), "100 vertices"),
+        (np.zeros((13718, 2)), "shape"),
+        ("nan", "NaN"),
+        ("cm", "centimetres"),
+    ],
+)
+def test_bad_input_is_named(template, bad, message):
+    if isinstance(bad, str):
+        bad = template.neutral.copy() * (100.0 if bad == "cm" else 1.0)
+        if message == "NaN":
+            bad[17, 1] = np.nan
+    with pytest.raises(ValueError, match=message):
+        prior_transfer(bad, template.neutral)
+    with pytest.raises(ValueError, match=message):
+        prior_transfer(template.neutral, bad)
