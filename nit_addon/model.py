@@ -1,0 +1,132 @@
+"""The identity-transfer network of section 3.1, SpiralNet++-style.
+
+Encoder: spiral convolutions pooling down the template hierarchy (levels 1-4) to an identity code z.
+Decoder: spiral convolutions unpooling back up to level 1, with the pose source's xyz at that level
+concatenated before every convolution; it outputs per-vertex offsets. The result is a base mesh plus
+those offsets (eq. 2): the source itself (the paper's form, ``base="source"``) or the rotation prior
+(``base="prior"``, M̃ = Dec(z, M_init) + M_init). Offsets are predicted at level 1 (the paper's 2,297
+vertices) and carried to the 13,718 template vertices by the barycentric up-sampling matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from .geometry import scipy_to_torch, sparse_apply
+from .template import Template, load_template
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    channels: tuple[int, ...] = (16, 32, 64, 64)  # feature channels at levels 1, 2, 3, 4
+    latent: int = 64  # size of the identity code z
+    base: str = "prior"  # what the offsets are added to: "prior" (M_init) or "source" (eq. 2)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class SpiralConv(nn.Module):
+    """One spiral convolution: gather each vertex's fixed-length spiral, then one Linear."""
+
+    def __init__(self, c_in: int, c_out: int, spirals: torch.Tensor):
+        super().__init__()
+        self.register_buffer("spirals", spirals.long(), persistent=False)
+        self.linear = nn.Linear(c_in * spirals.shape[1], c_out)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, V, C_in) -> (B, V, C_out)
+        b, v, _ = x.shape
+        return self.linear(x[:, self.spirals.reshape(-1)].reshape(b, v, -1))
+
+
+class NIT(nn.Module):
+    def __init__(self, config: ModelConfig = ModelConfig(), template: Template | None = None):
+        super().__init__()
+        if config.base not in ("prior", "source"):
+            raise ValueError(f"base must be 'prior' or 'source', got {config.base!r}")
+        t = template or load_template()
+        self.config = config
+        lv = t.levels
+        n_levels = len(config.channels)
+        if len(lv) < n_levels + 1:
+            raise ValueError(f"the template has {len(lv) - 1} coarse levels, the model needs {n_levels}")
+        # down[l] maps level l-1 -> l, up[l] level l -> l-1, for l = 1 .. n_levels
+        for lvl in range(1, n_levels + 1):
+            self.register_buffer(f"down{lvl}", scipy_to_torch(lv[lvl].down), persistent=False)
+            self.register_buffer(f"up{lvl}", scipy_to_torch(lv[lvl].up), persistent=False)
+        sp = [torch.from_numpy(lv[k].spirals) for k in range(n_levels + 1)]
+        ch = config.channels
+        n_last = len(lv[n_levels].vertices)
+
+        self.enc = nn.ModuleList(SpiralConv(c_in, c_out, sp[k + 1]) for k, (c_in, c_out) in
+                                 enumerate(zip((3, *ch[:-1]), ch, strict=True)))  # fmt: skip
+        self.to_z = nn.Linear(n_last * ch[-1], config.latent)
+        self.from_z = nn.Linear(config.latent, n_last * ch[-1])
+        # decoder convs from the coarsest level up; each sees its features plus the source's xyz
+        dec_out = (*reversed(ch[:-1]), ch[0])
+        dec_in = (ch[-1], *reversed(ch[:-1]))
+        self.dec = nn.ModuleList(SpiralConv(c_in + 3, c_out, sp[n_levels - k]) for k, (c_in, c_out) in
+                                 enumerate(list(zip(dec_in, dec_out, strict=True))[: n_levels - 1]))  # fmt: skip
+        self.dec_l1 = SpiralConv(ch[0] + 3, ch[0], sp[1])
+        self.out = SpiralConv(ch[0] + 3, 3, sp[1])
+        nn.init.zeros_(self.out.linear.weight)  # start from the base mesh itself
+        nn.init.zeros_(self.out.linear.bias)
+        self.act = nn.ELU()
+        self.n_levels = n_levels
+        self.n_last = n_last
+
+    def _m(self, name: str, lvl: int) -> torch.Tensor:
+        return getattr(self, f"{name}{lvl}")
+
+    def pyramid(self, full: torch.Tensor) -> list[torch.Tensor]:
+        """(B, 13718, 3) -> [level 1, ..., level n] vertex positions, each centred on its mean."""
+        x = full - full.mean(dim=1, keepdim=True)
+        out = []
+        for lvl in range(1, self.n_levels + 1):
+            x = sparse_apply(self._m("down", lvl), x)
+            out.append(x)
+        return out
+
+    def encode(self, identity: torch.Tensor) -> torch.Tensor:
+        """(B, 13718, 3) identity target in any pose -> (B, latent) identity code z."""
+        x = self.pyramid(identity)[0]
+        for k, conv in enumerate(self.enc):
+            x = self.act(conv(x))
+            if k + 1 < self.n_levels:
+                x = sparse_apply(self._m("down", k + 2), x)
+        return self.to_z(x.reshape(len(x), -1))
+
+    def decode_offsets(self, z: torch.Tensor, source_pyramid: list[torch.Tensor]) -> torch.Tensor:
+        """(B, latent), the source's level pyramid -> (B, V_1, 3) offsets at level 1."""
+        x = self.act(self.from_z(z)).reshape(len(z), self.n_last, -1)
+        for k, conv in enumerate(self.dec):
+            lvl = self.n_levels - k
+            x = self.act(conv(torch.cat([x, source_pyramid[lvl - 1]], dim=-1)))
+            x = sparse_apply(self._m("up", lvl), x)
+        x = self.act(self.dec_l1(torch.cat([x, source_pyramid[0]], dim=-1)))
+        return self.out(torch.cat([x, source_pyramid[0]], dim=-1))
+
+    def forward(self, source: torch.Tensor, identity: torch.Tensor, base: torch.Tensor | None = None,
+                z: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+        """Transfer at full resolution. source, identity, base: (B, 13718, 3) metres; base is M_init
+        (required for base="prior", ignored for "source"); z skips the encoder (morphing).
+        Returns (B, 13718, 3)."""
+        if self.config.base == "source":
+            base = source
+        elif base is None:
+            raise ValueError("this model adds its offsets to the rotation prior: pass base=M_init")
+        z = self.encode(identity) if z is None else z
+        offsets = self.decode_offsets(z, self.pyramid(source))
+        return base + sparse_apply(self.up1, offsets)
+
+    def forward_level1(self, source, identity, base_l1=None):
+        """The same at level 1 only, for training: returns (prediction (B, V_1, 3), z)."""
+        z = self.encode(identity)
+        pyr = self.pyramid(source)
+        offsets = self.decode_offsets(z, pyr)
+        if self.config.base == "source":
+            base_l1 = sparse_apply(self.down1, source)
+        return base_l1 + offsets, z
