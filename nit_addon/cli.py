@@ -81,6 +81,21 @@ def _bench(a: argparse.Namespace) -> None:
     run()
 
 
+def _train(a: argparse.Namespace) -> None:
+    import json
+
+    from .train import TrainConfig, train
+
+    d = json.loads(Path(a.config).read_text()) if a.config else {}
+    for key in ("dataset", "epochs", "batch_size", "max_steps", "max_minutes", "seed", "labelled_fraction"):
+        if getattr(a, key) is not None:
+            d[key] = getattr(a, key)
+    if a.base:
+        d.setdefault("model", {})["base"] = a.base
+    summary = train(TrainConfig.from_dict(d), a.out, progress=not a.quiet)
+    print(json.dumps({k: v for k, v in summary.items() if k != "checksums"}))
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="nit", description="Neural Identity Transfer for human meshes")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -116,6 +131,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, help="write the figures as JSON")
     p.add_argument("--sheet", type=Path, help="PNG of results coloured by error (one per set)")
     p.set_defaults(func=_evaluate)
+
+    p = sub.add_parser("train", help="train (or resume) the network; works under torchrun")
+    p.add_argument("--config", type=Path, help="JSON file of TrainConfig fields (nit_addon/train.py)")
+    p.add_argument("--out", type=Path, required=True, help="run folder: config, checkpoint, log.csv")
+    p.add_argument("--dataset", type=str)
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--batch-size", dest="batch_size", type=int)
+    p.add_argument("--max-steps", dest="max_steps", type=int, help="stop after this many steps in total")
+    p.add_argument("--max-minutes", dest="max_minutes", type=float, help="stop after this much wall time")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--labelled-fraction", dest="labelled_fraction", type=float)
+    p.add_argument("--base", choices=["prior", "source"], help="offsets on the prior or on the source")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_train)
 
     p = sub.add_parser("bench", help="speed and memory figures on this machine")
     p.set_defaults(func=_bench)

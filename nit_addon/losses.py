@@ -21,6 +21,10 @@ class LossWeights:
     lap: float = 1000.0
     rig: float = 1.0
     lat: float = 1000.0
+    # Not in the paper, off by default: divide l_lat by the batch's (detached) spread of codes, so that
+    # it cannot be minimised by shrinking every code towards zero. It needs a far smaller α_lat: the
+    # normalised term starts near 1, where the raw one starts near 1e-3.
+    lat_normalised: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -87,6 +91,9 @@ class Losses:
         l_weaksup = α_lat l_lat + α_lap l_lap + α_rig l_rig. Returns the batch mean ("total") and
         each term's mean over the samples it applies to."""
         lat = self.lat(z_identity, z_same)
+        if w.lat_normalised:
+            codes = torch.cat([z_identity, z_same])
+            lat = lat / ((codes - codes.mean(0)) ** 2).sum(-1).mean().detach().clamp_min(1e-12)
         lap, rig = self.lap(pred, identity), self.rig(pred, identity)
         if labelled is None or truth is None:
             labelled = torch.zeros(len(pred), dtype=torch.bool)

@@ -38,7 +38,7 @@ def test_labelled_samples_use_l_sup_and_the_others_l_weaksup(template):
     x = _level1(template)
     pred = x + 0.003 * torch.randn_like(x)
     za, zb = torch.randn(2, 8, dtype=x.dtype), torch.randn(2, 8, dtype=x.dtype)
-    w = LossWeights()
+    w = LossWeights(lat_normalised=False)
     terms = losses.training(w, pred, x, za, zb, truth=x, labelled=torch.tensor([True, False]))
     lat = losses.lat(za, zb)
     sup = w.lat * lat[0] + w.rec * losses.rec(pred, x)[0]

@@ -1,0 +1,189 @@
+"""The Python API that Blender, the CLI and the benchmarks call: load_model, transfer,
+transfer_sequence. Arrays are (13718, 3) float32 in metres on the template topology."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .finetune import FinetuneConfig, finetune
+from .model import NIT, ModelConfig
+from .prior import RotationPrior, polar_rotation, triangle_frames
+from .template import ASSETS, load_template
+from .validate import as_body
+
+WEIGHTS_PATH = ASSETS / "nit_weights.safetensors"
+DEFAULT_FINETUNE_STEPS = 50
+FINETUNE_MODES = ("identity", "frame", "none")
+KEYFRAMES_FOR_IDENTITY_FINETUNE = 8
+
+
+class WeightsError(ValueError):
+    """A weights file that is missing, corrupt, or made for another model."""
+
+
+def save_model(model: NIT, path: str | Path, card: dict | None = None) -> Path:
+    """Write weights as safetensors (never pickled code), with the model config and an optional model
+    card in the metadata; atomically."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    meta = {"format": "nit-weights 1", "config": json.dumps(model.config.to_dict())}
+    if card:
+        meta["card"] = json.dumps(card)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp), metadata=meta)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def load_model(path: str | Path | None = None) -> NIT:
+    """Load a network; the shipped weights by default. Raises WeightsError (a ValueError) that says
+    what is wrong with a missing, corrupt or mismatched file. Never unpickles anything."""
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(path) if path is not None else WEIGHTS_PATH
+    if not path.is_file():
+        raise WeightsError(f"no weights file at {path}")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    except (SafetensorError, OSError, ValueError) as e:
+        raise WeightsError(f"{path} is not a readable safetensors weights file ({e})") from e
+    if meta.get("format") != "nit-weights 1" or "config" not in meta:
+        raise WeightsError(f"{path} is a safetensors file but not NIT weights (no 'nit-weights 1' metadata)")
+    try:
+        cfg = json.loads(meta["config"])
+        cfg["channels"] = tuple(cfg["channels"])
+        model = NIT(ModelConfig(**cfg))
+        model.load_state_dict(tensors, strict=True)
+    except (TypeError, ValueError, RuntimeError, KeyError) as e:
+        raise WeightsError(f"{path} does not match this version of the NIT network: {e}") from e
+    model.eval()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    return model
+
+
+def model_card(path: str | Path | None = None) -> dict:
+    """The model card stored with a weights file."""
+    from safetensors import safe_open
+
+    with safe_open(str(Path(path) if path else WEIGHTS_PATH), framework="pt") as f:
+        return json.loads((f.metadata() or {}).get("card", "{}"))
+
+
+_DEFAULT: dict[str, NIT] = {}
+
+
+def _default_model() -> NIT:
+    if "model" not in _DEFAULT:
+        _DEFAULT["model"] = load_model()
+    return _DEFAULT["model"]
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
+    """(yaw about Z in radians, hips centroid) of a body: where its pelvis faces, from the mean rotation
+    of the hip and belly triangles against the neutral body. Pitch and roll do not disturb it."""
+    t = load_template()
+    names = t.part_names
+    parts = [names.index(p) for p in ("hips", "belly")]
+    tri = np.flatnonzero(np.isin(t.part_labels[t.faces[:, 0]], parts))
+    faces = torch.as_tensor(t.faces[tri])
+    f = triangle_frames(torch.as_tensor(verts, dtype=torch.float64), faces)
+    n = triangle_frames(torch.as_tensor(t.neutral, dtype=torch.float64), faces)
+    r = polar_rotation((f @ torch.linalg.inv(n)).mean(0, keepdim=True))[0].numpy()
+    fwd = r @ np.array([0.0, -1.0, 0.0])
+    hips = verts[t.part_labels == names.index("hips")].mean(0)
+    return float(np.arctan2(fwd[0], -fwd[1])), hips
+
+
+def _canonical(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(body turned to face -Y with its hips at the origin, rotation back, hips) for one body."""
+    yaw, hips = facing(verts)
+    back = _rot_z(yaw)  # canonical -> world, as column vectors
+    return (verts - hips) @ back, back, hips  # row vectors: x @ back == back.T @ x
+
+
+def _run(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str, steps: int) -> np.ndarray:
+    """Core batch transfer in the canonical frame. sources (T, V, 3), identity (V, 3) canonical."""
+    prior = RotationPrior(identity) if model.config.base == "prior" else None
+    bases = None if prior is None else np.stack([prior.pose_like(s) for s in sources]).astype(np.float32)
+    ident_t = torch.from_numpy(identity.astype(np.float32))
+    src_t = torch.from_numpy(sources.astype(np.float32))
+    base_t = None if bases is None else torch.from_numpy(bases)
+    cfg = FinetuneConfig(steps=steps)
+    out = np.empty_like(sources, dtype=np.float32)
+    if mode == "frame" and steps > 0:
+        for k in range(len(sources)):
+            b = None if base_t is None else base_t[k : k + 1]
+            tuned = finetune(model, src_t[k : k + 1], ident_t, b, cfg)
+            with torch.no_grad():
+                out[k] = tuned(src_t[k : k + 1], ident_t[None], base=b)[0].numpy()
+        return out
+    net = model
+    if mode == "identity" and steps > 0:
+        keys = np.unique(np.linspace(0, len(sources) - 1, min(KEYFRAMES_FOR_IDENTITY_FINETUNE, len(sources))).round())
+        keys = keys.astype(np.int64)
+        net = finetune(model, src_t[keys], ident_t, None if base_t is None else base_t[keys], cfg)
+    with torch.no_grad():
+        z = net.encode(ident_t[None])
+        for s in range(0, len(sources), 16):
+            e = min(s + 16, len(sources))
+            b = None if base_t is None else base_t[s:e]
+            out[s:e] = net(src_t[s:e], ident_t[None].expand(e - s, -1, -1), base=b, z=z.expand(e - s, -1)).numpy()
+    return out
+
+
+def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | None = None) -> np.ndarray:
+    """The identity target's body in the pose source's pose.
+
+    pose, identity: (13718, 3) arrays in metres on the template (the identity in any pose). The
+    result (13718, 3) float32 sits where the pose source sits: translate the source or turn it about
+    Z and the result follows. finetune_steps None means the default 50; 0 is feed-forward only.
+    """
+    steps = DEFAULT_FINETUNE_STEPS if finetune_steps is None else int(finetune_steps)
+    if steps < 0:
+        raise ValueError(f"finetune_steps must be 0 or more, got {steps}")
+    return transfer_sequence(np.asarray(pose)[None] if np.ndim(pose) == 2 else pose, identity,
+                             finetune="frame" if steps else "none", model=model, _steps=steps)[0]  # fmt: skip
+
+
+def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT | None = None,
+                      _steps: int = DEFAULT_FINETUNE_STEPS) -> np.ndarray:  # fmt: skip
+    """Every frame of a pose sequence (T, 13718, 3) with one identity; returns (T, 13718, 3) float32.
+
+    finetune: "identity" fine-tunes once for the identity on up to 8 frames of the clip, then runs
+    every frame feed-forward (batched); "frame" fine-tunes for every frame (the paper); "none" is
+    feed-forward only.
+    """
+    if finetune not in FINETUNE_MODES:
+        raise ValueError(f"finetune must be one of {', '.join(FINETUNE_MODES)}, got {finetune!r}")
+    arr = np.asarray(poses)
+    if arr.ndim != 3 or len(arr) == 0:
+        raise ValueError(f"poses: expected an array of shape (frames, 13718, 3), got {arr.shape}")
+    frames = np.stack([as_body(f, f"pose source frame {k}") for k, f in enumerate(arr)])
+    ident = as_body(identity, "identity target")
+    model = model or _default_model()
+    ident_c, _, _ = _canonical(ident.astype(np.float64))
+    canon, backs, hips = [], [], []
+    for f in frames.astype(np.float64):
+        c, back, h = _canonical(f)
+        canon.append(c)
+        backs.append(back)
+        hips.append(h)
+    out_c = _run(model, np.stack(canon), ident_c, finetune, _steps)
+    out = np.stack([o @ b.T + h for o, b, h in zip(out_c.astype(np.float64), backs, hips, strict=True)])
+    return out.astype(np.float32)

@@ -1,0 +1,77 @@
+"""Test-time fine-tuning (section 3.3): a few Adam steps on a private copy of the network, with the
+self-supervised loss of eq. 8 (Laplacian and rigidity to the identity target, L2 to the initial
+result). The loaded model is never changed.
+
+One deviation from the paper: the paper feeds the initial result M̃ back as the pose input; we keep
+the original pose source (and base) as inputs, so that step 0 reproduces M̃ exactly and the
+regulariser starts at zero. Animations add a mode the paper lacks: one fine-tune per identity on a
+few frames of the clip, then every frame feed-forward with those weights.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import torch
+
+from .losses import FinetuneWeights, Losses
+from .model import NIT
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    steps: int = 50  # section 3.4
+    lr: float = 1e-4  # section 3.4
+    weights: FinetuneWeights = field(default_factory=FinetuneWeights)  # α_lap 10, α_rig 1, α_reg 0.1
+    seed: int = 0
+
+
+_LOSSES: dict[int, Losses] = {}
+
+
+def _losses() -> Losses:
+    if 1 not in _LOSSES:
+        _LOSSES[1] = Losses()
+    return _LOSSES[1]
+
+
+def finetune(model: NIT, sources: torch.Tensor, identity: torch.Tensor, bases: torch.Tensor | None,
+             cfg: FinetuneConfig = FinetuneConfig()) -> NIT:  # fmt: skip
+    """A fine-tuned copy of ``model`` for one identity. sources (K, 13718, 3) pose sources (one frame,
+    or a few frames of a clip), identity (13718, 3), bases (K, 13718, 3) their M_init (None for a
+    source-based model). Deterministic for a fixed seed."""
+    torch.manual_seed(cfg.seed)
+    tuned = copy.deepcopy(model)
+    tuned.train()
+    for p in tuned.parameters():
+        p.requires_grad_(True)
+    losses = _losses()
+    kept = tuned.down1.coalesce().indices()[1]
+    k = len(sources)
+    ident = identity[None].expand(k, -1, -1)
+    base_l1 = None if bases is None else bases[:, kept]
+    with torch.no_grad():
+        initial, _ = tuned.forward_level1(sources, ident, base_l1)
+    ident_l1 = ident[:, kept]
+    opt = torch.optim.Adam(tuned.parameters(), lr=cfg.lr)
+    pyramid = tuned.pyramid(sources)
+    for _ in range(cfg.steps):
+        z = tuned.encode(ident[:1]).expand(k, -1)
+        offsets = tuned.decode_offsets(z, pyramid)
+        pred = (base_l1 if base_l1 is not None else pyramid_base(tuned, sources)) + offsets
+        loss = losses.finetune(cfg.weights, pred, ident_l1, initial)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    tuned.eval()
+    for p in tuned.parameters():
+        p.requires_grad_(False)
+    return tuned
+
+
+def pyramid_base(model: NIT, sources: torch.Tensor) -> torch.Tensor:
+    """The source itself at level 1: the base of a source-based model."""
+    from .geometry import sparse_apply
+
+    return sparse_apply(model.down1, sources)
