@@ -41,6 +41,15 @@ def finetune(model: NIT, sources: torch.Tensor, identity: torch.Tensor, bases: t
     """A fine-tuned copy of ``model`` for one identity. sources (K, 13718, 3) pose sources (one frame,
     or a few frames of a clip), identity (13718, 3), bases (K, 13718, 3) their M_init (None for a
     source-based model). Deterministic for a fixed seed."""
+    was_deterministic = torch.are_deterministic_algorithms_enabled()
+    torch.use_deterministic_algorithms(True, warn_only=True)  # scatter-adds in backward must not race
+    try:
+        return _finetune(model, sources, identity, bases, cfg)
+    finally:
+        torch.use_deterministic_algorithms(was_deterministic)
+
+
+def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig) -> NIT:
     torch.manual_seed(cfg.seed)
     tuned = copy.deepcopy(model)
     tuned.train()

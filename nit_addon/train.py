@@ -189,6 +189,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
         cfg_path.write_text(json.dumps(cfg.to_dict(), indent=1))
 
     ds = load_dataset(cfg.dataset)
+    torch.use_deterministic_algorithms(True, warn_only=True)  # a resumed run must retrace the same steps
     torch.manual_seed(cfg.seed)
     model = NIT(cfg.model).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)

@@ -34,3 +34,22 @@ def tiny_dataset(tmp_path_factory):
 
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("PYTHONUNBUFFERED", "1")
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tiny_dataset, tmp_path_factory):
+    """A network trained for a few steps on the tiny dataset (its offsets are no longer zero), saved
+    and loaded back through the safetensors path the shipped weights use."""
+    from nit_addon.api import load_model, save_model
+    from nit_addon.train import TrainConfig, train
+
+    run = tmp_path_factory.mktemp("run")
+    train(TrainConfig(dataset=str(tiny_dataset.path), batch_size=4, max_steps=4, lr=1e-2), run, progress=False)
+    from nit_addon.model import NIT
+
+    model = NIT()
+    import torch
+
+    model.load_state_dict(torch.load(run / "checkpoint.pt", weights_only=True)["model"])
+    path = save_model(model, run / "weights.safetensors", card={"note": "test"})
+    return load_model(path), path

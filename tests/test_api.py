@@ -1,0 +1,96 @@
+import numpy as np
+import pytest
+import torch
+
+from nit_addon.api import WeightsError, load_model, model_card, save_model, transfer, transfer_sequence
+from nit_addon.model import NIT, ModelConfig
+from nit_addon.train import _checksum
+
+pytestmark = pytest.mark.slow
+
+
+def _pair(ds, a=(0, 2), b=(1, 0)):
+    return np.asarray(ds.vertices[ds.find(*a)]), np.asarray(ds.vertices[ds.find(*b)])
+
+
+def test_weights_round_trip_with_their_card(tiny_model):
+    model, path = tiny_model
+    again = load_model(path)
+    assert _checksum(again) == _checksum(model)
+    assert model_card(path) == {"note": "test"}
+
+
+def test_missing_corrupt_and_foreign_weights_are_named(tmp_path, tiny_model):
+    with pytest.raises(WeightsError, match="no weights file"):
+        load_model(tmp_path / "absent.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x00\x01 definitely not safetensors" * 10)
+    with pytest.raises(WeightsError, match="not a readable safetensors"):
+        load_model(junk)
+    from safetensors.torch import save_file
+
+    save_file({"x": torch.zeros(3)}, str(tmp_path / "other.safetensors"))
+    with pytest.raises(WeightsError, match="not NIT weights"):
+        load_model(tmp_path / "other.safetensors")
+    wider = save_model(NIT(ModelConfig(channels=(8, 16, 32, 32))), tmp_path / "wider.safetensors")
+    data = bytearray(wider.read_bytes())
+    data[data.find(b"[8, 16, 32, 32]") : data.find(b"[8, 16, 32, 32]") + 15] = b"[9, 16, 32, 32]"
+    (tmp_path / "mismatch.safetensors").write_bytes(bytes(data))
+    with pytest.raises(WeightsError, match="does not match"):
+        load_model(tmp_path / "mismatch.safetensors")
+
+
+def test_transfer_shape_and_feed_forward(tiny_dataset, tiny_model):
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    out = transfer(src, ident, finetune_steps=0, model=model)
+    assert out.shape == (13718, 3) and out.dtype == np.float32 and np.isfinite(out).all()
+
+
+def test_fine_tuning_is_private_and_deterministic(tiny_dataset, tiny_model):
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    before = _checksum(model)
+    a = transfer(src, ident, finetune_steps=5, model=model)
+    b = transfer(src, ident, finetune_steps=5, model=model)
+    assert _checksum(model) == before  # the loaded model is never changed
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, transfer(src, ident, finetune_steps=0, model=model))
+
+
+def test_result_follows_a_moved_and_turned_source(tiny_dataset, tiny_model):
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    base = transfer(src, ident, finetune_steps=0, model=model).astype(np.float64)
+    c, s = np.cos(1.1), np.sin(1.1)
+    rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    shift = np.array([2.0, -3.0, 0.4])
+    moved = transfer(src @ rz.T + shift, ident, finetune_steps=0, model=model)
+    assert np.abs(moved - (base @ rz.T + shift)).max() < 1e-3
+
+
+def test_sequence_modes(tiny_dataset, tiny_model):
+    model, _ = tiny_model
+    ds = tiny_dataset
+    poses = np.stack([np.asarray(ds.vertices[ds.find(0, p)]) for p in (1, 2, 3)])
+    ident = np.asarray(ds.vertices[ds.find(1, 0)])
+    none = transfer_sequence(poses, ident, finetune="none", model=model)
+    assert none.shape == poses.shape
+    assert np.allclose(none[1], transfer(poses[1], ident, finetune_steps=0, model=model), atol=1e-5)
+    assert transfer_sequence(poses, ident, finetune="identity", model=model, _steps=3).shape == poses.shape
+    with pytest.raises(ValueError, match="finetune must be one of"):
+        transfer_sequence(poses, ident, finetune="sometimes", model=model)
+
+
+@pytest.mark.parametrize("what, message", [("empty", "empty"), ("short", "100 vertices"), ("nan", "NaN"),
+                                           ("cm", "centimetres"), ("frames", "frames")])  # fmt: skip
+def test_bad_input_is_named(tiny_dataset, tiny_model, what, message):
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    bad = {"empty": np.zeros((0, 3)), "short": np.zeros((100, 3)), "cm": src * 100,
+           "nan": np.where(np.arange(13718)[:, None] == 5, np.nan, src)}.get(what)  # fmt: skip
+    with pytest.raises(ValueError, match=message):
+        if what == "frames":
+            transfer_sequence(src, ident, model=model)
+        else:
+            transfer(bad, ident, finetune_steps=0, model=model)
