@@ -49,10 +49,16 @@ def _evaluate(a: argparse.Namespace) -> None:
 
     ds = load_dataset(a.dataset)
     sets = a.set or ["pose-test", "id-test", "extreme", "dressed"]
+    methods = baseline_methods()
+    if not a.baselines_only:
+        from .api import load_model
+        from .evaluate import network_methods
+
+        methods |= network_methods(load_model(a.weights), a.finetune_steps)
     by_set = {}
     for name in sets:
         cases = triplets(ds, name, max_triplets=a.max_triplets)
-        by_set[name] = evaluate(cases, baseline_methods())
+        by_set[name] = evaluate(cases, methods)
         for m, r in by_set[name].items():
             fam = ", ".join(f"{f} {e:.1f}" for f, e in r["per_family_mm"].items())
             print(f"{name:9s} {m:28s} mean {r['mean_mm']:6.1f} mm  median {r['median_mm']:5.1f}  "
@@ -65,8 +71,7 @@ def _evaluate(a: argparse.Namespace) -> None:
         if a.sheet:
             stem = Path(a.sheet)
             path = stem if len(sets) == 1 else stem.with_name(f"{stem.stem}_{name}{stem.suffix}")
-            methods = {k: v for k, v in baseline_methods().items() if k != "copy source"}
-            result_sheet(cases, methods, path)
+            result_sheet(cases, {k: v for k, v in methods.items() if k != "copy source"}, path)
             print(f"wrote {path}")
     print(markdown_table(by_set))
     if a.json:
@@ -94,6 +99,112 @@ def _train(a: argparse.Namespace) -> None:
         d.setdefault("model", {})["base"] = a.base
     summary = train(TrainConfig.from_dict(d), a.out, progress=not a.quiet)
     print(json.dumps({k: v for k, v in summary.items() if k != "checksums"}))
+
+
+def _load_network(weights, use_prior: bool):
+    if use_prior:
+        return None
+    from .api import load_model
+
+    return load_model(weights)
+
+
+def _transfer(a: argparse.Namespace) -> None:
+    from .mesh_io import read_mesh, read_template_mesh, write_mesh
+
+    pose, ident = read_template_mesh(a.pose), read_template_mesh(a.identity)
+    ident_file_verts, faces = read_mesh(a.identity)
+    model = _load_network(a.weights, a.prior)
+    if model is None:
+        from .prior import prior_transfer
+
+        out = prior_transfer(pose, ident)
+    else:
+        from .api import transfer
+
+        out = transfer(pose, ident, finetune_steps=a.finetune_steps, model=model)
+    print(f"wrote {write_mesh(a.output, _to_file_topology(out, ident_file_verts), faces)}")
+
+
+def _to_file_topology(out, original_vertices):
+    """The result on the identity file's own vertex count: the template, or the MakeHuman base mesh,
+    whose helper vertices (not on the template) keep the identity file's positions."""
+    import numpy as np
+
+    from .template import N_BASE_MESH_VERTICES, load_template
+
+    if len(original_vertices) != N_BASE_MESH_VERTICES:
+        return out
+    full = np.array(original_vertices, dtype=np.float32)
+    full[load_template().base_mesh_vertex_indices] = out
+    return full
+
+
+def _retarget(a: argparse.Namespace) -> None:
+    import glob
+
+    import numpy as np
+
+    from .mesh_io import read_mesh, read_template_mesh, write_mesh
+
+    files = sorted(glob.glob(a.pose))
+    if not files:
+        raise FileNotFoundError(f"no pose files match {a.pose!r}")
+    ident = read_template_mesh(a.identity)
+    ident_file_verts, faces = read_mesh(a.identity)
+    poses = np.stack([read_template_mesh(f) for f in files])
+    model = _load_network(a.weights, False)
+    from .api import transfer_sequence
+
+    out = transfer_sequence(poses, ident, finetune=a.finetune, model=model)
+    a.output.mkdir(parents=True, exist_ok=True)
+    from tqdm import tqdm
+
+    for f, verts in tqdm(list(zip(files, out, strict=True)), desc="write", unit="frame"):
+        write_mesh(a.output / Path(f).name, _to_file_topology(verts, ident_file_verts), faces)
+    print(f"wrote {len(files)} frames to {a.output}")
+
+
+def _export(a: argparse.Namespace) -> None:
+    import csv
+    import json
+
+    import torch
+
+    from .api import save_model
+    from .bench import machine
+    from .dataset import load_dataset
+    from .model import NIT
+    from .train import TrainConfig
+
+    cfg = TrainConfig.from_dict(json.loads((a.run / "config.json").read_text()))
+    ck = torch.load(a.run / "checkpoint.pt", weights_only=True)
+    model = NIT(cfg.model)
+    model.load_state_dict(ck["model"])
+    rows = list(csv.DictReader((a.run / "log.csv").open()))
+    secs, last = 0.0, 0.0
+    for r in rows:  # the clock restarts with every resumed chunk
+        t = float(r["seconds"])
+        secs += t - last if t >= last else t
+        last = t
+    ds = load_dataset(cfg.dataset)
+    card = {
+        "method": "Basset et al., Neural Human Deformation Transfer (3DV 2021), offsets on the rotation prior"
+        if cfg.model.base == "prior" else "Basset et al. 2021, offsets on the pose source (eq. 2)",
+        "data": {"generator": ds.meta["generator"], "seed": ds.meta["seed"], "arguments": ds.meta["arguments"],
+                 "train_meshes": len(ds.split("train"))},
+        "config": cfg.to_dict(),
+        "training": {"steps": int(ck["global_step"]), "epochs_completed": int(ck["epoch"]),
+                     "hours": round(secs / 3600, 2), "machine": a.machine or machine()},
+        "metrics": json.loads(Path(a.metrics).read_text()) if a.metrics else None,
+    }  # fmt: skip
+    print(f"wrote {save_model(model, a.output, card)}")
+
+
+def _demo(a: argparse.Namespace) -> None:
+    from .demo import run_demo
+
+    print(f"wrote {run_demo(a.output, weights=a.weights)}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -130,6 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", type=Path, help="cumulative error curve PNG (one per set)")
     p.add_argument("--json", type=Path, help="write the figures as JSON")
     p.add_argument("--sheet", type=Path, help="PNG of results coloured by error (one per set)")
+    p.add_argument("--weights", type=Path, help="network weights (default: the shipped ones)")
+    p.add_argument("--finetune-steps", dest="finetune_steps", type=int, default=50)
+    p.add_argument("--baselines-only", dest="baselines_only", action="store_true",
+                   help="copy, oracle and prior only: no network")  # fmt: skip
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser("train", help="train (or resume) the network; works under torchrun")
@@ -146,6 +261,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_train)
 
+    p = sub.add_parser("transfer", help="one identity into one pose: OBJ/PLY in, same format out")
+    p.add_argument("--pose", type=Path, required=True)
+    p.add_argument("--identity", type=Path, required=True)
+    p.add_argument("-o", "--output", type=Path, required=True)
+    p.add_argument("--finetune-steps", dest="finetune_steps", type=int, default=None, help="default 50; 0: none")
+    p.add_argument("--weights", type=Path)
+    p.add_argument("--prior", action="store_true", help="the geometric method only: no network, no torch weights")
+    p.set_defaults(func=_transfer)
+
+    p = sub.add_parser("retarget", help="an animation (one mesh file per frame) onto one identity")
+    p.add_argument("--pose", required=True, help="a glob such as 'frames/*.obj', in frame order when sorted")
+    p.add_argument("--identity", type=Path, required=True)
+    p.add_argument("-o", "--output", type=Path, required=True, help="folder for the frames")
+    p.add_argument("--finetune", choices=["identity", "frame", "none"], default="identity")
+    p.add_argument("--weights", type=Path)
+    p.set_defaults(func=_retarget)
+
+    p = sub.add_parser("export-weights", help="a training run's checkpoint as shippable safetensors + card")
+    p.add_argument("run", type=Path)
+    p.add_argument("-o", "--output", type=Path, required=True)
+    p.add_argument("--metrics", type=Path, help="JSON from `nit evaluate --json` for the model card")
+    p.add_argument("--machine", help="where it trained, for the card")
+    p.set_defaults(func=_export)
+
+    p = sub.add_parser("demo", help="retarget the bundled walk onto the bundled characters; writes a PNG")
+    p.add_argument("-o", "--output", type=Path, default=Path("demo/nit_demo.png"))
+    p.add_argument("--weights", type=Path)
+    p.set_defaults(func=_demo)
+
     p = sub.add_parser("bench", help="speed and memory figures on this machine")
     p.set_defaults(func=_bench)
 
@@ -159,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except (ValueError, FileNotFoundError, FileExistsError) as e:
+    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as e:
         print(f"nit {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

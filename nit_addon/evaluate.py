@@ -105,6 +105,16 @@ def _bind(prior):
     return lambda src, src_rest: prior.pose_like(src)
 
 
+def network_methods(model, finetune_steps: int = 50) -> dict:
+    """The network feed-forward and fine-tuned, as evaluation methods (same factory shape as above)."""
+    from .api import transfer
+
+    def make(steps):
+        return lambda ident: (lambda src, src_rest: transfer(src, ident, finetune_steps=steps, model=model))
+
+    return {"NIT feed-forward": make(0), f"NIT fine-tuned ({finetune_steps} steps)": make(finetune_steps)}
+
+
 def evaluate(cases: list[Triplet], methods: dict) -> dict:
     """Per method: mean and median per-vertex error (mm, after Procrustes), PMD x 1e4 (NPT's unit),
     the mean per pose family, and the per-vertex errors for cumulative plots."""
