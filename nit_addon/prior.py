@@ -91,8 +91,9 @@ class PoissonSolver:
         nv, nf = len(rest), len(self.faces)
         p1, p2, p3 = (rest[self.faces[:, k]] for k in range(3))
         e = np.stack([p2 - p1, p3 - p1], axis=-1)  # (F, 3, 2)
-        gram = np.einsum("fki,fkj->fij", e, e)
-        pinv = np.linalg.solve(gram, np.transpose(e, (0, 2, 1)))  # (F, 2, 3) = (EᵀE)⁻¹Eᵀ
+        a, b, d = (e[:, :, 0] ** 2).sum(1), (e[:, :, 0] * e[:, :, 1]).sum(1), (e[:, :, 1] ** 2).sum(1)
+        inv_gram = np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / (a * d - b * b)[:, None, None]
+        pinv = np.einsum("fij,fkj->fik", inv_gram, e)  # (F, 2, 3) = (EᵀE)⁻¹Eᵀ, the 2x2 inverse in closed form
         self.proj = torch.from_numpy(np.einsum("fik,fkj->fij", e, pinv))  # (F, 3, 3) tangent projection
         g = np.stack([-pinv[:, 0] - pinv[:, 1], pinv[:, 0], pinv[:, 1]], axis=1)  # (F, 3 corners, 3 dims)
         area = 0.5 * np.linalg.norm(np.cross(p2 - p1, p3 - p1), axis=1)
@@ -104,7 +105,9 @@ class PoissonSolver:
         comps = np.asarray(components)
         self.pins = np.array([np.flatnonzero(comps == c)[0] for c in np.unique(comps)])
         self.free = np.setdiff1d(np.arange(nv), self.pins)
-        self.lu = spla.splu(lap[self.free][:, self.free].tocsc())
+        # the Laplacian is symmetric: a symmetric ordering keeps the factors small (31 vs 38 ms here)
+        self.lu = spla.splu(lap[self.free][:, self.free].tocsc(), permc_spec="MMD_AT_PLUS_A",
+                            options={"SymmetricMode": True})  # fmt: skip
         self.n_vertices = nv
 
     def solve(self, targets: torch.Tensor) -> np.ndarray:
@@ -130,8 +133,7 @@ class RotationPrior:
     def __init__(self, identity: np.ndarray, template: Template | None = None):
         self.t = template or load_template()
         self.faces_t = torch.as_tensor(self.t.faces)
-        neutral = torch.from_numpy(self.t.neutral).double()
-        self.neutral_inv = torch.linalg.inv(triangle_frames(neutral, self.faces_t))
+        self.neutral_inv = _neutral_frames_inv(self.t)
         self.identity = np.asarray(identity, dtype=np.float64)
         self.solver = PoissonSolver(self.identity, self.t.faces, self.t.components)
         self.unrotate = self.rotations(self.identity).transpose(-1, -2)
@@ -152,7 +154,24 @@ class RotationPrior:
         return place_pieces(x, rot.numpy(), self.t, self.anchors, self.offsets, np.asarray(source), self.hips)
 
 
+_ANCHORS: dict[int, list[_Anchor]] = {}
+_NEUTRAL_INV: dict[int, torch.Tensor] = {}
+
+
+def _neutral_frames_inv(t: Template) -> torch.Tensor:
+    if id(t) not in _NEUTRAL_INV:
+        neutral = torch.from_numpy(t.neutral).double()
+        _NEUTRAL_INV[id(t)] = torch.linalg.inv(triangle_frames(neutral, torch.as_tensor(t.faces)))
+    return _NEUTRAL_INV[id(t)]
+
+
 def _piece_anchors(t: Template) -> list[_Anchor]:
+    if id(t) not in _ANCHORS:
+        _ANCHORS[id(t)] = _compute_piece_anchors(t)
+    return _ANCHORS[id(t)]
+
+
+def _compute_piece_anchors(t: Template) -> list[_Anchor]:
     """Each small piece (mouth, eyes) rides on the body triangle nearest its centroid."""
     body_faces = np.flatnonzero(t.components[t.faces[:, 0]] == 0)
     centres = t.neutral[t.faces[body_faces]].mean(axis=1)
