@@ -16,6 +16,7 @@ def _make_dataset(a: argparse.Namespace) -> None:
                        weak_poses_per_identity=a.weak_poses_per_identity, seed=a.seed,
                        test_identities=a.test_identities, test_poses=a.test_poses,
                        extreme_identities=a.extreme_identities, dressed_identities=a.dressed_identities,
+                       motion_frames=a.motion_frames,
                        overwrite=a.overwrite, progress=not a.quiet)  # fmt: skip
     n = a.identities * a.poses + a.weak_identities * a.weak_poses_per_identity
     dt = time.time() - t
@@ -56,6 +57,17 @@ def _evaluate(a: argparse.Namespace) -> None:
 
         methods |= network_methods(load_model(a.weights), a.finetune_steps)
     by_set = {}
+    if "motion" in sets:
+        from .evaluate import motion_evaluation
+
+        sets = [x for x in sets if x != "motion"]
+        model = None if a.baselines_only else load_model(a.weights)
+        motion = motion_evaluation(ds, model, finetune_steps=a.finetune_steps)
+        for m, r in motion.items():
+            print(f"motion    {m:10s} error {r['error_mm']:6.1f} mm  jitter {r['jitter_mm']:5.2f} mm/frame²  "
+                  f"{r['ms_per_frame']:7.1f} ms/frame  ({r['sequences']} sequences)")  # fmt: skip
+        if a.json:
+            Path(a.json).with_name(Path(a.json).stem + "_motion.json").write_text(json.dumps(motion, indent=1))
     for name in sets:
         cases = triplets(ds, name, max_triplets=a.max_triplets)
         by_set[name] = evaluate(cases, methods)
@@ -73,8 +85,9 @@ def _evaluate(a: argparse.Namespace) -> None:
             path = stem if len(sets) == 1 else stem.with_name(f"{stem.stem}_{name}{stem.suffix}")
             result_sheet(cases, {k: v for k, v in methods.items() if k != "copy source"}, path)
             print(f"wrote {path}")
-    print(markdown_table(by_set))
-    if a.json:
+    if by_set:
+        print(markdown_table(by_set))
+    if a.json and by_set:
         slim = {s: {m: {k: v for k, v in r.items() if k != "per_vertex_mm"} for m, r in res.items()}
                 for s, res in by_set.items()}  # fmt: skip
         Path(a.json).write_text(json.dumps(slim, indent=1))
@@ -221,6 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-poses", type=int, default=None, help="default: 4/27 of --poses")
     p.add_argument("--extreme-identities", type=int, default=4)
     p.add_argument("--dressed-identities", type=int, default=4)
+    p.add_argument("--motion-frames", type=int, default=16, help="frames per gait cycle of the motion set")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -235,7 +249,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="errors of the methods on the test sets (section 4 of the paper)")
     p.add_argument("--dataset", type=Path, default=Path("data/extanny"), help="an ExtAnny folder")
-    p.add_argument("--set", action="append", choices=["pose-test", "id-test", "extreme", "dressed"],
+    p.add_argument("--set", action="append", choices=["pose-test", "id-test", "extreme", "dressed", "motion"],
                    help="repeat for several; default all")  # fmt: skip
     p.add_argument("--max-triplets", type=int, default=200)
     p.add_argument("--plot", type=Path, help="cumulative error curve PNG (one per set)")

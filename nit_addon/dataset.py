@@ -156,6 +156,7 @@ def make_dataset(
     test_poses: int | None = None,
     extreme_identities: int = 4,
     dressed_identities: int = 4,
+    motion_frames: int = 16,
     overwrite: bool = False,
     progress: bool = True,
 ) -> Path:
@@ -169,7 +170,7 @@ def make_dataset(
     out = Path(out)
     if identities < 2 or poses < 2:
         raise ValueError("the labelled part needs at least 2 identities and 2 poses (one test, one train)")
-    if min(weak_identities, weak_poses_per_identity, extreme_identities, dressed_identities) < 0:
+    if min(weak_identities, weak_poses_per_identity, extreme_identities, dressed_identities, motion_frames) < 0:
         raise ValueError("counts must not be negative")
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} already exists; pass overwrite=True (--overwrite) to replace it")
@@ -186,7 +187,7 @@ def make_dataset(
     faces = body.template.faces.astype(np.int32)
     stats = {"rejected_labelled_poses": 0, "rejected_weak_poses": 0}
     total = identities * poses + weak_identities * weak_poses_per_identity
-    total += (extreme_identities + dressed_identities) * (n_tp + 1)
+    total += (extreme_identities + dressed_identities) * (n_tp + 1) + n_ti * (1 + 2 * motion_frames)
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     bar = _Progress(total, progress, "ExtAnny")
@@ -235,7 +236,7 @@ def make_dataset(
             "arguments": {"identities": identities, "poses": poses, "weak_identities": weak_identities,
                           "weak_poses_per_identity": weak_poses_per_identity, "test_identities": n_ti,
                           "test_poses": n_tp, "extreme_identities": extreme_identities,
-                          "dressed_identities": dressed_identities},  # fmt: skip
+                          "dressed_identities": dressed_identities, "motion_frames": motion_frames},  # fmt: skip
             "units": "metres; Z up, facing -Y, pelvis (root bone head) at the origin",
             "pose_dofs": "anatomical joint angles in degrees, see nit_addon/poses.py",
             "identities": [i.to_json() for i in lab_ids + weak_ids],
@@ -276,6 +277,26 @@ def make_dataset(
             }  # fmt: skip
             _write_set(tmp / name, v, np.repeat(np.arange(n_ids), len(ood_poses)),
                        np.tile(np.arange(len(ood_poses)), n_ids), faces, sub_meta)  # fmt: skip
+        if motion_frames:
+            # the held-out labelled identities through a walk and a run cycle: exact ground truth for
+            # every frame, for accuracy and temporal jitter of animation retargeting
+            seqs = [(fam, [_round_pose(P.family_pose(fam, rng, strength=0.8, phase=2 * np.pi * k / motion_frames))
+                           for k in range(motion_frames)]) for fam in ("walk", "run")]  # fmt: skip
+            frames = [("rest", dict(REST_POSE))] + [(fam, p) for fam, ps in seqs for p in ps]
+            ids = [lab_ids[i] for i in test_id]
+            v = body.generate([i for i in ids for _ in frames], [p for _ in ids for _, p in frames])
+            bar.update(len(v))
+            sub_meta = {
+                "generator": GENERATOR, "anny_version": body.anny_version, "seed": seed, "set": "motion",
+                "identities": [i.to_json() for i in ids], "parent_identities": test_id.tolist(),
+                "poses": [{"family": f, "dofs": p} for f, p in frames],
+                "sequences": [{"family": fam, "poses": list(range(1 + n * motion_frames, 1 + (n + 1) * motion_frames))}
+                              for n, (fam, _) in enumerate(seqs)],
+                "note": "pose 0 is the rest pose; each sequence is one gait cycle",
+                "splits": {"test": list(range(len(v)))},
+            }  # fmt: skip
+            _write_set(tmp / "motion", v, np.repeat(np.arange(len(ids)), len(frames)),
+                       np.tile(np.arange(len(frames)), len(ids)), faces, sub_meta)  # fmt: skip
         bar.close()
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"

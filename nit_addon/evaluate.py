@@ -217,3 +217,46 @@ def result_sheet(cases: list[Triplet], methods: dict, path, n: int = 6, vmax: fl
     fig.tight_layout(rect=(0, 0.02, 1, 0.97))
     fig.savefig(path)
     plt.close(fig)
+
+
+def motion_evaluation(ds: Dataset, model=None, max_cases: int = 4, finetune_steps: int = 50) -> dict:
+    """Animation retargeting on the motion set: per mode, the mean per-vertex error over all frames
+    (mm, after Procrustes per frame) and the temporal jitter, the mean per-vertex error of the
+    acceleration x[t+1] - 2 x[t] + x[t-1] against the ground truth's (mm per frame²).
+
+    Modes: the rotation prior per frame, and with a model the network with no fine-tuning, one
+    fine-tune per identity ("identity"), and a fine-tune per frame ("frame", the paper)."""
+    import time
+
+    from .dataset import load_dataset
+    from .geometry import mean_vertex_error_mm
+    from .prior import RotationPrior
+
+    sub = load_dataset(ds.path / "motion")
+    n_ids = len(sub.meta["identities"])
+    cases = [(b, a, seq) for seq in sub.meta["sequences"] for b in range(n_ids) for a in range(n_ids) if a != b]
+    cases = cases[:: max(1, len(cases) // max_cases)][:max_cases]
+    modes = ["prior"] + (["none", "identity", "frame"] if model is not None else [])
+    out: dict[str, dict] = {m: {"error_mm": [], "jitter_mm": [], "seconds": 0.0} for m in modes}
+    for b, a, seq in cases:
+        src = np.stack([sub.vertices[sub.find(a, p)] for p in seq["poses"]])
+        truth = np.stack([sub.vertices[sub.find(b, p)] for p in seq["poses"]]).astype(np.float64)
+        ident = np.asarray(sub.vertices[sub.find(b, 0)])
+        for m in modes:
+            t0 = time.time()
+            if m == "prior":
+                prior = RotationPrior(ident)
+                pred = np.stack([prior.pose_like(f) for f in src])
+            else:
+                from .api import transfer_sequence
+
+                pred = transfer_sequence(src, ident, finetune=m, model=model, _steps=finetune_steps)
+            out[m]["seconds"] += time.time() - t0
+            pred = pred.astype(np.float64)
+            out[m]["error_mm"].append(float(mean_vertex_error_mm(pred, truth).mean()))
+            acc = lambda x: x[2:] - 2 * x[1:-1] + x[:-2]  # noqa: E731
+            out[m]["jitter_mm"].append(float(1000 * np.linalg.norm(acc(pred) - acc(truth), axis=-1).mean()))
+    n_frames = sum(len(c[2]["poses"]) for c in cases)
+    return {m: {"error_mm": float(np.mean(r["error_mm"])), "jitter_mm": float(np.mean(r["jitter_mm"])),
+                "ms_per_frame": 1000 * r["seconds"] / n_frames, "sequences": len(cases)}
+            for m, r in out.items()}  # fmt: skip

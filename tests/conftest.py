@@ -28,7 +28,8 @@ def tiny_dataset(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("extanny") / "tiny"
     make_dataset(out, identities=4, poses=5, weak_identities=2, weak_poses_per_identity=3, seed=7,
-                 test_identities=2, test_poses=1, extreme_identities=1, dressed_identities=2, progress=False)
+                 test_identities=2, test_poses=1, extreme_identities=1, dressed_identities=2, motion_frames=4,
+                 progress=False)
     return load_dataset(out)
 
 

@@ -63,6 +63,18 @@ def test_out_of_distribution_sets_have_ground_truth(tiny_dataset):
     assert [p["parent_pose"] for p in dressed.meta["poses"]] == [0, *tiny_dataset.meta["test_poses"]]
 
 
+def test_motion_set_holds_gait_cycles_of_the_held_out_identities(tiny_dataset):
+    motion = load_dataset(tiny_dataset.path / "motion")
+    seqs = motion.meta["sequences"]
+    assert [s["family"] for s in seqs] == ["walk", "run"] and all(len(s["poses"]) == 4 for s in seqs)
+    assert motion.meta["parent_identities"] == tiny_dataset.meta["test_identities"]
+    rest = motion.vertices[motion.find(0, 0)]
+    parent_rest = tiny_dataset.vertices[tiny_dataset.find(motion.meta["parent_identities"][0], 0)]
+    assert np.array_equal(rest, parent_rest)  # the same bodies as in the parent set
+    walk = np.stack([motion.vertices[motion.find(0, p)] for p in seqs[0]["poses"]])
+    assert np.abs(np.diff(walk, axis=0)).max() > 0.05  # the frames move
+
+
 def test_garments_are_skinned_with_the_body():
     """A dressed body minus the same body undressed is the garment layer, in the rest pose and, moved
     with the skeleton, in any other pose: exact ground truth for the dressed set."""
@@ -87,7 +99,7 @@ def _digest(path):
 
 def test_same_seed_gives_byte_identical_files(tmp_path, tiny_dataset):
     kw = dict(identities=4, poses=5, weak_identities=2, weak_poses_per_identity=3, seed=7, test_identities=2,
-              test_poses=1, extreme_identities=1, dressed_identities=2, progress=False)
+              test_poses=1, extreme_identities=1, dressed_identities=2, motion_frames=4, progress=False)
     again = make_dataset(tmp_path / "again", **kw)
     assert _digest(again) == _digest(tiny_dataset.path)
     assert _digest(again / "dressed") == _digest(tiny_dataset.path / "dressed")

@@ -39,3 +39,11 @@ def test_baselines_rank_as_expected(tiny_dataset, tmp_path):
     cumulative_plot(res, tmp_path / "curve.png")
     assert (tmp_path / "curve.png").stat().st_size > 10_000
     assert "rotation prior" in markdown_table({"id-test": res})
+
+
+def test_motion_evaluation_reports_error_and_jitter(tiny_dataset):
+    from nit_addon.evaluate import motion_evaluation
+
+    res = motion_evaluation(tiny_dataset, model=None, max_cases=2)
+    assert set(res) == {"prior"}
+    assert 0 < res["prior"]["error_mm"] < 60 and res["prior"]["jitter_mm"] > 0
