@@ -95,7 +95,7 @@ def _rot_z(angle: float) -> np.ndarray:
 
 
 def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
-    """(yaw about Z in radians, hips centroid) of a body: where its pelvis faces, from the mean rotation
+    """(yaw about Z in radians, pelvis joint) of a body: where its pelvis faces, from the mean rotation
     of the hip and belly triangles against the neutral body. Pitch and roll do not disturb it."""
     t = load_template()
     names = t.part_names
@@ -106,12 +106,11 @@ def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
     n = triangle_frames(torch.as_tensor(t.neutral, dtype=torch.float64), faces)
     r = polar_rotation((f @ torch.linalg.inv(n)).mean(0, keepdim=True))[0].numpy()
     fwd = r @ np.array([0.0, -1.0, 0.0])
-    hips = verts[t.part_labels == names.index("hips")].mean(0)
-    return float(np.arctan2(fwd[0], -fwd[1])), hips
+    return float(np.arctan2(fwd[0], -fwd[1])), t.pelvis(verts)
 
 
 def _canonical(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(body turned to face -Y with its hips at the origin, rotation back, hips) for one body."""
+    """(body turned to face -Y with its pelvis at the origin, rotation back, pelvis) for one body."""
     yaw, hips = facing(verts)
     back = _rot_z(yaw)  # canonical -> world, as column vectors
     return (verts - hips) @ back, back, hips  # row vectors: x @ back == back.T @ x

@@ -50,6 +50,40 @@ def part_of_bone(bone: str) -> str:
     raise KeyError(f"no body part for bone {bone!r}")
 
 
+def fit_pelvis_regressor(model, part_labels, part_names, n_bodies: int = 384, seed: int = 0):
+    """Affine weights w over the hip, belly and thigh vertices (sum 1) such that w @ vertices is the
+    pelvis joint (anny's root bone head) of any body in any pose: ridge-regularised least squares on
+    random anny bodies. Being affine and linear, it moves with any rigid motion of the body."""
+    from . import poses as P
+    from . import synth
+
+    rng = np.random.default_rng(seed)
+    body = synth.BodyModel()
+    ids = [synth.sample_identity(rng, body.lc_labels) for _ in range(n_bodies)]
+    pose_list = [P.random_pose(rng) if k % 2 else P.family_pose(P.FAMILIES[k % len(P.FAMILIES)], rng)
+                 for k in range(n_bodies)]  # fmt: skip
+    verts = body.generate(ids, pose_list).astype(np.float64)  # pelvis at the origin: the target is 0
+    support = np.flatnonzero(np.isin(part_labels, [part_names.index(p) for p in ("hips", "belly", "thigh.L",
+                                                                                  "thigh.R")]))  # fmt: skip
+    x = verts[:, support, :].transpose(0, 2, 1).reshape(-1, len(support))  # rows: (body, axis)
+    lam = 1e-6 * np.trace(x.T @ x) / len(support)
+    # minimise |X w|² + lam |w - uniform|² subject to sum(w) = 1 (KKT system)
+    n = len(support)
+    kkt = np.zeros((n + 1, n + 1))
+    kkt[:n, :n] = x.T @ x + lam * np.eye(n)
+    kkt[:n, n] = kkt[n, :n] = 1.0
+    rhs = np.concatenate([lam * np.full(n, 1.0 / n), [1.0]])
+    w_s = np.linalg.solve(kkt, rhs)[:n]
+    w = np.zeros(len(part_labels))
+    w[support] = w_s
+    resid = np.linalg.norm((verts * w[None, :, None]).sum(1), axis=1) * 1000
+    hips_resid = np.linalg.norm(verts[:, part_labels == part_names.index("hips")].mean(1), axis=1) * 1000
+    fit = {"bodies": n_bodies, "support_vertices": int(n), "residual_mm_mean": round(float(resid.mean()), 2),
+           "residual_mm_max": round(float(resid.max()), 2),
+           "hips_centroid_offset_mm_mean": round(float(hips_resid.mean()), 2)}  # fmt: skip
+    return w.astype(np.float32), fit
+
+
 def build(out: Path) -> dict:
     import anny
     import torch
@@ -114,12 +148,24 @@ def build(out: Path) -> dict:
         "piece_vertex_counts": np.bincount(comp).tolist(),
         "build_seconds": round(time.time() - t0, 1),
     }
-    arrays["meta_json"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     out.parent.mkdir(parents=True, exist_ok=True)
+    _save(out, arrays, meta)
+    # the regressor is fitted on bodies that the synthesis code makes with the template just written
+    from .template import load_template
+
+    load_template.cache_clear()
+    arrays["pelvis_weights"], meta["pelvis_regressor"] = fit_pelvis_regressor(model, part_labels, part_names)
+    meta["build_seconds"] = round(time.time() - t0, 1)
+    _save(out, arrays, meta)
+    load_template.cache_clear()
+    return meta
+
+
+def _save(out: Path, arrays: dict, meta: dict) -> None:
+    arrays = dict(arrays, meta_json=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
     tmp = out.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, **arrays)
     tmp.replace(out)
-    return meta
 
 
 def main() -> None:

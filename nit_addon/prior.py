@@ -137,7 +137,6 @@ class RotationPrior:
         self.identity = np.asarray(identity, dtype=np.float64)
         self.solver = PoissonSolver(self.identity, self.t.faces, self.t.components)
         self.unrotate = self.rotations(self.identity).transpose(-1, -2)
-        self.hips = np.flatnonzero(self.t.part_labels == self.t.part_names.index("hips"))
         self.anchors = _piece_anchors(self.t)
         self.offsets = [self.identity[a.piece].mean(0) - self.identity[self.t.faces[a.triangle]].mean(0)
                         for a in self.anchors]  # fmt: skip
@@ -148,10 +147,10 @@ class RotationPrior:
         return polar_rotation(frames @ self.neutral_inv)
 
     def pose_like(self, source: np.ndarray) -> np.ndarray:
-        """The identity in the pose of ``source`` (13718, 3), its hips on the source's. (13718, 3) float64."""
+        """The identity in the pose of ``source`` (13718, 3), its pelvis on the source's. (13718, 3) float64."""
         rot = self.rotations(source) @ self.unrotate
         x = self.solver.solve(rot)
-        return place_pieces(x, rot.numpy(), self.t, self.anchors, self.offsets, np.asarray(source), self.hips)
+        return place_pieces(x, rot.numpy(), self.t, self.anchors, self.offsets, np.asarray(source))
 
 
 _ANCHORS: dict[int, list[_Anchor]] = {}
@@ -183,16 +182,14 @@ def _compute_piece_anchors(t: Template) -> list[_Anchor]:
     return out
 
 
-def place_pieces(x, rot, t, anchors, rest_offsets, source, hips) -> np.ndarray:
-    """Translate the solved body so its hips centroid is the source's, and every small piece so that
-    its centroid keeps its rest offset from its anchor triangle, rotated with that triangle."""
+def place_pieces(x, rot, t, anchors, rest_offsets, source) -> np.ndarray:
+    """Translate every small piece so that its centroid keeps its offset from its anchor triangle,
+    rotated with that triangle; then the whole body so that its pelvis joint is the source's."""
     x = x.copy()
-    body = t.components == 0
-    x[body] += np.asarray(source, dtype=np.float64)[hips].mean(0) - x[hips].mean(0)
     for a, off in zip(anchors, rest_offsets, strict=True):
         want = x[t.faces[a.triangle]].mean(0) + rot[a.triangle] @ off
         x[a.piece] += want - x[a.piece].mean(0)
-    return x
+    return x + (t.pelvis(source) - t.pelvis(x))
 
 
 def deformation_transfer(source_rest: np.ndarray, source_posed: np.ndarray, identity_rest: np.ndarray,
@@ -207,11 +204,10 @@ def deformation_transfer(source_rest: np.ndarray, source_posed: np.ndarray, iden
     )
     solver = PoissonSolver(identity_rest, t.faces, t.components)
     x = solver.solve(grads)
-    hips = np.flatnonzero(t.part_labels == t.part_names.index("hips"))
     anchors = _piece_anchors(t)
     rest = np.asarray(identity_rest, dtype=np.float64)
     offsets = [rest[a.piece].mean(0) - rest[t.faces[a.triangle]].mean(0) for a in anchors]
-    return place_pieces(x, polar_rotation(grads).numpy(), t, anchors, offsets, source_posed, hips)
+    return place_pieces(x, polar_rotation(grads).numpy(), t, anchors, offsets, source_posed)
 
 
 def prior_transfer(pose, identity) -> np.ndarray:

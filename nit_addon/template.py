@@ -40,8 +40,14 @@ class Template:
     part_labels: np.ndarray  # (13718,) int index into part_names
     part_names: tuple[str, ...]
     base_mesh_vertex_indices: np.ndarray  # (13718,) int: template vertex i is base-mesh vertex [i]
+    pelvis_weights: np.ndarray  # (13718,) affine weights: pelvis_weights @ verts is the pelvis joint
     levels: tuple[Level, ...]
     meta: dict
+
+    def pelvis(self, verts: np.ndarray) -> np.ndarray:
+        """The pelvis joint (anny's root bone head) of (..., 13718, 3) bodies in any pose: (..., 3).
+        An affine regressor fitted on anny bodies (0.4 mm mean residual, build_assets)."""
+        return np.einsum("v,...vi->...i", self.pelvis_weights, np.asarray(verts, dtype=np.float64))
 
     @property
     def n_vertices(self) -> int:
@@ -78,6 +84,7 @@ def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
         part_labels=parts,
         part_names=tuple(meta["part_names"]),
         base_mesh_vertex_indices=a["base_mesh_vertex_indices"].astype(np.int64),
+        pelvis_weights=a["pelvis_weights"].astype(np.float64),
         levels=tuple(levels),
         meta=meta,
     )
