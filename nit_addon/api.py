@@ -116,9 +116,26 @@ def _canonical(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return (verts - hips) @ back, back, hips  # row vectors: x @ back == back.T @ x
 
 
+_PRIORS: dict[bytes, RotationPrior] = {}
+_PRIOR_CACHE_SIZE = 4
+
+
+def _prior_for(identity: np.ndarray) -> RotationPrior:
+    """The identity's factorised prior, kept for the last few identities: retargeting frame after
+    frame, or calling transfer() again with the same target, factorises once."""
+    import hashlib
+
+    key = hashlib.sha1(np.ascontiguousarray(identity).tobytes()).digest()
+    if key not in _PRIORS:
+        while len(_PRIORS) >= _PRIOR_CACHE_SIZE:
+            _PRIORS.pop(next(iter(_PRIORS)))
+        _PRIORS[key] = RotationPrior(identity)
+    return _PRIORS[key]
+
+
 def _run(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str, steps: int) -> np.ndarray:
     """Core batch transfer in the canonical frame. sources (T, V, 3), identity (V, 3) canonical."""
-    prior = RotationPrior(identity) if model.config.base == "prior" else None
+    prior = _prior_for(identity) if model.config.base == "prior" else None
     bases = None if prior is None else np.stack([prior.pose_like(s) for s in sources]).astype(np.float32)
     ident_t = torch.from_numpy(identity.astype(np.float32))
     src_t = torch.from_numpy(sources.astype(np.float32))

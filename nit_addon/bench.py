@@ -38,12 +38,40 @@ def bench_prior(repeats: int = 20) -> dict:
     return {
         "prior factorise an identity (ms)": _median_ms(lambda: RotationPrior(identity), max(3, repeats // 4)),
         "prior one frame once factorised (ms)": _median_ms(lambda: prior.pose_like(source), repeats),
-        "peak resident memory (MB)": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
 
 
-def run() -> dict:
-    figures = {"machine": machine(), **bench_prior()}
+def bench_network(weights=None, repeats: int = 10) -> dict:
+    """The transfer API on 13,718-vertex bodies: feed-forward (a new identity, and one already seen),
+    the default fine-tuned transfer, and a 100-frame sequence with one identity fine-tune."""
+    from .api import WEIGHTS_PATH, load_model, transfer, transfer_sequence
+    from .model import NIT
+    from .samples import load_samples
+
+    model = load_model(weights) if (weights or WEIGHTS_PATH.is_file()) else NIT().eval()
+    s = load_samples()
+    walk, ident = s["walk"], s["rest"]["Bruno"]
+    transfer(walk[0], ident, finetune_steps=0, model=model)  # warm-up
+    seq = np.concatenate([walk] * (100 // len(walk) + 1))[:100]
+    t = time.perf_counter()
+    transfer_sequence(seq, ident, finetune="identity", model=model)
+    seq_s = time.perf_counter() - t
+    t = time.perf_counter()
+    transfer_sequence(seq[:8], ident, finetune="identity", model=model)  # the fine-tune and 8 frames
+    tune_s = time.perf_counter() - t
+    return {
+        "transfer feed-forward (ms)": _median_ms(lambda: transfer(walk[3], ident, finetune_steps=0, model=model),
+                                                repeats),  # fmt: skip
+        "transfer fine-tuned, 50 steps (s)": _median_ms(lambda: transfer(walk[3], ident, model=model), 3) / 1000,
+        "sequence of 100 frames, identity fine-tune (s)": seq_s,
+        "sequence per frame beyond the fine-tune (ms)": 1000 * (seq_s - tune_s) / 92,
+        "untrained weights (timing only)": not (weights or WEIGHTS_PATH.is_file()),
+    }
+
+
+def run(weights=None) -> dict:
+    figures = {"machine": machine(), **bench_prior(), **bench_network(weights)}
+    figures["peak resident memory (MB)"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for k, v in figures.items():
         print(f"{k:40s} {v:.1f}" if isinstance(v, float) else f"{k:40s} {v}")
     return figures

@@ -96,7 +96,7 @@ def _evaluate(a: argparse.Namespace) -> None:
 def _bench(a: argparse.Namespace) -> None:
     from .bench import run
 
-    run()
+    run(a.weights)
 
 
 def _train(a: argparse.Namespace) -> None:
@@ -305,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_demo)
 
     p = sub.add_parser("bench", help="speed and memory figures on this machine")
+    p.add_argument("--weights", type=Path)
     p.set_defaults(func=_bench)
 
     p = sub.add_parser("dataset-stats", help="sizes and the Δ_loc pose-vs-identity variation of a dataset")
