@@ -141,16 +141,13 @@ def _transfer(a: argparse.Namespace) -> None:
 
 def _to_file_topology(out, original_vertices):
     """The result on the identity file's own vertex count: the template, or the MakeHuman base mesh,
-    whose helper vertices (not on the template) keep the identity file's positions."""
-    import numpy as np
-
-    from .template import N_BASE_MESH_VERTICES, load_template
+    whose helper vertices (not on the template) follow the surface under them."""
+    from .makehuman import HelperFollower
+    from .template import N_BASE_MESH_VERTICES
 
     if len(original_vertices) != N_BASE_MESH_VERTICES:
         return out
-    full = np.array(original_vertices, dtype=np.float32)
-    full[load_template().base_mesh_vertex_indices] = out
-    return full
+    return HelperFollower(original_vertices).apply(out)
 
 
 def _retarget(a: argparse.Namespace) -> None:
