@@ -59,16 +59,15 @@ def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig) -> NIT:
     kept = tuned.down1.coalesce().indices()[1]
     k = len(sources)
     ident = identity[None].expand(k, -1, -1)
-    base_l1 = None if bases is None else bases[:, kept]
+    base_l1 = (sources if bases is None else bases)[:, kept]
     with torch.no_grad():
-        initial, _ = tuned.forward_level1(sources, ident, base_l1)
+        initial, _ = tuned.forward_level1(sources, ident, bases)
     ident_l1 = ident[:, kept]
     opt = torch.optim.Adam(tuned.parameters(), lr=cfg.lr)
-    pyramid = tuned.pyramid(sources)
+    conditioning = tuned.condition(sources, bases)
     for _ in range(cfg.steps):
         z = tuned.encode(ident[:1]).expand(k, -1)
-        offsets = tuned.decode_offsets(z, pyramid)
-        pred = (base_l1 if base_l1 is not None else pyramid_base(tuned, sources)) + offsets
+        pred = base_l1 + tuned.decode_offsets(z, conditioning)
         loss = losses.finetune(cfg.weights, pred, ident_l1, initial)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -77,10 +76,3 @@ def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig) -> NIT:
     for p in tuned.parameters():
         p.requires_grad_(False)
     return tuned
-
-
-def pyramid_base(model: NIT, sources: torch.Tensor) -> torch.Tensor:
-    """The source itself at level 1: the base of a source-based model."""
-    from .geometry import sparse_apply
-
-    return sparse_apply(model.down1, sources)

@@ -4,7 +4,8 @@ Encoder: spiral convolutions pooling down the template hierarchy (levels 1-4) to
 Decoder: spiral convolutions unpooling back up to level 1, with the pose source's xyz at that level
 concatenated before every convolution; it outputs per-vertex offsets. The result is a base mesh plus
 those offsets (eq. 2): the source itself (the paper's form, ``base="source"``) or the rotation prior
-(``base="prior"``, M̃ = Dec(z, M_init) + M_init). Offsets are predicted at level 1 (the paper's 2,297
+(``base="prior"``, M̃ = Dec(z, M_init) + M_init), in which case the decoder sees M_init's xyz as well
+as the source's at every level. Offsets are predicted at level 1 (the paper's 2,297
 vertices) and carried to the 13,718 template vertices by the barycentric up-sampling matrix.
 """
 
@@ -68,10 +69,11 @@ class NIT(nn.Module):
         # decoder convs from the coarsest level up; each sees its features plus the source's xyz
         dec_out = (*reversed(ch[:-1]), ch[0])
         dec_in = (ch[-1], *reversed(ch[:-1]))
-        self.dec = nn.ModuleList(SpiralConv(c_in + 3, c_out, sp[n_levels - k]) for k, (c_in, c_out) in
+        cond = 6 if config.base == "prior" else 3  # xyz of the source, and of M_init when it is the base
+        self.dec = nn.ModuleList(SpiralConv(c_in + cond, c_out, sp[n_levels - k]) for k, (c_in, c_out) in
                                  enumerate(list(zip(dec_in, dec_out, strict=True))[: n_levels - 1]))  # fmt: skip
-        self.dec_l1 = SpiralConv(ch[0] + 3, ch[0], sp[1])
-        self.out = SpiralConv(ch[0] + 3, 3, sp[1])
+        self.dec_l1 = SpiralConv(ch[0] + cond, ch[0], sp[1])
+        self.out = SpiralConv(ch[0] + cond, 3, sp[1])
         nn.init.zeros_(self.out.linear.weight)  # start from the base mesh itself
         nn.init.zeros_(self.out.linear.bias)
         self.act = nn.ELU()
@@ -99,15 +101,23 @@ class NIT(nn.Module):
                 x = sparse_apply(self._m("down", k + 2), x)
         return self.to_z(x.reshape(len(x), -1))
 
-    def decode_offsets(self, z: torch.Tensor, source_pyramid: list[torch.Tensor]) -> torch.Tensor:
-        """(B, latent), the source's level pyramid -> (B, V_1, 3) offsets at level 1."""
+    def decode_offsets(self, z: torch.Tensor, conditioning: list[torch.Tensor]) -> torch.Tensor:
+        """(B, latent), the conditioning pyramid (``condition``) -> (B, V_1, 3) offsets at level 1."""
         x = self.act(self.from_z(z)).reshape(len(z), self.n_last, -1)
         for k, conv in enumerate(self.dec):
             lvl = self.n_levels - k
-            x = self.act(conv(torch.cat([x, source_pyramid[lvl - 1]], dim=-1)))
+            x = self.act(conv(torch.cat([x, conditioning[lvl - 1]], dim=-1)))
             x = sparse_apply(self._m("up", lvl), x)
-        x = self.act(self.dec_l1(torch.cat([x, source_pyramid[0]], dim=-1)))
-        return self.out(torch.cat([x, source_pyramid[0]], dim=-1))
+        x = self.act(self.dec_l1(torch.cat([x, conditioning[0]], dim=-1)))
+        return self.out(torch.cat([x, conditioning[0]], dim=-1))
+
+    def condition(self, source: torch.Tensor, base: torch.Tensor | None) -> list[torch.Tensor]:
+        """What the decoder sees at every level: the source's xyz, and M_init's for a prior-based model.
+        source, base: (B, 13718, 3); each is centred on its own mean (translation invariance)."""
+        pyr = self.pyramid(source)
+        if self.config.base == "prior":
+            pyr = [torch.cat(pair, dim=-1) for pair in zip(pyr, self.pyramid(base), strict=True)]
+        return pyr
 
     def forward(self, source: torch.Tensor, identity: torch.Tensor, base: torch.Tensor | None = None,
                 z: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
@@ -119,14 +129,13 @@ class NIT(nn.Module):
         elif base is None:
             raise ValueError("this model adds its offsets to the rotation prior: pass base=M_init")
         z = self.encode(identity) if z is None else z
-        offsets = self.decode_offsets(z, self.pyramid(source))
+        offsets = self.decode_offsets(z, self.condition(source, base))
         return base + sparse_apply(self.up1, offsets)
 
-    def forward_level1(self, source, identity, base_l1=None):
-        """The same at level 1 only, for training: returns (prediction (B, V_1, 3), z)."""
+    def forward_level1(self, source, identity, base=None):
+        """The same at level 1 only, for training: returns (prediction (B, V_1, 3), z). base is the
+        full-resolution M_init for a prior-based model."""
         z = self.encode(identity)
-        pyr = self.pyramid(source)
-        offsets = self.decode_offsets(z, pyr)
-        if self.config.base == "source":
-            base_l1 = sparse_apply(self.down1, source)
+        offsets = self.decode_offsets(z, self.condition(source, base))
+        base_l1 = sparse_apply(self.down1, source if self.config.base == "source" else base)
         return base_l1 + offsets, z

@@ -127,19 +127,19 @@ class _TrainStep(nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, source, identity, same, base_l1):
-        pred, z = self.model.forward_level1(source, identity, base_l1)
+    def forward(self, source, identity, same, base):
+        pred, z = self.model.forward_level1(source, identity, base)
         return pred, z, self.model.encode(same)
 
 
 class PriorCache:
-    """Level-1 rotation-prior bases M_init for (source, identity) pairs, computed on first use."""
+    """Rotation-prior bases M_init (13718, 3) float32 for (source, identity) pairs, computed on first
+    use (about 0.1 s each) and kept (165 kB each: 250 MB for a 1,536-mesh train split)."""
 
     def __init__(self, ds: Dataset):
         from .prior import RotationPrior
 
         self.ds = ds
-        self.kept = _level1_indices()
         self.cache: dict[tuple[int, int], np.ndarray] = {}
         self.prior_cls = RotationPrior
 
@@ -147,7 +147,7 @@ class PriorCache:
         key = (source, identity)
         if key not in self.cache:
             prior = self.prior_cls(np.asarray(self.ds.vertices[identity]))
-            self.cache[key] = prior.pose_like(np.asarray(self.ds.vertices[source]))[self.kept].astype(np.float32)
+            self.cache[key] = prior.pose_like(np.asarray(self.ds.vertices[source])).astype(np.float32)
         return self.cache[key]
 
 

@@ -66,5 +66,5 @@ def test_level1_prediction_matches_full_resolution_at_kept_vertices(template, bo
     kept = torch.from_numpy(template.levels[1].down.indices.astype(np.int64))
     with torch.no_grad():
         full = model(src, ident, base=src)
-        l1, _ = model.forward_level1(src, ident, base_l1=src[:, kept])
+        l1, _ = model.forward_level1(src, ident, base=src)
     assert torch.allclose(full[:, kept], l1, atol=1e-5)
