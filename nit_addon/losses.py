@@ -21,11 +21,11 @@ class LossWeights:
     lap: float = 1000.0
     rig: float = 1.0
     lat: float = 1000.0
-    # Not in the paper: divide l_lat by the batch's (detached) spread of codes. The raw term is
-    # minimised by shrinking every code to one point, which α_lat = 1000 rewards far more than any
-    # other term: measured here, the codes collapsed within 2 epochs (l_lat 2e-4 -> 2e-6) and the
-    # reconstruction stalled (-7% in 20 epochs). Normalised, only clustering by identity lowers it.
-    lat_normalised: bool = True
+    # Not in the paper, off by default: divide l_lat by the batch's (detached) spread of codes, so
+    # that shrinking every code to one point does not lower it. With the raw term at α_lat = 1000 the
+    # codes collapsed within 2 epochs here (l_lat 2e-4 -> 2e-6) and the reconstruction stalled (-7%
+    # in 20 epochs); see the README for the A/B that set the shipped run's α_lat.
+    lat_normalised: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
