@@ -208,6 +208,9 @@ def _export(a: argparse.Namespace) -> None:
                      "hours": round(secs / 3600, 2), "machine": a.machine or machine()},
         "metrics": json.loads(Path(a.metrics).read_text()) if a.metrics else None,
     }  # fmt: skip
+    motion = Path(a.metrics).with_name(Path(a.metrics).stem + "_motion.json") if a.metrics else None
+    if motion is not None and motion.is_file():
+        card["metrics"]["motion"] = json.loads(motion.read_text())
     print(f"wrote {save_model(model, a.output, card)}")
 
 
