@@ -1,0 +1,28 @@
+import numpy as np
+import pytest
+
+from nit_addon.api import WEIGHTS_PATH, load_model, model_card, transfer
+from nit_addon.geometry import mean_vertex_error_mm
+
+pytestmark = pytest.mark.slow
+
+
+def test_shipped_weights_load_with_a_complete_model_card():
+    model = load_model()
+    card = model_card()
+    assert WEIGHTS_PATH.stat().st_size < 5_000_000
+    assert {"data", "config", "training", "metrics"} <= set(card)
+    assert card["data"]["seed"] == 0 and card["training"]["steps"] > 1000
+    assert model.config.base == card["config"]["model"]["base"]
+
+
+def test_shipped_network_beats_copying_the_source_on_unseen_bodies(tiny_dataset):
+    """The tiny dataset's bodies were never seen in training (another seed)."""
+    ds = tiny_dataset
+    model = load_model()
+    a, b = ds.meta["test_identities"]
+    for p in ds.meta["test_poses"] + [2]:
+        src, ident, truth = (np.asarray(ds.vertices[ds.find(i, q)]) for i, q in ((a, p), (b, 0), (b, p)))
+        err = mean_vertex_error_mm(transfer(src, ident, finetune_steps=0, model=model), truth)
+        assert err < 0.5 * mean_vertex_error_mm(src, truth)
+        assert err < 40
