@@ -125,20 +125,13 @@ class BodyModel:
         return out
 
 
-def _vertex_normals(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    fn = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, faces[:, k], fn)
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-
-
 def garment_displacement(rest: np.ndarray, garments: tuple[str, ...], template) -> np.ndarray:
     """(V, 3) rest-space displacement of a garment layer on one identity's rest body (metres)."""
     names = template.part_names
     part = np.array(names)[template.part_labels]
     body = template.components == 0
-    n = _vertex_normals(rest, template.faces)
+    n = vertex_normals(torch.from_numpy(np.asarray(rest, dtype=np.float64))[None], torch.as_tensor(template.faces))
+    n = n[0].numpy()
     z = rest[:, 2]
     d = np.zeros_like(rest)
     in_part = lambda *ps: body & np.isin(part, ps)  # noqa: E731

@@ -27,6 +27,7 @@ from torch import nn
 from .dataset import Dataset, load_dataset
 from .losses import Losses, LossWeights
 from .model import NIT, ModelConfig
+from .prior import RotationPrior
 from .template import load_template
 
 
@@ -137,16 +138,13 @@ class PriorCache:
     use (about 0.1 s each) and kept (165 kB each: 250 MB for a 1,536-mesh train split)."""
 
     def __init__(self, ds: Dataset):
-        from .prior import RotationPrior
-
         self.ds = ds
         self.cache: dict[tuple[int, int], np.ndarray] = {}
-        self.prior_cls = RotationPrior
 
     def get(self, source: int, identity: int) -> np.ndarray:
         key = (source, identity)
         if key not in self.cache:
-            prior = self.prior_cls(np.asarray(self.ds.vertices[identity]))
+            prior = RotationPrior(np.asarray(self.ds.vertices[identity]))
             self.cache[key] = prior.pose_like(np.asarray(self.ds.vertices[source])).astype(np.float32)
         return self.cache[key]
 
