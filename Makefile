@@ -33,7 +33,7 @@ data: $(STAMP)
 	$(BIN)/nit make-dataset data/extanny --seed 0 --overwrite
 
 train: $(STAMP)
-	$(BIN)/nit train --dataset data/extanny --out runs/nit-v1
+	$(BIN)/nit train --config configs/nit-v1.json --out runs/nit-v1
 
 clean:
 	rm -rf $(VENV) demo .pytest_cache .ruff_cache

@@ -233,7 +233,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
         torch.save(state, tmp)
         tmp.replace(ckpt_path)
 
-    stopped = False
+    stopped = cfg.max_steps is not None and global_step >= cfg.max_steps  # already there: nothing to do
     epoch = start_epoch
     v = ds.vertices
     while epoch < cfg.epochs and not stopped:
