@@ -11,7 +11,7 @@ import torch
 
 from .finetune import FinetuneConfig, finetune
 from .model import NIT, ModelConfig
-from .prior import RotationPrior, polar_rotation, triangle_frames
+from .prior import RotationPrior, _neutral_frames_inv, polar_rotation, triangle_frames
 from .template import ASSETS, load_template
 from .validate import as_body
 
@@ -101,19 +101,17 @@ def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
     names = t.part_names
     parts = [names.index(p) for p in ("hips", "belly")]
     tri = np.flatnonzero(np.isin(t.part_labels[t.faces[:, 0]], parts))
-    faces = torch.as_tensor(t.faces[tri])
-    f = triangle_frames(torch.as_tensor(verts, dtype=torch.float64), faces)
-    n = triangle_frames(torch.as_tensor(t.neutral, dtype=torch.float64), faces)
-    r = polar_rotation((f @ torch.linalg.inv(n)).mean(0, keepdim=True))[0].numpy()
+    f = triangle_frames(torch.as_tensor(verts, dtype=torch.float64), torch.as_tensor(t.faces[tri]))
+    r = polar_rotation((f @ _neutral_frames_inv(t)[tri]).mean(0, keepdim=True))[0].numpy()
     fwd = r @ np.array([0.0, -1.0, 0.0])
     return float(np.arctan2(fwd[0], -fwd[1])), t.pelvis(verts)
 
 
 def _canonical(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(body turned to face -Y with its pelvis at the origin, rotation back, pelvis) for one body."""
-    yaw, hips = facing(verts)
+    yaw, pelvis = facing(verts)
     back = _rot_z(yaw)  # canonical -> world, as column vectors
-    return (verts - hips) @ back, back, hips  # row vectors: x @ back == back.T @ x
+    return (verts - pelvis) @ back, back, pelvis  # row vectors: x @ back == back.T @ x
 
 
 _PRIORS: dict[bytes, RotationPrior] = {}
@@ -194,12 +192,7 @@ def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT
     ident = as_body(identity, "identity target")
     model = model or _default_model()
     ident_c, _, _ = _canonical(ident.astype(np.float64))
-    canon, backs, hips = [], [], []
-    for f in frames.astype(np.float64):
-        c, back, h = _canonical(f)
-        canon.append(c)
-        backs.append(back)
-        hips.append(h)
+    canon, backs, pelvises = zip(*(_canonical(f) for f in frames.astype(np.float64)), strict=True)
     out_c = _run(model, np.stack(canon), ident_c, finetune, _steps)
-    out = np.stack([o @ b.T + h for o, b, h in zip(out_c.astype(np.float64), backs, hips, strict=True)])
+    out = np.stack([o @ b.T + p for o, b, p in zip(out_c.astype(np.float64), backs, pelvises, strict=True)])
     return out.astype(np.float32)

@@ -51,17 +51,22 @@ def _evaluate(a: argparse.Namespace) -> None:
     ds = load_dataset(a.dataset)
     sets = a.set or ["pose-test", "id-test", "extreme", "dressed"]
     methods = baseline_methods()
+    model = None
     if not a.baselines_only:
         from .api import load_model
         from .evaluate import network_methods
 
-        methods |= network_methods(load_model(a.weights), a.finetune_steps)
+        model = load_model(a.weights)
+        methods |= network_methods(model, a.finetune_steps)
+
+    def per_set(path: Path, name: str) -> Path:
+        return path if len(sets) == 1 else path.with_name(f"{path.stem}_{name}{path.suffix}")
+
     by_set = {}
     if "motion" in sets:
         from .evaluate import motion_evaluation
 
         sets = [x for x in sets if x != "motion"]
-        model = None if a.baselines_only else load_model(a.weights)
         motion = motion_evaluation(ds, model, finetune_steps=a.finetune_steps)
         for m, r in motion.items():
             print(f"motion    {m:10s} error {r['error_mm']:6.1f} mm  jitter {r['jitter_mm']:5.2f} mm/frame²  "
@@ -76,15 +81,11 @@ def _evaluate(a: argparse.Namespace) -> None:
             print(f"{name:9s} {m:28s} mean {r['mean_mm']:6.1f} mm  median {r['median_mm']:5.1f}  "
                   f"PMD {r['pmd_e4']:6.1f}e-4  ({r['triplets']} triplets)  per family: {fam}")  # fmt: skip
         if a.plot:
-            stem = Path(a.plot)
-            path = stem if len(sets) == 1 else stem.with_name(f"{stem.stem}_{name}{stem.suffix}")
-            cumulative_plot(by_set[name], path, title=f"ExtAnny {name}")
-            print(f"wrote {path}")
+            cumulative_plot(by_set[name], per_set(a.plot, name), title=f"ExtAnny {name}")
+            print(f"wrote {per_set(a.plot, name)}")
         if a.sheet:
-            stem = Path(a.sheet)
-            path = stem if len(sets) == 1 else stem.with_name(f"{stem.stem}_{name}{stem.suffix}")
-            result_sheet(cases, {k: v for k, v in methods.items() if k != "copy source"}, path)
-            print(f"wrote {path}")
+            result_sheet(cases, {k: v for k, v in methods.items() if k != "copy source"}, per_set(a.sheet, name))
+            print(f"wrote {per_set(a.sheet, name)}")
     if by_set:
         print(markdown_table(by_set))
     if a.json and by_set:
@@ -163,8 +164,9 @@ def _retarget(a: argparse.Namespace) -> None:
     ident = read_template_mesh(a.identity)
     ident_file_verts, faces = read_mesh(a.identity)
     poses = np.stack([read_template_mesh(f) for f in files])
-    model = _load_network(a.weights, False)
-    from .api import transfer_sequence
+    from .api import load_model, transfer_sequence
+
+    model = load_model(a.weights)
 
     out = transfer_sequence(poses, ident, finetune=a.finetune, model=model)
     a.output.mkdir(parents=True, exist_ok=True)

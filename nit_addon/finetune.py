@@ -11,6 +11,7 @@ few frames of the clip, then every frame feed-forward with those weights.
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass, field
 
 import torch
@@ -27,13 +28,9 @@ class FinetuneConfig:
     seed: int = 0
 
 
-_LOSSES: dict[int, Losses] = {}
-
-
+@functools.lru_cache(maxsize=1)
 def _losses() -> Losses:
-    if 1 not in _LOSSES:
-        _LOSSES[1] = Losses()
-    return _LOSSES[1]
+    return Losses()
 
 
 def finetune(model: NIT, sources: torch.Tensor, identity: torch.Tensor, bases: torch.Tensor | None,

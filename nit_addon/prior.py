@@ -138,8 +138,7 @@ class RotationPrior:
         self.solver = PoissonSolver(self.identity, self.t.faces, self.t.components)
         self.unrotate = self.rotations(self.identity).transpose(-1, -2)
         self.anchors = _piece_anchors(self.t)
-        self.offsets = [self.identity[a.piece].mean(0) - self.identity[self.t.faces[a.triangle]].mean(0)
-                        for a in self.anchors]  # fmt: skip
+        self.offsets = _piece_offsets(self.t, self.anchors, self.identity)
 
     def rotations(self, posed: np.ndarray) -> torch.Tensor:
         """(F, 3, 3) float64 rotations of the deformation gradients neutral -> posed, (V, 3) metres."""
@@ -158,6 +157,7 @@ _NEUTRAL_INV: dict[int, torch.Tensor] = {}
 
 
 def _neutral_frames_inv(t: Template) -> torch.Tensor:
+    """(F, 3, 3) inverses of the neutral body's triangle frames, computed once per template."""
     if id(t) not in _NEUTRAL_INV:
         neutral = torch.from_numpy(t.neutral).double()
         _NEUTRAL_INV[id(t)] = torch.linalg.inv(triangle_frames(neutral, torch.as_tensor(t.faces)))
@@ -180,6 +180,11 @@ def _compute_piece_anchors(t: Template) -> list[_Anchor]:
         nearest = body_faces[np.argmin(np.linalg.norm(centres - t.neutral[piece].mean(0), axis=1))]
         out.append(_Anchor(piece, int(nearest)))
     return out
+
+
+def _piece_offsets(t: Template, anchors: list[_Anchor], mesh: np.ndarray) -> list[np.ndarray]:
+    """Each small piece's centroid relative to its anchor triangle's centroid on ``mesh``."""
+    return [mesh[a.piece].mean(0) - mesh[t.faces[a.triangle]].mean(0) for a in anchors]
 
 
 def place_pieces(x, rot, t, anchors, rest_offsets, source) -> np.ndarray:
@@ -205,8 +210,7 @@ def deformation_transfer(source_rest: np.ndarray, source_posed: np.ndarray, iden
     solver = PoissonSolver(identity_rest, t.faces, t.components)
     x = solver.solve(grads)
     anchors = _piece_anchors(t)
-    rest = np.asarray(identity_rest, dtype=np.float64)
-    offsets = [rest[a.piece].mean(0) - rest[t.faces[a.triangle]].mean(0) for a in anchors]
+    offsets = _piece_offsets(t, anchors, np.asarray(identity_rest, dtype=np.float64))
     return place_pieces(x, polar_rotation(grads).numpy(), t, anchors, offsets, source_posed)
 
 
