@@ -142,7 +142,7 @@ class RotationPrior:
 
     def rotations(self, posed: np.ndarray) -> torch.Tensor:
         """(F, 3, 3) float64 rotations of the deformation gradients neutral -> posed, (V, 3) metres."""
-        frames = triangle_frames(torch.as_tensor(np.asarray(posed), dtype=torch.float64), self.faces_t)
+        frames = triangle_frames(torch.tensor(np.asarray(posed), dtype=torch.float64), self.faces_t)
         return polar_rotation(frames @ self.neutral_inv)
 
     def pose_like(self, source: np.ndarray) -> np.ndarray:

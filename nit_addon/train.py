@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import csv
+import gc
 import hashlib
 import json
 import os
@@ -266,6 +267,10 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
                 bar.set_postfix({k: f"{terms[k].item():.3g}" for k in ("total", "rec", "lap", "rig")})
             done_epoch = b + 1 == n_batches
             out_of_time = cfg.max_minutes is not None and time.time() - t_start > 60 * cfg.max_minutes
+            if cfg.max_minutes is not None and world > 1:  # every process must stop at the same step
+                flag = torch.tensor([float(out_of_time)], device=device)
+                torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
+                out_of_time = bool(flag.item())
             out_of_steps = cfg.max_steps is not None and global_step >= cfg.max_steps
             if done_epoch:
                 sched.step()
@@ -285,5 +290,10 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     if rank == 0:
         (out / "replicas.json").write_text(json.dumps({"world_size": world, "checksums": sums}))
     if own_group:
+        # the DDP wrapper holds the process group: release it and let every process arrive before the
+        # group goes, or gloo's worker threads can outlive it and abort the interpreter at exit
+        del step_fn
+        gc.collect()
+        torch.distributed.barrier()
         torch.distributed.destroy_process_group()
     return {"global_step": global_step, "epoch": epoch, "checksums": sums, "stopped_early": stopped}
