@@ -1,10 +1,22 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""NIT as a Blender extension: registers the classes that ``operators/`` and ``panels/`` define.
+"""NIT as a Blender extension (4.2+, blender_manifest.toml) or a legacy add-on (3.4 - 4.1, bl_info):
+registers the classes that ``operators/`` and ``panels/`` define, and the scene settings.
 
-The core (``nit_addon``) never imports bpy; the operators and panels are thin adapters over it.
+The core (``nit_addon``) never imports bpy; the operators and panels are thin adapters over it, and
+nothing here imports torch: without it the panel still draws and offers to install it.
 """
 
-from . import operators, panels
+bl_info = {
+    "name": "NIT: Neural Identity Transfer",
+    "description": "Put one character's body into another character's pose",
+    "author": "NIT developers",
+    "version": (0, 1, 0),
+    "blender": (3, 4, 0),
+    "location": "3D Viewport > Sidebar > NIT",
+    "category": "Animation",
+}
+
+from . import operators, panels  # noqa: E402
 
 CLASSES = (*operators.CLASSES, *panels.CLASSES)
 
@@ -12,12 +24,20 @@ CLASSES = (*operators.CLASSES, *panels.CLASSES)
 def register():
     import bpy
 
+    from .operators import _common
+
+    _common.add_site_to_path()
     for cls in CLASSES:
         bpy.utils.register_class(cls)
+    bpy.types.Scene.nit = bpy.props.PointerProperty(type=panels.NITSettings)
 
 
 def unregister():
     import bpy
 
+    from .operators import _common
+
+    del bpy.types.Scene.nit
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
+    _common.remove_site_from_path()

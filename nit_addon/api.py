@@ -131,34 +131,38 @@ def _prior_for(identity: np.ndarray) -> RotationPrior:
     return _PRIORS[key]
 
 
-def _run(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str, steps: int) -> np.ndarray:
-    """Core batch transfer in the canonical frame. sources (T, V, 3), identity (V, 3) canonical."""
+def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str, steps: int, chunk: int = 16):
+    """Core batch transfer in the canonical frame, as a generator of (first frame, (n, V, 3) results).
+    sources (T, V, 3), identity (V, 3) canonical. The fine-tune for mode "identity" runs before the
+    first chunk; mode "frame" yields frame by frame."""
     prior = _prior_for(identity) if model.config.base == "prior" else None
-    bases = None if prior is None else np.stack([prior.pose_like(s) for s in sources]).astype(np.float32)
     ident_t = torch.from_numpy(identity.astype(np.float32))
     src_t = torch.from_numpy(sources.astype(np.float32))
-    base_t = None if bases is None else torch.from_numpy(bases)
+
+    def bases(idx) -> torch.Tensor | None:
+        if prior is None:
+            return None
+        return torch.from_numpy(np.stack([prior.pose_like(sources[k]) for k in idx]).astype(np.float32))
+
     cfg = FinetuneConfig(steps=steps)
-    out = np.empty_like(sources, dtype=np.float32)
     if mode == "frame" and steps > 0:
         for k in range(len(sources)):
-            b = None if base_t is None else base_t[k : k + 1]
+            b = bases([k])
             tuned = finetune(model, src_t[k : k + 1], ident_t, b, cfg)
             with torch.no_grad():
-                out[k] = tuned(src_t[k : k + 1], ident_t[None], base=b)[0].numpy()
-        return out
+                yield k, tuned(src_t[k : k + 1], ident_t[None], base=b).numpy()
+        return
     net = model
     if mode == "identity" and steps > 0:
         keys = np.unique(np.linspace(0, len(sources) - 1, min(KEYFRAMES_FOR_IDENTITY_FINETUNE, len(sources))).round())
         keys = keys.astype(np.int64)
-        net = finetune(model, src_t[keys], ident_t, None if base_t is None else base_t[keys], cfg)
+        net = finetune(model, src_t[keys], ident_t, bases(keys), cfg)
     with torch.no_grad():
         z = net.encode(ident_t[None])
-        for s in range(0, len(sources), 16):
-            e = min(s + 16, len(sources))
-            b = None if base_t is None else base_t[s:e]
-            out[s:e] = net(src_t[s:e], ident_t[None].expand(e - s, -1, -1), base=b, z=z.expand(e - s, -1)).numpy()
-    return out
+        for s in range(0, len(sources), chunk):
+            e = min(s + chunk, len(sources))
+            out = net(src_t[s:e], ident_t[None].expand(e - s, -1, -1), base=bases(range(s, e)), z=z.expand(e - s, -1))
+            yield s, out.numpy()
 
 
 def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | None = None) -> np.ndarray:
@@ -183,6 +187,15 @@ def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT
     every frame feed-forward (batched); "frame" fine-tunes for every frame (the paper); "none" is
     feed-forward only.
     """
+    chunks = [c for _, c in iter_transfer_sequence(poses, identity, finetune=finetune, model=model, _steps=_steps)]
+    return np.concatenate(chunks)
+
+
+def iter_transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT | None = None,
+                           chunk: int = 16, _steps: int = DEFAULT_FINETUNE_STEPS):  # fmt: skip
+    """``transfer_sequence`` as a generator of (first frame index, (n, 13718, 3) float32 results), so that
+    a caller (the Blender operator) can show progress and stop between chunks. Every input is checked
+    before any work."""
     if finetune not in FINETUNE_MODES:
         raise ValueError(f"finetune must be one of {', '.join(FINETUNE_MODES)}, got {finetune!r}")
     arr = np.asarray(poses)
@@ -193,6 +206,38 @@ def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT
     model = model or _default_model()
     ident_c, _, _ = _canonical(ident.astype(np.float64))
     canon, backs, pelvises = zip(*(_canonical(f) for f in frames.astype(np.float64)), strict=True)
-    out_c = _run(model, np.stack(canon), ident_c, finetune, _steps)
-    out = np.stack([o @ b.T + p for o, b, p in zip(out_c.astype(np.float64), backs, pelvises, strict=True)])
-    return out.astype(np.float32)
+    for start, out_c in _run_chunks(model, np.stack(canon), ident_c, finetune, _steps, chunk):
+        idx = range(start, start + len(out_c))
+        out = np.stack([o @ backs[k].T + pelvises[k] for o, k in zip(out_c.astype(np.float64), idx, strict=True)])
+        yield start, out.astype(np.float32)
+
+
+def morph(pose, identity_a, identity_b, weights, *, model: NIT | None = None) -> np.ndarray:
+    """Bodies between two identities in one pose (the paper's Fig. 8): the identity codes of A and B
+    are interpolated, z = (1 - w) z_A + w z_B, and decoded on the pose source. For a network whose
+    offsets ride on the prior, the base is blended the same way between the prior of A and of B.
+
+    pose, identity_a, identity_b: (13718, 3) metres on the template; weights: a sequence of w (0 is
+    A, 1 is B; values outside [0, 1] extrapolate). Returns (len(weights), 13718, 3) float32, placed
+    where the pose source is. Feed-forward: no fine-tuning.
+    """
+    w = np.asarray(weights, dtype=np.float64).reshape(-1)
+    if len(w) == 0 or not np.isfinite(w).all():
+        raise ValueError("weights: expected one or more finite interpolation weights")
+    src = as_body(pose, "pose source").astype(np.float64)
+    ids = [as_body(x, f"identity {n}").astype(np.float64) for x, n in ((identity_a, "A"), (identity_b, "B"))]
+    model = model or _default_model()
+    src_c, back, pelvis = _canonical(src)
+    ids_c = [_canonical(x)[0] for x in ids]
+    src_t = torch.from_numpy(src_c.astype(np.float32))[None]
+    with torch.no_grad():
+        za, zb = (model.encode(torch.from_numpy(x.astype(np.float32))[None]) for x in ids_c)
+        bases = [None, None]
+        if model.config.base == "prior":
+            bases = [torch.from_numpy(_prior_for(x).pose_like(src_c).astype(np.float32))[None] for x in ids_c]
+        out = np.empty((len(w), *src.shape), dtype=np.float32)
+        for k, wk in enumerate(w):
+            z = (1.0 - wk) * za + wk * zb
+            base = None if bases[0] is None else (1.0 - wk) * bases[0] + wk * bases[1]
+            out[k] = model(src_t, src_t, base=base, z=z)[0].numpy()
+    return (out.astype(np.float64) @ back.T + pelvis).astype(np.float32)

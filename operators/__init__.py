@@ -1,5 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Blender operators over nit_addon. The transfer, retarget and morph operators arrive with the
-network (see the README's status); until then there is nothing to register."""
+"""Blender operators over nit_addon: thin adapters that read meshes from the scene, call the core and
+write new objects. Every operator runs from Python and ``blender --background`` with its inputs as
+properties; ``execute`` is synchronous, and modal wrappers exist only for the UI."""
 
-CLASSES: tuple = ()
+from .deps import NIT_OT_install_dependencies
+from .retarget import NIT_OT_retarget_animation
+from .transfer import NIT_OT_morph_identity, NIT_OT_transfer_identity
+
+CLASSES = (NIT_OT_transfer_identity, NIT_OT_retarget_animation, NIT_OT_morph_identity, NIT_OT_install_dependencies)

@@ -1,4 +1,185 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Blender panels and preferences over nit_addon (see the README's status)."""
+"""The NIT tab of the 3D viewport's sidebar, the scene settings it edits, and the add-on preferences."""
 
-CLASSES: tuple = ()
+from __future__ import annotations
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, IntProperty, PointerProperty, StringProperty
+
+from ..operators import _common as C
+from ..operators.retarget import FINETUNE_ITEMS, OUTPUT_ITEMS
+
+DRAWN = {"panel": 0, "preferences": 0}  # how often each has drawn: the GUI test reads it
+
+
+def _is_mesh(_self, obj) -> bool:
+    return obj.type == "MESH"
+
+
+def _devices(_self, _context):
+    items = [("cpu", "CPU", "Run the network on the processor")]
+    if "torch" in __import__("sys").modules:
+        import torch
+
+        if torch.cuda.is_available():
+            items.append(("cuda", "CUDA", f"Run the network on {torch.cuda.get_device_name(0)}"))
+    return items
+
+
+class NITSettings(bpy.types.PropertyGroup):
+    """The panel's inputs, stored in the scene (``scene.nit``)."""
+
+    pose_object: PointerProperty(name="Pose Source", type=bpy.types.Object, poll=_is_mesh,
+                                 description="The character whose pose (or animation) is copied")  # fmt: skip
+    identity_object: PointerProperty(name="Identity", type=bpy.types.Object, poll=_is_mesh,
+                                     description="The character whose body shape is kept")  # fmt: skip
+    identity_b: PointerProperty(name="Morph To", type=bpy.types.Object, poll=_is_mesh,
+                                description="Second identity for Morph Identities (the slider's 1 end)")  # fmt: skip
+    method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
+    finetune_steps: IntProperty(name="Fine-tune Steps", default=-1, min=-1, soft_max=200,
+                                description="Test-time fine-tuning steps; -1: the preferences' default")  # fmt: skip
+    finetune: EnumProperty(name="Fine-tune", items=FINETUNE_ITEMS, default="identity")
+    output: EnumProperty(name="Output", items=OUTPUT_ITEMS, default="AUTO")
+    use_scene_range: BoolProperty(name="Scene Frame Range", default=True,
+                                  description="Retarget the scene's frame range")  # fmt: skip
+    frame_start: IntProperty(name="Start", default=1)
+    frame_end: IntProperty(name="End", default=250)
+
+
+def pair_problem(s, second=None) -> str | None:
+    """Why the panel's inputs cannot run (for greying a button), or None."""
+    if s.pose_object is None:
+        return "Pick a pose source"
+    if s.identity_object is None:
+        return "Pick an identity"
+    if s.pose_object == s.identity_object:
+        return "Pose source and identity are the same object"
+    for obj, role in ((s.pose_object, "Pose source"), (s.identity_object, "Identity")):
+        n = len(obj.data.vertices)
+        if n not in (C.N_TEMPLATE, C.N_BASE_MESH):
+            return f"{role} has {n:,} vertices, not {C.N_TEMPLATE:,} or {C.N_BASE_MESH:,}"
+    if second == "morph":
+        if s.identity_b is None:
+            return "Pick a second identity to morph to"
+        if s.identity_b == s.identity_object:
+            return "Morph needs two different identities"
+        n = len(s.identity_b.data.vertices)
+        if n not in (C.N_TEMPLATE, C.N_BASE_MESH):
+            return f"Morph To has {n:,} vertices, not {C.N_TEMPLATE:,} or {C.N_BASE_MESH:,}"
+    return None
+
+
+def _button(layout, enabled: bool, reason: str | None, op: str, text: str, icon: str):
+    col = layout.column(align=True)
+    col.enabled = enabled
+    btn = col.operator(op, text=text, icon=icon)
+    if reason and not enabled:
+        layout.label(text=reason, icon="INFO")
+    return btn
+
+
+class NIT_PT_sidebar(bpy.types.Panel):
+    bl_label = "Neural Identity Transfer"
+    bl_idname = "NIT_PT_sidebar"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "NIT"
+
+    def draw(self, context):
+        DRAWN["panel"] += 1
+        layout = self.layout
+        s = C.settings(context)
+        if s is None:
+            layout.label(text="NIT settings are not registered", icon="ERROR")
+            return
+        missing = C.missing_dependencies()
+        box = layout.box()
+        if missing:
+            box.label(text=f"Missing: {', '.join(missing)}", icon="ERROR")
+            box.operator("nit.install_dependencies", icon="IMPORT")
+        else:
+            box.label(text=f"PyTorch {C.torch_version()} ready", icon="CHECKMARK")
+
+        col = layout.column(align=True)
+        col.prop(s, "pose_object", icon="ARMATURE_DATA")
+        col.prop(s, "identity_object", icon="USER")
+        layout.prop(s, "method", text="")
+        row = layout.row(align=True)
+        row.enabled = s.method == "NETWORK"
+        row.prop(s, "finetune_steps", text="Fine-tune Steps")
+        if s.finetune_steps < 0:
+            layout.label(text=f"  -1 = preferences ({C.default_finetune_steps(context)} steps)")
+
+        problem = pair_problem(s) or ("Install the dependencies first" if missing else None)
+        op = _button(layout, problem is None, problem, "nit.transfer_identity", "Transfer Identity", "MOD_ARMATURE")
+        op.pose_object = s.pose_object.name if s.pose_object else ""
+        op.identity_object = s.identity_object.name if s.identity_object else ""
+        op.finetune_steps, op.method = s.finetune_steps, s.method
+
+        box = layout.box()
+        box.label(text="Animation", icon="ACTION")
+        box.prop(s, "finetune")
+        box.prop(s, "output")
+        box.prop(s, "use_scene_range")
+        scene = context.scene
+        row = box.row(align=True)
+        if s.use_scene_range:
+            row.label(text=f"Frames {scene.frame_start} - {scene.frame_end}")
+        else:
+            row.prop(s, "frame_start")
+            row.prop(s, "frame_end")
+        start, end = (scene.frame_start, scene.frame_end) if s.use_scene_range else (s.frame_start, s.frame_end)
+        anim_problem = problem or (f"End frame {end} is before start {start}" if end < start else None)
+        op = _button(box, anim_problem is None, anim_problem, "nit.retarget_animation", "Retarget Animation",
+                     "RENDER_ANIMATION")  # fmt: skip
+        op.pose_object = s.pose_object.name if s.pose_object else ""
+        op.identity_object = s.identity_object.name if s.identity_object else ""
+        op.finetune, op.output, op.method, op.finetune_steps = s.finetune, s.output, s.method, s.finetune_steps
+        if not s.use_scene_range:
+            op.frame_start, op.frame_end = s.frame_start, s.frame_end
+
+        box = layout.box()
+        box.label(text="Morph", icon="SHAPEKEY_DATA")
+        box.prop(s, "identity_b", icon="USER")
+        morph_problem = pair_problem(s, "morph") or ("Install the dependencies first" if missing else None)
+        if morph_problem is None and s.method != "NETWORK":
+            morph_problem = "Morphing needs the neural method"
+        op = _button(box, morph_problem is None, morph_problem, "nit.morph_identity", "Morph Identities",
+                     "SHAPEKEY_DATA")  # fmt: skip
+        op.identity_a = s.identity_object.name if s.identity_object else ""
+        op.identity_b = s.identity_b.name if s.identity_b else ""
+        op.pose_object = s.pose_object.name if s.pose_object else ""
+
+
+class NITPreferences(bpy.types.AddonPreferences):
+    bl_idname = C.ROOT_PACKAGE
+
+    device: EnumProperty(name="Device", items=_devices, description="Where the network runs")
+    finetune_steps: IntProperty(name="Default Fine-tune Steps", default=50, min=0, soft_max=200,
+                                description="Used where an operator's fine-tune steps are -1 (paper: 50)")  # fmt: skip
+    weights_path: StringProperty(name="Weights", subtype="FILE_PATH", default="",
+                                 description="A NIT .safetensors weights file; empty: the shipped weights")  # fmt: skip
+    torch_variant: EnumProperty(name="PyTorch Build", default="CPU", items=[
+        ("CPU", "CPU only (about 200 MB)", "PyTorch's CPU wheels"),
+        ("DEFAULT", "PyPI default (CUDA on Linux/Windows, GBs)", "PyPI's torch, with NVIDIA libraries")])  # fmt: skip
+
+    def draw(self, context):
+        DRAWN["preferences"] += 1
+        layout = self.layout
+        layout.prop(self, "device")
+        layout.prop(self, "finetune_steps")
+        layout.prop(self, "weights_path")
+        if not self.weights_path:
+            layout.label(text="Using the shipped weights", icon="INFO")
+        box = layout.box()
+        version = C.torch_version()
+        if version:
+            box.label(text=f"PyTorch {version} found", icon="CHECKMARK")
+        else:
+            box.label(text=f"Missing: {', '.join(C.missing_dependencies())}", icon="ERROR")
+        box.prop(self, "torch_variant")
+        box.operator("nit.install_dependencies", icon="IMPORT")
+        box.label(text=f"Installs into {C.site_folder()}")
+
+
+CLASSES = (NITSettings, NITPreferences, NIT_PT_sidebar)

@@ -1,0 +1,129 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Headless NIT: retarget (or transfer) in a .blend and save the result, for batch pipelines.
+
+    blender -b IN.blend -P nit_batch.py -- --pose-object A --identity-object B [--frames S-E] -o OUT.blend
+    python nit_batch.py IN.blend --pose-object A --identity-object B [--frames S-E] -o OUT.blend   (bpy wheel)
+
+It calls the add-on's operators: the installed NIT extension when Blender has it enabled, else the
+add-on in this script's folder. With --frames it runs nit.retarget_animation, without it
+nit.transfer_identity on the current frame. It exits non-zero with a one-line message on any
+failure, and writes OUT.blend only when everything worked (never over IN.blend by accident: use
+--overwrite to replace an existing OUT). Many of these processes side by side are the way to bake a
+whole library; NIT has no scheduler of its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    inside_blender = "--" in sys.argv and not sys.argv[0].endswith(".py")
+    p = argparse.ArgumentParser(prog="nit_batch.py", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="Both forms:\n" + __doc__.split("\n\n")[1])  # fmt: skip
+    if not inside_blender:
+        p.add_argument("blend", help="the .blend to read (with the bpy wheel; in Blender give it before -P)")
+    p.add_argument("--pose-object", required=True, help="name of the pose source object")
+    p.add_argument("--identity-object", required=True, help="name of the identity target object")
+    p.add_argument("--frames", help="S-E: retarget these frames (default: transfer the current frame only)")
+    p.add_argument("--finetune", choices=["identity", "frame", "none"], default="identity",
+                   help="retarget fine-tuning (default: once per identity)")  # fmt: skip
+    p.add_argument("--finetune-steps", type=int, default=-1, help="-1: the add-on's default (50)")
+    p.add_argument("--output-mode", choices=["AUTO", "SHAPE_KEYS", "PC2"], default="AUTO")
+    p.add_argument("--method", choices=["NETWORK", "PRIOR"], default="NETWORK")
+    p.add_argument("-o", "--output", required=True, help="the .blend to write")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT.blend if it exists")
+    return p.parse_args(argv)
+
+
+def frames(text: str) -> tuple[int, int]:
+    try:
+        start, end = (int(x) for x in text.split("-", 1)) if "-" in text[1:] else (int(text), int(text))
+    except ValueError:
+        raise SystemExit(f"nit_batch: --frames must look like 1-100, got {text!r}") from None
+    return start, end
+
+
+def ensure_operators(bpy) -> None:
+    """The NIT operators: Blender's enabled extension, else the add-on that sits beside this script."""
+    if hasattr(bpy.types, "NIT_OT_transfer_identity"):
+        return
+    import addon_utils
+
+    for mod in addon_utils.modules():
+        if mod.__name__.endswith(".nit") and mod.__name__.startswith("bl_ext."):
+            addon_utils.enable(mod.__name__, default_set=True)
+            if hasattr(bpy.types, "NIT_OT_transfer_identity"):
+                return
+    spec = importlib.util.spec_from_file_location("nit", os.path.join(HERE, "__init__.py"),
+                                                  submodule_search_locations=[HERE])  # fmt: skip
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["nit"] = module
+    spec.loader.exec_module(module)
+    module.register()
+
+
+def main(argv: list[str]) -> int:
+    a = parse(argv)
+    import bpy
+
+    out = os.path.abspath(a.output)
+    if os.path.exists(out) and not a.overwrite:
+        print(f"nit_batch: {out} exists; pass --overwrite to replace it", file=sys.stderr)
+        return 2
+    if hasattr(a, "blend"):
+        if not os.path.isfile(a.blend):
+            print(f"nit_batch: no .blend at {a.blend}", file=sys.stderr)
+            return 2
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(a.blend))
+    ensure_operators(bpy)
+    t0 = time.perf_counter()
+    span = frames(a.frames) if a.frames else None
+    # a PC2 cache is written beside the .blend: save as OUT first so that it lands beside OUT
+    early = span is not None and (a.output_mode == "PC2" or (a.output_mode == "AUTO" and span[1] - span[0] >= 250))
+    backup = None
+    if early:
+        if os.path.exists(out):
+            backup = out + ".nit-backup"
+            os.replace(out, backup)
+        bpy.ops.wm.save_as_mainfile(filepath=out, check_existing=False, relative_remap=True)
+    try:
+        if span is not None:
+            bpy.ops.nit.retarget_animation(pose_object=a.pose_object, identity_object=a.identity_object,
+                                           frame_start=span[0], frame_end=span[1], finetune=a.finetune,
+                                           finetune_steps=a.finetune_steps, output=a.output_mode,
+                                           method=a.method)  # fmt: skip
+        else:
+            bpy.ops.nit.transfer_identity(pose_object=a.pose_object, identity_object=a.identity_object,
+                                          finetune_steps=a.finetune_steps, method=a.method)  # fmt: skip
+    except RuntimeError as e:  # an operator's error report
+        if early:
+            os.remove(out)
+            if backup:
+                os.replace(backup, out)
+        print(f"nit_batch: {str(e).strip()}", file=sys.stderr)
+        return 1
+    result = bpy.context.view_layer.objects.active
+    tmp = out + ".tmp.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, relative_remap=True, copy=True)
+    os.replace(tmp, out)
+    if backup:
+        os.remove(backup)
+    print(f"nit_batch: wrote {result.name!r} to {out} in {time.perf_counter() - t0:.1f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
+    code = main(argv)
+    if "bpy" in sys.modules and sys.modules["bpy"].app.background and not sys.argv[0].endswith("nit_batch.py"):
+        sys.stdout.flush()
+        os._exit(code)  # inside `blender -b -P`: leave with this status, not Blender's
+    sys.exit(code)

@@ -1,0 +1,357 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""What the operators share: finding the core and its dependencies, reading evaluated meshes, checking
+the topology, and writing result objects, shape keys, keyframes and mesh caches. bpy only; the core
+(``nit_addon``, which needs torch) is imported on first use, never at register time."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import sys
+import time
+
+import bpy
+import numpy as np
+
+ROOT_PACKAGE = __package__.rpartition(".")[0]  # "bl_ext.user_default.nit" as an extension, "nit" legacy
+N_TEMPLATE = 13718  # nit_addon.template.N_VERTICES, repeated so that the check needs no torch
+N_BASE_MESH = 19158  # the MakeHuman / MPFB base mesh with helpers
+ACCEPTED_COUNTS = f"{N_TEMPLATE:,} (the NIT / anny template) or {N_BASE_MESH:,} (the MakeHuman / MPFB base mesh)"
+DEPENDENCIES = ("torch", "scipy", "safetensors")
+METHOD_ITEMS = [
+    ("NETWORK", "Neural (NIT)", "The trained network on the geometric prior, with test-time fine-tuning"),
+    ("PRIOR", "Geometric prior", "Rotation-only deformation transfer: no network, no weights file"),
+]
+
+
+class NitError(Exception):
+    """A problem the user can fix; its message is reported as it is, with no traceback."""
+
+
+# --- dependencies -------------------------------------------------------------------------------
+
+
+def site_folder(create: bool = False) -> str:
+    """Where the installer puts torch: the extension's own user folder (4.2+), or a folder under the
+    user scripts for a legacy add-on (Blender 3.4 - 4.1)."""
+    ext_path = getattr(bpy.utils, "extension_path_user", None)
+    if ext_path is not None and ROOT_PACKAGE.startswith("bl_ext."):
+        return ext_path(ROOT_PACKAGE, path="site", create=create)
+    path = os.path.join(bpy.utils.user_resource("SCRIPTS"), "nit_site")
+    if create:
+        os.makedirs(path, exist_ok=True)
+    return path
+
+
+def add_site_to_path() -> None:
+    path = site_folder()
+    if os.path.isdir(path) and path not in sys.path:
+        sys.path.insert(0, path)
+
+
+def remove_site_from_path() -> None:
+    path = site_folder()
+    while path in sys.path:
+        sys.path.remove(path)
+
+
+def missing_dependencies() -> list[str]:
+    """The dependencies that cannot be imported (cheap: imported ones are not looked up again)."""
+    def missing(m: str) -> bool:
+        if sys.modules.get(m) is not None:
+            return False
+        if m in sys.modules:  # None: imports of it are blocked
+            return True
+        try:
+            return importlib.util.find_spec(m) is None
+        except (ImportError, ValueError):
+            return True
+
+    return [m for m in DEPENDENCIES if missing(m)]
+
+
+def torch_version() -> str | None:
+    if missing_dependencies():
+        return None
+    import torch
+
+    return torch.__version__
+
+
+def core():
+    """The nit_addon package, or a NitError that says how to get torch."""
+    missing = missing_dependencies()
+    if missing:
+        raise NitError(f"NIT needs {', '.join(missing)}, which Blender's Python cannot import: "
+                       "use Install Dependencies in the NIT panel or the add-on preferences")  # fmt: skip
+    return importlib.import_module(f"{ROOT_PACKAGE}.nit_addon")
+
+
+def preferences(context=None):
+    context = context or bpy.context
+    addon = context.preferences.addons.get(ROOT_PACKAGE)
+    return addon.preferences if addon is not None else None
+
+
+_MODELS: dict[tuple, object] = {}
+
+
+def load_network(context=None):
+    """The network named by the preferences (the shipped weights by default), loaded once per file."""
+    nit = core()
+    prefs = preferences(context)
+    path = bpy.path.abspath(prefs.weights_path) if prefs is not None and prefs.weights_path else None
+    device = prefs.device if prefs is not None else "cpu"
+    stamp = os.stat(path).st_mtime_ns if path and os.path.exists(path) else 0
+    key = (path, stamp, device)
+    if key not in _MODELS:
+        try:
+            model = nit.load_model(path)
+        except ValueError as e:  # WeightsError
+            raise NitError(f"{e}. Choose another weights file in the preferences, or use the Geometric prior "
+                           "method, which needs no weights") from e  # fmt: skip
+        _MODELS.clear()
+        _MODELS[key] = model.to(device)
+    return _MODELS[key]
+
+
+def default_finetune_steps(context=None) -> int:
+    prefs = preferences(context)
+    return int(prefs.finetune_steps) if prefs is not None else 50
+
+
+# --- inputs -------------------------------------------------------------------------------------
+
+
+def settings(context):
+    return getattr(context.scene, "nit", None)
+
+
+def find_object(name: str, role: str):
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        raise NitError(f"{role}: there is no object named {name!r}")
+    if obj.type != "MESH":
+        raise NitError(f"{role}: {obj.name!r} is a {obj.type.lower()}, not a mesh; pick the character's body mesh")
+    return obj
+
+
+def count_problem(obj, role: str) -> str | None:
+    """Why a mesh object cannot be used, from its vertex count alone (no evaluation), or None."""
+    n = len(obj.data.vertices)
+    if n in (N_TEMPLATE, N_BASE_MESH):
+        return None
+    return f"{role} {obj.name!r} has {n:,} vertices; NIT accepts {ACCEPTED_COUNTS}"
+
+
+def pick_pair(context, pose_name: str, identity_name: str):
+    """(pose object, identity object) from the names, else the panel's pickers, else the selection
+    (active = identity, the other selected object = pose source)."""
+    s = settings(context)
+    if not pose_name and s is not None and s.pose_object is not None:
+        pose_name = s.pose_object.name
+    if not identity_name and s is not None and s.identity_object is not None:
+        identity_name = s.identity_object.name
+    if not pose_name or not identity_name:
+        active = context.view_layer.objects.active if context.view_layer else None
+        others = [o for o in context.selected_objects if o != active]
+        if not identity_name and active is not None:
+            identity_name = active.name
+        if not pose_name and len(others) == 1:
+            pose_name = others[0].name
+    if not pose_name:
+        raise NitError("no pose source: set it in the NIT panel, or select it together with the identity (active)")
+    if not identity_name:
+        raise NitError("no identity target: set it in the NIT panel, or make it the active object")
+    pose, ident = find_object(pose_name, "pose source"), find_object(identity_name, "identity target")
+    if pose == ident:
+        raise NitError(f"{pose.name!r} is both the pose source and the identity target; pick two characters")
+    for obj, role in ((pose, "pose source"), (ident, "identity target")):
+        problem = count_problem(obj, role)
+        if problem:
+            raise NitError(problem)
+    return pose, ident
+
+
+def world_vertices(obj, depsgraph, role: str, out: np.ndarray | None = None) -> np.ndarray:
+    """The evaluated mesh (armature, shape keys and modifiers applied) in world space, (V, 3) float64."""
+    ev = obj.evaluated_get(depsgraph)
+    me = ev.to_mesh()
+    try:
+        n = len(me.vertices)
+        if out is None or len(out) != n:
+            out = np.empty((n, 3), dtype=np.float32)
+        if n not in (N_TEMPLATE, N_BASE_MESH):
+            raise NitError(f"{role} {obj.name!r} has {n:,} vertices after its modifiers; NIT accepts "
+                           f"{ACCEPTED_COUNTS}. Disable the modifiers that add or remove vertices")  # fmt: skip
+        me.vertices.foreach_get("co", out.ravel())
+    finally:
+        ev.to_mesh_clear()
+    m = np.array(ev.matrix_world, dtype=np.float64)
+    return out.astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+def check_body(nit, verts: np.ndarray, role: str, obj) -> np.ndarray:
+    """nit_addon's checks (NaNs, units) with a Blender-flavoured message; returns the (13718, 3) body."""
+    try:
+        return nit.validate.as_body(verts, f"{role} {obj.name!r}")
+    except ValueError as e:
+        hint = ""
+        if "centimetres" in str(e):
+            hint = " (in Blender: give the object a scale of 0.01, then retry)"
+        raise NitError(f"{e}{hint}") from e
+
+
+# --- outputs ------------------------------------------------------------------------------------
+
+
+def to_local(world: np.ndarray, matrix) -> np.ndarray:
+    m = np.linalg.inv(np.array(matrix, dtype=np.float64))
+    return world @ m[:3, :3].T + m[:3, 3]
+
+
+def new_result_object(context, identity, name: str, placed_at, basis_world: np.ndarray):
+    """A new object with a copy of the identity's mesh (UVs, materials, vertex groups kept, its own
+    shape keys dropped), at ``placed_at``'s world matrix, linked beside it; Basis = ``basis_world``."""
+    me = identity.data.copy()
+    me.name = name
+    obj = bpy.data.objects.new(name, me)
+    try:
+        if me.shape_keys is not None:
+            obj.shape_key_clear()
+        for g in identity.vertex_groups:
+            if g.name not in obj.vertex_groups:
+                obj.vertex_groups.new(name=g.name)
+        obj.matrix_world = placed_at.matrix_world.copy()
+        me.vertices.foreach_set("co", to_local(basis_world, obj.matrix_world).astype(np.float32).ravel())
+        me.update()
+        collections = placed_at.users_collection or (context.scene.collection,)
+        collections[0].objects.link(obj)
+        obj.shape_key_add(name="Basis", from_mix=False)
+    except Exception:
+        remove_object(obj)
+        raise
+    return obj
+
+
+def remove_object(obj) -> None:
+    """Delete an object made by an operator, with its mesh, shape keys' action and drivers."""
+    if obj is None:
+        return
+    me = obj.data
+    key = me.shape_keys if me is not None else None
+    action = key.animation_data.action if key is not None and key.animation_data else None
+    bpy.data.objects.remove(obj, do_unlink=True)
+    if me is not None and me.users == 0:
+        bpy.data.meshes.remove(me)
+    if action is not None and action.users == 0:
+        bpy.data.actions.remove(action)
+
+
+def add_shape_key(obj, name: str, world: np.ndarray, value: float):
+    kb = obj.shape_key_add(name=name, from_mix=False)
+    kb.data.foreach_set("co", to_local(world, obj.matrix_world).astype(np.float32).ravel())
+    kb.value = value  # a new key starts at 1.0 in Blender 5.0: set it explicitly
+    return kb
+
+
+def result_to_mesh(nit, result: np.ndarray, identity_world: np.ndarray) -> np.ndarray:
+    """A (13718, 3) result in the vertex count of the identity's mesh: 19,158-vertex MakeHuman meshes
+    get their helpers back, following the body."""
+    if len(identity_world) == N_TEMPLATE:
+        return result
+    makehuman = importlib.import_module(f"{nit.__name__}.makehuman")
+    return makehuman.HelperFollower(identity_world).apply(result)
+
+
+def _fcurves(id_data, action):
+    """The F-curve collection for ``id_data``'s slot in ``action``: Blender 5.0's layered actions (a
+    channelbag per slot), or ``action.fcurves`` before them."""
+    if hasattr(action, "layers") and len(action.layers):
+        strip = action.layers[0].strips[0]
+        return strip.channelbag(id_data.animation_data.action_slot, ensure=True).fcurves
+    return action.fcurves
+
+
+def key_shape_frames(obj, names: list[str], frames: list[int]) -> None:
+    """Key shape key ``names[k]`` to 1 at ``frames[k]`` and 0 at the neighbouring frames (linear in
+    between, so sub-frames blend two neighbours), every F-curve filled in bulk."""
+    key = obj.data.shape_keys
+    first = key.key_blocks[names[0]]
+    first.keyframe_insert("value", frame=frames[0])  # creates the action, and in 5.0 its layer, strip and slot
+    fcurves = _fcurves(key, key.animation_data.action)
+    for k, (name, f) in enumerate(zip(names, frames, strict=True)):
+        path = f'key_blocks["{bpy.utils.escape_identifier(name)}"].value'
+        fc = fcurves.find(path) or fcurves.new(path)
+        fc.keyframe_points.clear()
+        pts = [(f, 1.0)]
+        if k > 0:
+            pts.insert(0, (frames[k - 1], 0.0))
+        if k + 1 < len(frames):
+            pts.append((frames[k + 1], 0.0))
+        fc.keyframe_points.add(len(pts))
+        fc.keyframe_points.foreach_set("co", np.array(pts, dtype=np.float32).ravel())
+        fc.keyframe_points.foreach_set("interpolation", np.ones(len(pts), dtype=np.int32))  # LINEAR
+        fc.update()
+
+
+def write_pc2(path: str, frames_local: np.ndarray, start: float, rate: float = 1.0) -> None:
+    """A PC2 point cache ((T, V, 3) object-space frames), atomically: all of it or nothing."""
+    t, v, _ = frames_local.shape
+    header = np.zeros(1, dtype=[("magic", "S12"), ("version", "<i4"), ("points", "<i4"), ("start", "<f4"),
+                                ("rate", "<f4"), ("samples", "<i4")])  # fmt: skip
+    header[0] = (b"POINTCACHE2\0", 1, v, start, rate, t)
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "wb") as f:
+            f.write(header.tobytes())
+            f.write(np.ascontiguousarray(frames_local, dtype="<f4").tobytes())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+class Progress:
+    """Progress for one operator run: the window's progress cursor and status bar in the UI, a line
+    per step in background mode, with an ETA from the average so far."""
+
+    def __init__(self, context, label: str, total: int):
+        self.context, self.label, self.total = context, label, max(int(total), 1)
+        self.t0 = time.perf_counter()
+        self.background = bpy.app.background
+        self.last_print = 0.0
+        wm = context.window_manager if not self.background else None
+        if wm is not None:
+            wm.progress_begin(0, self.total)
+
+    def eta(self, done: int) -> float:
+        el = time.perf_counter() - self.t0
+        return el / done * (self.total - done) if done else float("nan")
+
+    def text(self, phase: str, done: int) -> str:
+        eta = self.eta(done)
+        return f"{self.label}: {phase} {done}/{self.total}" + (f", about {eta:.0f} s left" if eta == eta else "")
+
+    def update(self, phase: str, done: int) -> None:
+        msg = self.text(phase, done)
+        if self.background:
+            now = time.perf_counter()
+            if now - self.last_print > 1.0 or done >= self.total:
+                print(msg, flush=True)
+                self.last_print = now
+            return
+        self.context.window_manager.progress_update(done)
+        ws = getattr(self.context, "workspace", None)
+        if ws is not None:
+            ws.status_text_set(f"{msg}  (Esc cancels)")
+
+    def end(self) -> None:
+        if self.background:
+            return
+        self.context.window_manager.progress_end()
+        ws = getattr(self.context, "workspace", None)
+        if ws is not None:
+            ws.status_text_set(None)

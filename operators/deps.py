@@ -1,0 +1,168 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""nit.install_dependencies: torch, scipy and safetensors for Blender's own Python, with pip.
+
+They go into the extension's user folder (``extension_path_user(..., path="site")``; for a legacy
+add-on a folder under the user scripts), installed by Blender's Python with ``pip --target`` and
+``PYTHONNOUSERSITE=1``, and that folder is put on ``sys.path`` at register time. Blender's own numpy
+is kept: pip is held to its version and a numpy that pip copies in anyway is removed again.
+"""
+
+from __future__ import annotations
+
+import glob
+import importlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+
+import bpy
+
+from . import _common as C
+
+CPU_INDEX = "https://download.pytorch.org/whl/cpu"
+
+
+def pip_command(target: str, packages: list[str], constraints: str, index_url: str | None) -> list[str]:
+    cmd = [sys.executable, "-m", "pip", "install", "--target", target, "--upgrade", "--no-input",
+           "--disable-pip-version-check", "--constraint", constraints, "--progress-bar", "off"]  # fmt: skip
+    if index_url:
+        cmd += ["--index-url", index_url, "--extra-index-url", "https://pypi.org/simple"]
+    return cmd + packages
+
+
+def numpy_constraint_file() -> str:
+    import numpy
+
+    fd, path = tempfile.mkstemp(prefix="nit-constraints-", suffix=".txt")
+    with os.fdopen(fd, "w") as f:
+        f.write(f"numpy=={numpy.__version__}\n")
+    return path
+
+
+def drop_copied_numpy(target: str) -> None:
+    for p in glob.glob(os.path.join(target, "numpy")) + glob.glob(os.path.join(target, "numpy-*.dist-info")):
+        shutil.rmtree(p, ignore_errors=True)
+    for p in glob.glob(os.path.join(target, "numpy.libs")):
+        shutil.rmtree(p, ignore_errors=True)
+
+
+def start_pip(target: str, packages: list[str], index_url: str | None) -> tuple[subprocess.Popen, str]:
+    """Start pip (making sure Blender's Python has it); returns the process and its constraints file."""
+    env = dict(os.environ, PYTHONNOUSERSITE="1")
+    if subprocess.run([sys.executable, "-m", "pip", "--version"], env=env, capture_output=True).returncode:
+        subprocess.run([sys.executable, "-m", "ensurepip", "--upgrade"], env=env, capture_output=True, check=True)
+    constraints = numpy_constraint_file()
+    proc = subprocess.Popen(pip_command(target, packages, constraints, index_url), env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, bufsize=1)  # fmt: skip
+    return proc, constraints
+
+
+class NIT_OT_install_dependencies(bpy.types.Operator):
+    """Download and install PyTorch, SciPy and safetensors for NIT into this add-on's own folder"""
+
+    bl_idname = "nit.install_dependencies"
+    bl_label = "Install Dependencies"
+    bl_options = {"REGISTER", "INTERNAL"}
+
+    packages = ("torch", "scipy", "safetensors")
+
+    def check_start(self):
+        missing = C.missing_dependencies()
+        if not missing:
+            version = C.torch_version()
+            self.report({"INFO"}, f"PyTorch {version}, SciPy and safetensors are already importable: nothing to do")
+            return None
+        if not bpy.app.online_access:
+            raise C.NitError("Blender's online access is off: allow it in Preferences > System > Network, "
+                             "or start Blender without --offline-mode, then install again")  # fmt: skip
+        return missing
+
+    def index_url(self, context) -> str | None:
+        prefs = C.preferences(context)
+        return CPU_INDEX if prefs is None or prefs.torch_variant == "CPU" else None
+
+    def execute(self, context):
+        try:
+            if self.check_start() is None:
+                return {"FINISHED"}
+            target = C.site_folder(create=True)
+            proc, constraints = start_pip(target, list(self.packages), self.index_url(context))
+            lines = []
+            for line in proc.stdout:
+                lines.append(line.rstrip())
+                print(f"NIT pip: {line.rstrip()}", flush=True)
+            proc.wait()
+            os.remove(constraints)
+            return self.done(proc.returncode, lines, target)
+        except Exception as e:
+            from .transfer import report_failure
+
+            return report_failure(self, e, "dependency install")
+
+    def invoke(self, context, event):
+        """In the UI pip runs in the background; the status bar shows its last line, Esc stops it."""
+        try:
+            if self.check_start() is None:
+                return {"FINISHED"}
+            self.target = C.site_folder(create=True)
+            self.proc, self.constraints = start_pip(self.target, list(self.packages), self.index_url(context))
+        except Exception as e:
+            from .transfer import report_failure
+
+            return report_failure(self, e, "dependency install")
+        self.lines: list[str] = []
+        self.reader = threading.Thread(target=lambda: self.lines.extend(ln.rstrip() for ln in self.proc.stdout),
+                                       daemon=True)  # fmt: skip
+        self.reader.start()
+        self.report({"INFO"}, self.download_note(context))
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.5, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self.proc.terminate()
+            self.proc.wait()
+            self.stop(context)
+            self.report({"WARNING"}, "Dependency install cancelled")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        last = self.lines[-1] if self.lines else "starting pip"
+        context.workspace.status_text_set(f"NIT: installing PyTorch: {last[:120]}  (Esc cancels)")
+        if self.proc.poll() is None:
+            return {"RUNNING_MODAL"}
+        self.reader.join(timeout=5)
+        self.stop(context)
+        return self.done(self.proc.returncode, self.lines, self.target)
+
+    def stop(self, context):
+        context.window_manager.event_timer_remove(self._timer)
+        context.workspace.status_text_set(None)
+        if os.path.exists(self.constraints):
+            os.remove(self.constraints)
+
+    def download_note(self, context) -> str:
+        if self.index_url(context):
+            return "Downloads the CPU build of PyTorch (about 200 MB) with SciPy and safetensors from PyPI"
+        return "Downloads PyTorch with CUDA (several GB of NVIDIA libraries on Linux and Windows) from PyPI"
+
+    def done(self, returncode: int, lines: list[str], target: str):
+        drop_copied_numpy(target)
+        C.add_site_to_path()
+        importlib.invalidate_caches()
+        if returncode:
+            tail = " | ".join(ln for ln in lines[-4:] if ln.strip())
+            self.report({"ERROR"}, f"pip failed (exit {returncode}): {tail}")
+            return {"CANCELLED"}
+        missing = C.missing_dependencies()
+        if missing:
+            self.report({"ERROR"}, f"pip finished but {', '.join(missing)} still cannot be imported; "
+                                   f"see the console, or restart Blender and try again")  # fmt: skip
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Installed PyTorch {C.torch_version()} into {target}")
+        return {"FINISHED"}
