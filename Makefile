@@ -12,13 +12,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[train,blender,dev]"
 	touch $(STAMP)
 
-# The main job on the bundled default: the bundled walk retargeted by the shipped weights onto the
-# bundled characters (demo/nit_demo.png), then a small ExtAnny set and its contact sheet.
+# The main job on the bundled default: a Blender scene from the bundled characters, the walk
+# retargeted and a morph made by the shipped weights through the add-on's operators, saved as
+# demo/nit_demo.blend and rendered to demo/nit_demo.png (Cycles, CPU); then the walk as a frame sheet.
 demo: $(STAMP)
-	$(BIN)/nit demo -o demo/nit_demo.png
-	$(BIN)/nit make-dataset demo/extanny --identities 6 --poses 10 --weak-identities 6 \
-		--weak-poses-per-identity 4 --seed 0 --overwrite
-	$(BIN)/nit preview-dataset demo/extanny -o demo/extanny_preview.png
+	$(BIN)/python nit_demo.py -o demo/nit_demo.blend --png demo/nit_demo.png
+	$(BIN)/nit demo -o demo/nit_walk_sheet.png
 
 test: $(STAMP)
 	$(BIN)/ruff check .

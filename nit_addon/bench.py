@@ -69,8 +69,35 @@ def bench_network(weights=None, repeats: int = 10) -> dict:
     }
 
 
-def run(weights=None) -> dict:
+def bench_blender(frames: int = 100) -> dict:
+    """``benchmarks/blender_retarget.py`` in a fresh background Blender process (the bpy wheel): the
+    operator's seconds for evaluation, network and writing, shape keys and PC2, and peak memory. The
+    core never imports bpy, so this runs it as a separate process."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "blender_retarget.py"
+    if not script.is_file():
+        raise FileNotFoundError(f"{script} is not here: `nit bench --blender` runs from a source checkout")
+    r = subprocess.run([sys.executable, str(script), str(frames)], capture_output=True, text=True)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("NIT-BENCH ")]
+    if r.returncode or not line:
+        raise RuntimeError(f"the Blender benchmark failed (exit {r.returncode}): {r.stderr[-2000:]}")
+    out = json.loads(line[-1][len("NIT-BENCH ") :])
+    flat = {f"blender: {frames} frames, {out['finetune']} fine-tune"
+            : "background mode, one retarget_animation call"}  # fmt: skip
+    for mode in ("SHAPE_KEYS", "PC2"):
+        for k, v in out[mode].items():
+            flat[f"blender {mode.lower()}: {k}"] = float(v)
+    return flat
+
+
+def run(weights=None, blender: bool = False) -> dict:
     figures = {"machine": machine(), **bench_prior(), **bench_network(weights)}
+    if blender:
+        figures.update(bench_blender())
     figures["peak resident memory (MB)"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     for k, v in figures.items():
         print(f"{k:40s} {v:.1f}" if isinstance(v, float) else f"{k:40s} {v}")

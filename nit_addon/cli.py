@@ -97,7 +97,7 @@ def _evaluate(a: argparse.Namespace) -> None:
 def _bench(a: argparse.Namespace) -> None:
     from .bench import run
 
-    run(a.weights)
+    run(a.weights, blender=a.blender)
 
 
 def _train(a: argparse.Namespace) -> None:
@@ -308,6 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="speed and memory figures on this machine")
     p.add_argument("--weights", type=Path)
+    p.add_argument("--blender", action="store_true",
+                   help="also retarget 100 frames in background Blender (needs the bpy wheel)")  # fmt: skip
     p.set_defaults(func=_bench)
 
     p = sub.add_parser("dataset-stats", help="sizes and the Δ_loc pose-vs-identity variation of a dataset")

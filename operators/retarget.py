@@ -154,6 +154,7 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             make_active(context, obj)
             t["write"] = time.perf_counter() - t0
             self.timings = t
+            obj["nit_seconds"] = {k: round(v, 3) for k, v in t.items()}  # how long each stage took
         except BaseException:  # a failure, or the generator closed by a cancel: leave nothing behind
             C.remove_object(self.result)
             self.result = None
