@@ -16,6 +16,9 @@ bl_info = {
     "category": "Animation",
 }
 
+from .operators import _site  # noqa: E402  (no numpy, no torch: puts the installed dependencies on sys.path)
+
+_site.add_site_to_path()  # before the operators import numpy, which Debian's Blender 3.4 lacks
 from . import operators, panels  # noqa: E402
 
 CLASSES = (*operators.CLASSES, *panels.CLASSES)
@@ -24,9 +27,7 @@ CLASSES = (*operators.CLASSES, *panels.CLASSES)
 def register():
     import bpy
 
-    from .operators import _common
-
-    _common.add_site_to_path()
+    _site.add_site_to_path()
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     bpy.types.Scene.nit = bpy.props.PointerProperty(type=panels.NITSettings)
@@ -35,9 +36,7 @@ def register():
 def unregister():
     import bpy
 
-    from .operators import _common
-
     del bpy.types.Scene.nit
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
-    _common.remove_site_from_path()
+    _site.remove_site_from_path()

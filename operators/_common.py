@@ -12,13 +12,18 @@ import sys
 import time
 
 import bpy
-import numpy as np
 
-ROOT_PACKAGE = __package__.rpartition(".")[0]  # "bl_ext.user_default.nit" as an extension, "nit" legacy
+from ._site import ROOT_PACKAGE, add_site_to_path, remove_site_from_path, site_folder  # noqa: F401
+
+try:
+    import numpy as np
+except ImportError:  # Debian's Blender 3.4 has no numpy: it comes with the dependencies (see core())
+    np = None
+
 N_TEMPLATE = 13718  # nit_addon.template.N_VERTICES, repeated so that the check needs no torch
 N_BASE_MESH = 19158  # the MakeHuman / MPFB base mesh with helpers
 ACCEPTED_COUNTS = f"{N_TEMPLATE:,} (the NIT / anny template) or {N_BASE_MESH:,} (the MakeHuman / MPFB base mesh)"
-DEPENDENCIES = ("torch", "scipy", "safetensors")
+DEPENDENCIES = ("numpy", "torch", "scipy", "safetensors")
 METHOD_ITEMS = [
     ("NETWORK", "Neural (NIT)", "The trained network on the geometric prior, with test-time fine-tuning"),
     ("PRIOR", "Geometric prior", "Rotation-only deformation transfer: no network, no weights file"),
@@ -30,30 +35,6 @@ class NitError(Exception):
 
 
 # --- dependencies -------------------------------------------------------------------------------
-
-
-def site_folder(create: bool = False) -> str:
-    """Where the installer puts torch: the extension's own user folder (4.2+), or a folder under the
-    user scripts for a legacy add-on (Blender 3.4 - 4.1)."""
-    ext_path = getattr(bpy.utils, "extension_path_user", None)
-    if ext_path is not None and ROOT_PACKAGE.startswith("bl_ext."):
-        return ext_path(ROOT_PACKAGE, path="site", create=create)
-    path = os.path.join(bpy.utils.user_resource("SCRIPTS"), "nit_site")
-    if create:
-        os.makedirs(path, exist_ok=True)
-    return path
-
-
-def add_site_to_path() -> None:
-    path = site_folder()
-    if os.path.isdir(path) and path not in sys.path:
-        sys.path.insert(0, path)
-
-
-def remove_site_from_path() -> None:
-    path = site_folder()
-    while path in sys.path:
-        sys.path.remove(path)
 
 
 def missing_dependencies() -> list[str]:
@@ -85,6 +66,9 @@ def core():
     if missing:
         raise NitError(f"NIT needs {', '.join(missing)}, which Blender's Python cannot import: "
                        "use Install Dependencies in the NIT panel or the add-on preferences")  # fmt: skip
+    global np
+    if np is None:
+        import numpy as np
     return importlib.import_module(f"{ROOT_PACKAGE}.nit_addon")
 
 
@@ -233,6 +217,21 @@ def new_result_object(context, identity, name: str, placed_at, basis_world: np.n
         remove_object(obj)
         raise
     return obj
+
+
+PLACEMENT_ITEMS = [
+    ("AT_SOURCE", "At Pose Source", "The result stands where the pose source stands (it replaces it in the shot)"),
+    ("BESIDE", "Beside Pose Source", "The result stands one body width to the side of the pose source"),
+]
+
+
+def place(obj, pose, placement: str) -> None:
+    """Move a finished result beside the pose source if asked (its shape keys are already local)."""
+    if placement != "BESIDE":
+        return
+    corners = np.array([pose.matrix_world @ __import__("mathutils").Vector(c) for c in pose.bound_box])
+    width = float(np.ptp(corners[:, 0])) if len(corners) else 1.0
+    obj.location.x += 1.5 * max(width, 0.6)  # results have no parent: location is world space
 
 
 def remove_object(obj) -> None:

@@ -4,14 +4,20 @@ the demo, the Blender benchmark and the tests."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import bpy
-import numpy as np
 
 from . import _common as C
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def body_object(name: str, verts: np.ndarray, faces: np.ndarray, location=(0.0, 0.0, 0.0), collection=None):
     """A mesh object from (V, 3) object-space vertices and (F, 3) triangles, smooth shaded."""
+    import numpy as np
+
     me = bpy.data.meshes.new(name)
     me.vertices.add(len(verts))
     me.vertices.foreach_set("co", np.asarray(verts, dtype=np.float32).ravel())
@@ -32,6 +38,8 @@ def body_object(name: str, verts: np.ndarray, faces: np.ndarray, location=(0.0, 
 
 def animate_with_shape_keys(obj, frames_local: np.ndarray, start: int = 1) -> None:
     """Play (T, V, 3) object-space frames on ``obj`` from frame ``start``: a shape key per frame."""
+    import numpy as np
+
     if obj.data.shape_keys is None:
         obj.shape_key_add(name="Basis", from_mix=False)
     names, keyed = [], []

@@ -25,15 +25,25 @@ from . import _common as C
 CPU_INDEX = "https://download.pytorch.org/whl/cpu"
 
 
-def pip_command(target: str, packages: list[str], constraints: str, index_url: str | None) -> list[str]:
+def pip_command(target: str, packages: list[str], constraints: str | None, index_url: str | None) -> list[str]:
     cmd = [sys.executable, "-m", "pip", "install", "--target", target, "--upgrade", "--no-input",
-           "--disable-pip-version-check", "--constraint", constraints, "--progress-bar", "off"]  # fmt: skip
+           "--disable-pip-version-check", "--progress-bar", "off"]  # fmt: skip
+    if constraints:
+        cmd += ["--constraint", constraints]
     if index_url:
         cmd += ["--index-url", index_url, "--extra-index-url", "https://pypi.org/simple"]
     return cmd + packages
 
 
-def numpy_constraint_file() -> str:
+def blender_has_numpy() -> bool:
+    return importlib.util.find_spec("numpy") is not None and not os.path.dirname(
+        importlib.util.find_spec("numpy").origin or "").startswith(C.site_folder())
+
+
+def numpy_constraint_file() -> str | None:
+    """Hold pip to Blender's own numpy (None where Blender has none: then pip installs one)."""
+    if not blender_has_numpy():
+        return None
     import numpy
 
     fd, path = tempfile.mkstemp(prefix="nit-constraints-", suffix=".txt")
@@ -42,7 +52,9 @@ def numpy_constraint_file() -> str:
     return path
 
 
-def drop_copied_numpy(target: str) -> None:
+def drop_copied_numpy(target: str, keep: bool) -> None:
+    if keep:
+        return
     for p in glob.glob(os.path.join(target, "numpy")) + glob.glob(os.path.join(target, "numpy-*.dist-info")):
         shutil.rmtree(p, ignore_errors=True)
     for p in glob.glob(os.path.join(target, "numpy.libs")):
@@ -55,13 +67,16 @@ def start_pip(target: str, packages: list[str], index_url: str | None) -> tuple[
     if subprocess.run([sys.executable, "-m", "pip", "--version"], env=env, capture_output=True).returncode:
         subprocess.run([sys.executable, "-m", "ensurepip", "--upgrade"], env=env, capture_output=True, check=True)
     constraints = numpy_constraint_file()
+    if constraints is None and "numpy" not in packages:
+        packages = [*packages, "numpy<2"]
     proc = subprocess.Popen(pip_command(target, packages, constraints, index_url), env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, bufsize=1)  # fmt: skip
     return proc, constraints
 
 
 class NIT_OT_install_dependencies(bpy.types.Operator):
-    """Download and install PyTorch, SciPy and safetensors for NIT into this add-on's own folder"""
+    """Download and install PyTorch, SciPy and safetensors (and NumPy where Blender has none) for NIT
+    into this add-on's own folder"""
 
     bl_idname = "nit.install_dependencies"
     bl_label = "Install Dependencies"
@@ -75,7 +90,7 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
             version = C.torch_version()
             self.report({"INFO"}, f"PyTorch {version}, SciPy and safetensors are already importable: nothing to do")
             return None
-        if not bpy.app.online_access:
+        if not getattr(bpy.app, "online_access", True):  # Blender 4.2+; older ones have no such switch
             raise C.NitError("Blender's online access is off: allow it in Preferences > System > Network, "
                              "or start Blender without --offline-mode, then install again")  # fmt: skip
         return missing
@@ -95,8 +110,9 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
                 lines.append(line.rstrip())
                 print(f"NIT pip: {line.rstrip()}", flush=True)
             proc.wait()
-            os.remove(constraints)
-            return self.done(proc.returncode, lines, target)
+            if constraints:
+                os.remove(constraints)
+            return self.done(proc.returncode, lines, target, keep_numpy=constraints is None)
         except Exception as e:
             from .transfer import report_failure
 
@@ -138,12 +154,12 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
             return {"RUNNING_MODAL"}
         self.reader.join(timeout=5)
         self.stop(context)
-        return self.done(self.proc.returncode, self.lines, self.target)
+        return self.done(self.proc.returncode, self.lines, self.target, keep_numpy=self.constraints is None)
 
     def stop(self, context):
         context.window_manager.event_timer_remove(self._timer)
         context.workspace.status_text_set(None)
-        if os.path.exists(self.constraints):
+        if self.constraints and os.path.exists(self.constraints):
             os.remove(self.constraints)
 
     def download_note(self, context) -> str:
@@ -151,8 +167,8 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
             return "Downloads the CPU build of PyTorch (about 200 MB) with SciPy and safetensors from PyPI"
         return "Downloads PyTorch with CUDA (several GB of NVIDIA libraries on Linux and Windows) from PyPI"
 
-    def done(self, returncode: int, lines: list[str], target: str):
-        drop_copied_numpy(target)
+    def done(self, returncode: int, lines: list[str], target: str, keep_numpy: bool):
+        drop_copied_numpy(target, keep=keep_numpy)
         C.add_site_to_path()
         importlib.invalidate_caches()
         if returncode:

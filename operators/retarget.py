@@ -13,7 +13,6 @@ import os
 import time
 
 import bpy
-import numpy as np
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from . import _common as C
@@ -56,6 +55,7 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
                                 description="-1: the add-on preferences' default")  # fmt: skip
     output: EnumProperty(name="Output", items=OUTPUT_ITEMS, default="AUTO")
     method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
+    placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
 
     # --- the work ---------------------------------------------------------------------------------
 
@@ -86,6 +86,8 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
         n = len(frames)
         output = self.choose_output(n)
         nit = C.core()
+        import numpy as np
+
         model = C.load_network(context) if self.method == "NETWORK" else None
         steps = self.finetune_steps if self.finetune_steps >= 0 else C.default_finetune_steps(context)
         prog = C.Progress(context, "NIT retarget", 3 * n)
@@ -151,6 +153,7 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             prog.update("written", 3 * n)
             tag(obj, pose_source=pose.name, identity=ident.name, method=self.method, frames=f"{frames[0]}-{frames[-1]}",
                 finetune=self.finetune if self.method == "NETWORK" else "none", output=output)  # fmt: skip
+            C.place(obj, pose, self.placement)
             make_active(context, obj)
             t["write"] = time.perf_counter() - t0
             self.timings = t

@@ -4,12 +4,15 @@
 from __future__ import annotations
 
 import traceback
+from typing import TYPE_CHECKING
 
 import bpy
-import numpy as np
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from . import _common as C
+
+if TYPE_CHECKING:
+    import numpy as np
 
 MORPH_PROPERTY = "nit_morph"
 
@@ -26,6 +29,8 @@ def report_failure(op, e: Exception, what: str) -> set[str]:
 
 def identity_basis(identity_world: np.ndarray, identity, pose) -> np.ndarray:
     """The identity's own shape, moved by the offset between the two objects: the result's Basis."""
+    import numpy as np
+
     shift = np.array(pose.matrix_world.translation) - np.array(identity.matrix_world.translation)
     return identity_world + shift
 
@@ -57,6 +62,7 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
                                 description="Test-time fine-tuning steps; -1: the add-on preferences' default; "
                                 "0: feed-forward only")  # fmt: skip
     method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
+    placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
 
     def execute(self, context):
         try:
@@ -86,6 +92,7 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
             C.add_shape_key(obj, "NIT transfer", result, 1.0)
             tag(obj, pose_source=pose.name, identity=ident.name, method=self.method,
                 finetune_steps=steps if self.method == "NETWORK" else 0)  # fmt: skip
+            C.place(obj, pose, self.placement)
             make_active(context, obj)
         except Exception:
             C.remove_object(obj)
@@ -106,6 +113,7 @@ class NIT_OT_morph_identity(bpy.types.Operator):
     pose_object: StringProperty(name="Pose Source", description="Pose of every body (empty: the panel's)")
     samples: IntProperty(name="Samples", default=9, min=2, max=33,
                          description="Bodies decoded between A and B; the slider blends neighbours")  # fmt: skip
+    placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
 
     def execute(self, context):
         try:
@@ -138,6 +146,8 @@ class NIT_OT_morph_identity(bpy.types.Operator):
                                                               strict=True)]  # fmt: skip
         bodies = [C.check_body(nit, w, r, o) for w, r, o in zip(worlds, ("pose source", "identity A", "identity B"),
                                                                 objs, strict=True)]  # fmt: skip
+        import numpy as np
+
         weights = np.linspace(0.0, 1.0, self.samples)
         morphs = nit.api.morph(bodies[0], bodies[1], bodies[2], weights, model=C.load_network(context))
         morphs = [C.result_to_mesh(nit, m, worlds[1]) for m in morphs]
@@ -160,6 +170,7 @@ class NIT_OT_morph_identity(bpy.types.Operator):
                 var.targets[0].data_path = f'["{MORPH_PROPERTY}"]'
                 drv.expression = f"max(0.0, 1.0 - abs(w * {last} - {k}))"  # a tent: neighbours blend linearly
             tag(obj, pose_source=pose.name, identity=ida.name, identity_b=idb.name, method="NETWORK")
+            C.place(obj, pose, self.placement)
             make_active(context, obj)
         except Exception:
             C.remove_object(obj)

@@ -36,6 +36,7 @@ class NITSettings(bpy.types.PropertyGroup):
     identity_b: PointerProperty(name="Morph To", type=bpy.types.Object, poll=_is_mesh,
                                 description="Second identity for Morph Identities (the slider's 1 end)")  # fmt: skip
     method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
+    placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
     finetune_steps: IntProperty(name="Fine-tune Steps", default=-1, min=-1, soft_max=200,
                                 description="Test-time fine-tuning steps; -1: the preferences' default")  # fmt: skip
     finetune: EnumProperty(name="Fine-tune", items=FINETUNE_ITEMS, default="identity")
@@ -53,20 +54,37 @@ def pair_problem(s, second=None) -> str | None:
     if s.identity_object is None:
         return "Pick an identity"
     if s.pose_object == s.identity_object:
-        return "Pose source and identity are the same object"
+        return "Pick two different objects"
     for obj, role in ((s.pose_object, "Pose source"), (s.identity_object, "Identity")):
         n = len(obj.data.vertices)
         if n not in (C.N_TEMPLATE, C.N_BASE_MESH):
-            return f"{role} has {n:,} vertices, not {C.N_TEMPLATE:,} or {C.N_BASE_MESH:,}"
+            return f"{role}: {n:,} vertices, not a NIT body"
     if second == "morph":
         if s.identity_b is None:
-            return "Pick a second identity to morph to"
+            return "Set Morph To first"
         if s.identity_b == s.identity_object:
-            return "Morph needs two different identities"
+            return "Morph To is the identity"
         n = len(s.identity_b.data.vertices)
         if n not in (C.N_TEMPLATE, C.N_BASE_MESH):
-            return f"Morph To has {n:,} vertices, not {C.N_TEMPLATE:,} or {C.N_BASE_MESH:,}"
+            return f"Morph To: {n:,} vertices, not a NIT body"
     return None
+
+
+def has_animation(obj) -> bool:
+    """Whether anything animates the object's mesh: its own action, shape-key animation, an animated
+    armature, or a mesh cache."""
+    key = obj.data.shape_keys
+    if obj.animation_data and obj.animation_data.action or key and key.animation_data and (
+            key.animation_data.action or key.animation_data.drivers):  # fmt: skip
+        return True
+    for mod in obj.modifiers:
+        if mod.type == "MESH_CACHE":
+            return True
+        rig = getattr(mod, "object", None) if mod.type == "ARMATURE" else None
+        if rig is not None and rig.animation_data and rig.animation_data.action:
+            return True
+    parent = obj.parent
+    return bool(parent is not None and parent.animation_data and parent.animation_data.action)
 
 
 def _button(layout, enabled: bool, reason: str | None, op: str, text: str, icon: str):
@@ -98,28 +116,35 @@ class NIT_PT_sidebar(bpy.types.Panel):
             box.label(text=f"Missing: {', '.join(missing)}", icon="ERROR")
             box.operator("nit.install_dependencies", icon="IMPORT")
         else:
-            box.label(text=f"PyTorch {C.torch_version()} ready", icon="CHECKMARK")
+            box.label(text=f"PyTorch {C.torch_version().split('+')[0]} ready", icon="CHECKMARK")
 
         col = layout.column(align=True)
-        col.prop(s, "pose_object", icon="ARMATURE_DATA")
-        col.prop(s, "identity_object", icon="USER")
-        layout.prop(s, "method", text="")
-        row = layout.row(align=True)
+        col.label(text="Pose Source (whose pose):")
+        col.prop(s, "pose_object", text="", icon="ARMATURE_DATA")
+        col.label(text="Identity (whose body):")
+        col.prop(s, "identity_object", text="", icon="USER")
+        col = layout.column(align=True)
+        col.prop(s, "method", text="")
+        col.prop(s, "placement", text="")
+        row = col.row(align=True)
         row.enabled = s.method == "NETWORK"
         row.prop(s, "finetune_steps", text="Fine-tune Steps")
-        if s.finetune_steps < 0:
-            layout.label(text=f"  -1 = preferences ({C.default_finetune_steps(context)} steps)")
+        if s.finetune_steps < 0 and s.method == "NETWORK":
+            col.label(text=f"-1: default ({C.default_finetune_steps(context)} steps)")
 
-        problem = pair_problem(s) or ("Install the dependencies first" if missing else None)
+        problem = pair_problem(s) or ("Install dependencies first" if missing else None)
         op = _button(layout, problem is None, problem, "nit.transfer_identity", "Transfer Identity", "MOD_ARMATURE")
         op.pose_object = s.pose_object.name if s.pose_object else ""
         op.identity_object = s.identity_object.name if s.identity_object else ""
-        op.finetune_steps, op.method = s.finetune_steps, s.method
+        op.finetune_steps, op.method, op.placement = s.finetune_steps, s.method, s.placement
 
         box = layout.box()
         box.label(text="Animation", icon="ACTION")
-        box.prop(s, "finetune")
-        box.prop(s, "output")
+        if s.pose_object is not None and not has_animation(s.pose_object):
+            box.label(text="Source not animated", icon="INFO")
+        col = box.column(align=True)
+        col.prop(s, "finetune", text="")
+        col.prop(s, "output", text="")
         box.prop(s, "use_scene_range")
         scene = context.scene
         row = box.row(align=True)
@@ -135,20 +160,23 @@ class NIT_PT_sidebar(bpy.types.Panel):
         op.pose_object = s.pose_object.name if s.pose_object else ""
         op.identity_object = s.identity_object.name if s.identity_object else ""
         op.finetune, op.output, op.method, op.finetune_steps = s.finetune, s.output, s.method, s.finetune_steps
+        op.placement = s.placement
         if not s.use_scene_range:
             op.frame_start, op.frame_end = s.frame_start, s.frame_end
 
         box = layout.box()
         box.label(text="Morph", icon="SHAPEKEY_DATA")
-        box.prop(s, "identity_b", icon="USER")
-        morph_problem = pair_problem(s, "morph") or ("Install the dependencies first" if missing else None)
+        box.label(text="Morph To (second identity):")
+        box.prop(s, "identity_b", text="", icon="USER")
+        morph_problem = pair_problem(s, "morph") or ("Install dependencies first" if missing else None)
         if morph_problem is None and s.method != "NETWORK":
-            morph_problem = "Morphing needs the neural method"
+            morph_problem = "Needs the Neural method"
         op = _button(box, morph_problem is None, morph_problem, "nit.morph_identity", "Morph Identities",
                      "SHAPEKEY_DATA")  # fmt: skip
         op.identity_a = s.identity_object.name if s.identity_object else ""
         op.identity_b = s.identity_b.name if s.identity_b else ""
         op.pose_object = s.pose_object.name if s.pose_object else ""
+        op.placement = s.placement
 
 
 class NITPreferences(bpy.types.AddonPreferences):

@@ -276,7 +276,8 @@ def test_pip_into_a_target_folder_for_real(addon, tmp_path):
         pytest.skip(f"no package index reachable: {out[-200:]}")
     assert proc.returncode == 0, out
     assert (tmp_path / "six.py").exists()
-    os.remove(constraints)
+    if constraints:
+        os.remove(constraints)
 
 
 # --- retarget -----------------------------------------------------------------------------------

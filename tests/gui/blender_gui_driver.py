@@ -1,0 +1,144 @@
+"""Runs inside a real Blender window (Debian's Blender 3.4.1 under Xvfb, started by tests/test_gui.py
+with --enable-event-simulate): enables NIT as a legacy add-on, builds a scene with two sample
+characters, opens the sidebar's NIT tab with simulated Ctrl+Wheel events over the sidebar, sets the
+panel's pickers, runs the panel's transfer operator as its button does, takes a screenshot of the whole
+window and writes a JSON report. Args after "--": report.json screenshot.png extra-sys-path..."""
+
+import json
+import sys
+import traceback
+
+import addon_utils
+import bpy
+
+REPORT, SHOT, *EXTRA = sys.argv[sys.argv.index("--") + 1 :]
+sys.path.extend(EXTRA)  # torch (a venv's site-packages) and the repository (the sample characters)
+state = {"step": 0, "wheel": 0, "report": {"errors": []}}
+
+
+def area_and_regions():
+    win = bpy.context.window_manager.windows[0]
+    area = next(a for a in win.screen.areas if a.type == "VIEW_3D")
+    regions = {r.type: r for r in area.regions}
+    return win, area, regions
+
+
+def nit_module():
+    return sys.modules["nit.panels"]
+
+
+def setup():
+    mod = addon_utils.enable("nit", default_set=True, handle_error=lambda e: state["report"]["errors"].append(repr(e)))
+    state["report"]["enabled"] = mod is not None
+    import importlib
+
+    from nit_addon.samples import load_samples
+    from nit_addon.template import load_template
+
+    scene_kit = importlib.import_module("nit.operators._scene")
+    for obj in list(bpy.data.objects):
+        if obj.type == "MESH":
+            bpy.data.objects.remove(obj)
+    s, t = load_samples(), load_template()
+    ada = scene_kit.body_object("Ada", s["walk"][6], t.faces, location=(0.0, 0.0, 0.0))
+    bruno = scene_kit.body_object("Bruno", s["rest"]["Bruno"], t.faces, location=(-1.0, 0.0, 0.0))
+    settings = bpy.context.scene.nit
+    settings.pose_object, settings.identity_object = ada, bruno
+    settings.placement = "BESIDE"
+    settings.finetune_steps = 0
+    win, area, regions = area_and_regions()
+    space = area.spaces.active
+    space.show_region_ui = True
+    space.shading.type = "SOLID"
+    space.overlay.show_floor = True
+    with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
+        bpy.ops.view3d.view_axis(type="FRONT")
+        bpy.ops.view3d.view_all()
+
+
+def close_splash():
+    win, area, regions = area_and_regions()
+    x, y = regions["WINDOW"].x + 40, regions["WINDOW"].y + 40
+    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+    win.event_simulate(type="ESC", value="PRESS", x=x, y=y)
+    win.event_simulate(type="ESC", value="RELEASE", x=x, y=y)
+
+
+def open_nit_tab():
+    """Click down the sidebar's tab strip (its right edge), one spot per redraw, until the NIT panel's
+    draw counter moves: then the NIT tab is the one shown, found the way a person finds it."""
+    win, area, regions = area_and_regions()
+    ui = regions["UI"]
+    drawn = nit_module().DRAWN["panel"]
+    if state["wheel"] > 0 and drawn > state.get("drawn_before", 0):
+        return True
+    state["drawn_before"] = drawn
+    x = ui.x + ui.width - 9
+    y = ui.y + ui.height - 12 - 12 * state["wheel"]
+    win.event_simulate(type="MOUSEMOVE", value="NOTHING", x=x, y=y)
+    win.event_simulate(type="LEFTMOUSE", value="PRESS", x=x, y=y)
+    win.event_simulate(type="LEFTMOUSE", value="RELEASE", x=x, y=y)
+    state["wheel"] += 1
+    return False
+
+
+def transfer():
+    """What the panel's Transfer Identity button runs: the operator with the panel's settings."""
+    s = bpy.context.scene.nit
+    win, area, regions = area_and_regions()
+    with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
+        r = bpy.ops.nit.transfer_identity("EXEC_DEFAULT", pose_object=s.pose_object.name,
+                                          identity_object=s.identity_object.name,
+                                          finetune_steps=s.finetune_steps, method=s.method, placement=s.placement)
+        for obj in bpy.data.objects:
+            obj.select_set(obj.type == "MESH")
+        bpy.ops.view3d.view_selected()
+    state["report"]["operator"] = sorted(r)
+
+
+def finish():
+    win, area, regions = area_and_regions()
+    with bpy.context.temp_override(window=win, area=area):
+        bpy.ops.screen.screenshot(filepath=SHOT)
+    res = bpy.data.objects.get("Bruno in Ada")
+    rep = state["report"]
+    rep["result"] = res is not None
+    rep["shape_keys"] = [k.name for k in res.data.shape_keys.key_blocks] if res and res.data.shape_keys else []
+    rep["drawn"] = dict(nit_module().DRAWN)
+    rep["tab_clicks"] = state["wheel"]
+    rep["sidebar_width"] = area_and_regions()[2]["UI"].width
+    rep["blender"] = bpy.app.version_string
+    rep["window"] = [win.width, win.height]
+    with open(REPORT, "w") as f:
+        json.dump(rep, f)
+
+
+def tick():
+    try:
+        step = state["step"]
+        if step == 0:
+            setup()
+            close_splash()
+        elif step == 1:
+            if not open_nit_tab() and state["wheel"] < 40:
+                return 0.3  # redraw, then look at the draw counter again
+            state["report"]["nit_tab_open"] = nit_module().DRAWN["panel"] > 0
+        elif step == 2:
+            transfer()
+        elif step == 3:
+            pass  # one more redraw with the result in view
+        else:
+            finish()
+            bpy.ops.wm.quit_blender()
+            return None
+        state["step"] += 1
+        return 1.0
+    except Exception:
+        state["report"]["errors"].append(traceback.format_exc())
+        with open(REPORT, "w") as f:
+            json.dump(state["report"], f)
+        bpy.ops.wm.quit_blender()
+        return None
+
+
+bpy.app.timers.register(tick, first_interval=1.0)
