@@ -16,7 +16,7 @@ bl_info = {
     "category": "Animation",
 }
 
-from .operators import _site  # noqa: E402  (no numpy, no torch: puts the installed dependencies on sys.path)
+from . import _site  # noqa: E402  (imports only bpy: puts the installed dependencies on sys.path)
 
 _site.add_site_to_path()  # before the operators import numpy, which Debian's Blender 3.4 lacks
 from . import operators, panels  # noqa: E402

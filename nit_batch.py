@@ -57,8 +57,8 @@ def ensure_operators(bpy) -> None:
         return
     import addon_utils
 
-    for mod in addon_utils.modules():
-        if mod.__name__.endswith(".nit") and mod.__name__.startswith("bl_ext."):
+    for mod in addon_utils.modules():  # the extension (4.2+), or the legacy add-on (3.4 - 4.1)
+        if mod.__name__ == "nit" or (mod.__name__.endswith(".nit") and mod.__name__.startswith("bl_ext.")):
             addon_utils.enable(mod.__name__, default_set=True)
             if hasattr(bpy.types, "NIT_OT_transfer_identity"):
                 return

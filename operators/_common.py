@@ -13,7 +13,7 @@ import time
 
 import bpy
 
-from ._site import ROOT_PACKAGE, add_site_to_path, remove_site_from_path, site_folder  # noqa: F401
+from .._site import ROOT_PACKAGE, add_site_to_path, remove_site_from_path, site_folder  # noqa: F401
 
 try:
     import numpy as np

@@ -68,13 +68,27 @@ def _install_addon(user: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def gui_run(tmp_path_factory):
+def legacy_user(tmp_path_factory):
+    """A fresh Blender user folder with the add-on installed as a legacy add-on."""
     reason = _missing()
     if reason:
         pytest.skip(reason)
     user = tmp_path_factory.mktemp("blender34")
     _install_addon(user)
     (user / "config").mkdir()
+    return user
+
+
+def _env(user: Path, **extra) -> dict:
+    env = dict(os.environ, BLENDER_USER_SCRIPTS=str(user / "scripts"), BLENDER_USER_CONFIG=str(user / "config"),
+               PYTHONNOUSERSITE="1", NIT_REPO=str(ROOT), **extra)  # fmt: skip
+    env.pop("BLENDER_USER_RESOURCES", None)
+    return env
+
+
+@pytest.fixture(scope="module")
+def gui_run(legacy_user):
+    user = legacy_user
     display = _free_display()
     report, shot = user / "report.json", user / "screenshot.png"
     xvfb = subprocess.Popen(["Xvfb", f":{display}", "-screen", "0", f"{WIDTH}x{HEIGHT}x24", "-nolisten", "tcp"],
@@ -85,9 +99,7 @@ def gui_run(tmp_path_factory):
             if Path(f"/tmp/.X11-unix/X{display}").exists():
                 break
             time.sleep(0.1)
-        env = dict(os.environ, DISPLAY=f":{display}", BLENDER_USER_SCRIPTS=str(user / "scripts"),
-                   BLENDER_USER_CONFIG=str(user / "config"), PYTHONNOUSERSITE="1")  # fmt: skip
-        env.pop("BLENDER_USER_RESOURCES", None)
+        env = _env(user, DISPLAY=f":{display}")
         cmd = ["blender", "--factory-startup", "--enable-event-simulate", "--python",
                str(ROOT / "tests" / "gui" / "blender_gui_driver.py"), "--", str(report), str(shot), str(ROOT)]  # fmt: skip
         blender = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -115,6 +127,15 @@ def test_the_transfer_runs_through_the_panel(gui_run):
     assert rep["result"] and rep["shape_keys"] == ["Basis", "NIT transfer"]
 
 
+def test_the_modal_retarget_cancels_cleanly_and_finishes(gui_run):
+    """Retarget Animation started as in the UI (modal, on a timer): Esc part-way leaves nothing and the
+    scene on its frame; started again, it finishes with a shape key per frame (8 frames)."""
+    rep, _, _ = gui_run
+    assert rep["modal_start"] == ["RUNNING_MODAL"] and rep["modal_restart"] == ["RUNNING_MODAL"]
+    assert rep["objects_added_by_cancelled_bake"] == 0 and rep["frame_after_cancel"] == 1
+    assert rep["modal_result_keys"] == 9
+
+
 def test_the_screenshot_is_a_real_picture_of_the_window(gui_run):
     from PIL import Image
 
@@ -124,3 +145,42 @@ def test_the_screenshot_is_a_real_picture_of_the_window(gui_run):
     assert img.shape[:2] == (HEIGHT, WIDTH)
     assert img.std() > 10  # not blank
     assert len(np.unique(img.reshape(-1, 3)[::7], axis=0)) > 200  # a UI, not a flat fill
+
+
+def _blender_bg(user: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["blender", "-b", *args], env=_env(user), capture_output=True, text=True, timeout=600)
+
+
+def test_blender_34_batch_script_retarget_and_morph(legacy_user, tmp_path):
+    """Background Blender 3.4.1: the morph's drivers, then `blender -b IN.blend -P nit_batch.py -- ...`
+    retargeting three frames, read back from OUT.blend and compared with the core."""
+    import nit_addon
+    from nit_addon.samples import load_samples
+
+    helper = str(ROOT / "tests" / "gui" / "blender34_background.py")
+    blend_in, info = tmp_path / "in.blend", tmp_path / "info.json"
+    r = _blender_bg(legacy_user, "--factory-startup", "--python", helper, "--", "build", str(blend_in), str(info))
+    assert info.exists(), r.stdout[-3000:] + r.stderr[-3000:]
+    facts = json.loads(info.read_text())
+    assert facts["morph_drivers_simple"] and facts["n_drivers"] == 2
+    s = load_samples()
+    shift = np.float32([1.0, 0.0, 0.0])
+    half = nit_addon.api.morph(s["walk"][1] + shift, s["rest"]["Bruno"], s["rest"]["Chloe"], [0.5])[0]
+    assert np.abs(np.load(tmp_path / "info_morph.npy") - half).max() < 1e-4
+
+    blend_out = tmp_path / "out.blend"
+    r = _blender_bg(legacy_user, str(blend_in), "-P", str(ROOT / "nit_batch.py"), "--", "--pose-object", "Walker",
+                    "--identity-object", "Chloe", "--frames", "1-3", "--finetune", "none", "-o", str(blend_out))  # fmt: skip
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    baked = tmp_path / "baked.npz"
+    r = _blender_bg(legacy_user, "--factory-startup", "--python", helper, "--", "read", str(blend_out), str(baked), "3")
+    assert baked.exists(), r.stdout[-3000:] + r.stderr[-3000:]
+    got = np.load(baked)
+    assert int(got["keys"]) == 4
+    want = nit_addon.transfer_sequence(s["walk"][:3] + shift, s["rest"]["Chloe"], finetune="none")
+    assert np.abs(got["frames"] - want).max() < 1e-4
+
+    bad = _blender_bg(legacy_user, str(blend_in), "-P", str(ROOT / "nit_batch.py"), "--", "--pose-object", "Nobody",
+                      "--identity-object", "Chloe", "-o", str(tmp_path / "never.blend"))  # fmt: skip
+    assert bad.returncode == 1, bad.stdout[-2000:] + bad.stderr[-2000:]
+    assert "no object named 'Nobody'" in bad.stderr and not (tmp_path / "never.blend").exists()

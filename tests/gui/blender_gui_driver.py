@@ -41,6 +41,8 @@ def setup():
             bpy.data.objects.remove(obj)
     s, t = load_samples(), load_template()
     ada = scene_kit.body_object("Ada", s["walk"][6], t.faces, location=(0.0, 0.0, 0.0))
+    scene_kit.animate_with_shape_keys(ada, s["walk"][6:14], start=1)
+    bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 8
     bruno = scene_kit.body_object("Bruno", s["rest"]["Bruno"], t.faces, location=(-1.0, 0.0, 0.0))
     settings = bpy.context.scene.nit
     settings.pose_object, settings.identity_object = ada, bruno
@@ -96,10 +98,32 @@ def transfer():
     state["report"]["operator"] = sorted(r)
 
 
-def finish():
+def screenshot():
     win, area, regions = area_and_regions()
     with bpy.context.temp_override(window=win, area=area):
         bpy.ops.screen.screenshot(filepath=SHOT)
+
+
+def start_modal_retarget():
+    """Retarget Animation as its button starts it in the UI: modal, with progress and Esc."""
+    s = bpy.context.scene.nit
+    win, area, regions = area_and_regions()
+    state["objects_before"] = len(bpy.data.objects)
+    with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
+        r = bpy.ops.nit.retarget_animation("INVOKE_DEFAULT", pose_object=s.pose_object.name,
+                                           identity_object=s.identity_object.name, finetune="none")
+    return sorted(r)
+
+
+def press_esc():
+    win, area, regions = area_and_regions()
+    x, y = regions["WINDOW"].x + 40, regions["WINDOW"].y + 40
+    win.event_simulate(type="ESC", value="PRESS", x=x, y=y)
+    win.event_simulate(type="ESC", value="RELEASE", x=x, y=y)
+
+
+def finish():
+    win, area, regions = area_and_regions()
     res = bpy.data.objects.get("Bruno in Ada")
     rep = state["report"]
     rep["result"] = res is not None
@@ -114,6 +138,7 @@ def finish():
 
 
 def tick():
+    rep = state["report"]
     try:
         step = state["step"]
         if step == 0:
@@ -122,21 +147,36 @@ def tick():
         elif step == 1:
             if not open_nit_tab() and state["wheel"] < 40:
                 return 0.3  # redraw, then look at the draw counter again
-            state["report"]["nit_tab_open"] = nit_module().DRAWN["panel"] > 0
+            rep["nit_tab_open"] = nit_module().DRAWN["panel"] > 0
         elif step == 2:
             transfer()
         elif step == 3:
             pass  # one more redraw with the result in view
+        elif step == 4:
+            screenshot()
+            rep["modal_start"] = start_modal_retarget()
+        elif step == 5:
+            press_esc()  # cancel the bake while it runs
+        elif step == 6:
+            rep["objects_added_by_cancelled_bake"] = len(bpy.data.objects) - state["objects_before"]
+            rep["frame_after_cancel"] = bpy.context.scene.frame_current
+            rep["modal_restart"] = start_modal_retarget()
+            state["t_modal"] = __import__("time").time()
+        elif step == 7:
+            done = bpy.data.objects.get("Bruno in Ada.001")
+            if done is None and __import__("time").time() - state["t_modal"] < 60:
+                return 0.5  # the modal bake runs on its timer meanwhile
+            rep["modal_result_keys"] = len(done.data.shape_keys.key_blocks) if done else 0
         else:
             finish()
             bpy.ops.wm.quit_blender()
             return None
         state["step"] += 1
-        return 1.0
+        return 1.0 if step != 4 else 0.05
     except Exception:
-        state["report"]["errors"].append(traceback.format_exc())
+        rep["errors"].append(traceback.format_exc())
         with open(REPORT, "w") as f:
-            json.dump(state["report"], f)
+            json.dump(rep, f)
         bpy.ops.wm.quit_blender()
         return None
 

@@ -7,7 +7,7 @@ import sys
 
 import bpy
 
-ROOT_PACKAGE = __package__.rpartition(".")[0]  # "bl_ext.user_default.nit" as an extension, "nit" legacy
+ROOT_PACKAGE = __package__  # "bl_ext.user_default.nit" as an extension, "nit" as a legacy add-on
 
 
 def site_folder(create: bool = False) -> str:
