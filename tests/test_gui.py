@@ -63,7 +63,8 @@ def _install_addon(user: Path) -> None:
     site = user / "scripts" / "nit_site"  # operators/_site.py: the legacy add-on's dependency folder
     site.mkdir()
     for p in Path(sysconfig.get_paths()["purelib"]).iterdir():
-        if p.name.split("-")[0] not in SKIP_FOR_NIT_SITE and not p.name.endswith(".pth") and "__editable__" not in p.name:
+        skip = p.name.split("-")[0] in SKIP_FOR_NIT_SITE or p.name.endswith(".pth") or "__editable__" in p.name
+        if not skip:
             (site / p.name).symlink_to(p)
 
 
@@ -100,8 +101,9 @@ def gui_run(legacy_user):
                 break
             time.sleep(0.1)
         env = _env(user, DISPLAY=f":{display}")
-        cmd = ["blender", "--factory-startup", "--enable-event-simulate", "--python",
-               str(ROOT / "tests" / "gui" / "blender_gui_driver.py"), "--", str(report), str(shot), str(ROOT)]  # fmt: skip
+        driver = ROOT / "tests" / "gui" / "blender_gui_driver.py"
+        cmd = ["blender", "--factory-startup", "--enable-event-simulate", "--python", str(driver), "--",
+               str(report), str(shot), str(ROOT)]  # fmt: skip
         blender = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                    start_new_session=True)  # fmt: skip
         log, _ = blender.communicate(timeout=300)
@@ -170,7 +172,8 @@ def test_blender_34_batch_script_retarget_and_morph(legacy_user, tmp_path):
 
     blend_out = tmp_path / "out.blend"
     r = _blender_bg(legacy_user, str(blend_in), "-P", str(ROOT / "nit_batch.py"), "--", "--pose-object", "Walker",
-                    "--identity-object", "Chloe", "--frames", "1-3", "--finetune", "none", "-o", str(blend_out))  # fmt: skip
+                    "--identity-object", "Chloe", "--frames", "1-3", "--finetune", "none",
+                    "-o", str(blend_out))  # fmt: skip
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     baked = tmp_path / "baked.npz"
     r = _blender_bg(legacy_user, "--factory-startup", "--python", helper, "--", "read", str(blend_out), str(baked), "3")
