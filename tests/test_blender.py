@@ -137,6 +137,19 @@ def test_transfer_matches_the_core_away_from_the_origin(scene, addon, core):
     assert bpy.context.view_layer.objects.active == out
 
 
+def test_the_result_can_stand_beside_the_source(scene, addon, core):
+    nit, s, t = core
+    body(addon, "Ada", s["walk"][1], t.faces, location=(0.5, 0.0, 0.0))
+    body(addon, "Bruno", s["rest"]["Bruno"], t.faces)
+    r = bpy.ops.nit.transfer_identity(pose_object="Ada", identity_object="Bruno", finetune_steps=0, placement="BESIDE")
+    assert r == {"FINISHED"}
+    got = evaluated_world(bpy.data.objects["Bruno in Ada"])
+    want = nit.transfer(s["walk"][1] + np.float32([0.5, 0.0, 0.0]), s["rest"]["Bruno"], finetune_steps=0)
+    shift = got - want
+    assert np.abs(shift - shift.mean(0)).max() < 1e-4  # the same body, moved as a whole
+    assert shift.mean(0)[0] > 0.8 and np.abs(shift.mean(0)[1:]).max() < 1e-6
+
+
 def test_transfer_prior_method_needs_no_network(scene, addon, core):
     nit, s, t = core
     body(addon, "Ada", s["walk"][0], t.faces, location=(1.0, 0.0, 0.0))

@@ -136,6 +136,7 @@ def test_the_modal_retarget_cancels_cleanly_and_finishes(gui_run):
     assert rep["modal_start"] == ["RUNNING_MODAL"] and rep["modal_restart"] == ["RUNNING_MODAL"]
     assert rep["objects_added_by_cancelled_bake"] == 0 and rep["frame_after_cancel"] == 1
     assert rep["modal_result_keys"] == 9
+    assert rep["after_undo"] == ["Bruno in Ada"]  # one undo removes the bake, and only the bake
 
 
 def test_the_screenshot_is_a_real_picture_of_the_window(gui_run):

@@ -160,6 +160,9 @@ def tick():
         elif step == 6:
             rep["objects_added_by_cancelled_bake"] = len(bpy.data.objects) - state["objects_before"]
             rep["frame_after_cancel"] = bpy.context.scene.frame_current
+            win, area, regions = area_and_regions()
+            with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
+                bpy.ops.ed.undo_push(message="before the bake")  # what a user's own clicks would have left
             rep["modal_restart"] = start_modal_retarget()
             state["t_modal"] = __import__("time").time()
         elif step == 7:
@@ -167,6 +170,11 @@ def tick():
             if done is None and __import__("time").time() - state["t_modal"] < 60:
                 return 0.5  # the modal bake runs on its timer meanwhile
             rep["modal_result_keys"] = len(done.data.shape_keys.key_blocks) if done else 0
+        elif step == 8:
+            win, area, regions = area_and_regions()
+            with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
+                bpy.ops.ed.undo()  # one step: the bake goes, the earlier transfer stays
+            rep["after_undo"] = sorted(o.name for o in bpy.data.objects if o.name.startswith("Bruno in"))
         else:
             finish()
             bpy.ops.wm.quit_blender()
