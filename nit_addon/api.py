@@ -136,13 +136,14 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
     sources (T, V, 3), identity (V, 3) canonical. The fine-tune for mode "identity" runs before the
     first chunk; mode "frame" yields frame by frame."""
     prior = _prior_for(identity) if model.config.base == "prior" else None
-    ident_t = torch.from_numpy(identity.astype(np.float32))
-    src_t = torch.from_numpy(sources.astype(np.float32))
+    dev = next(model.parameters()).device  # the network's device; the prior runs on the CPU
+    ident_t = torch.from_numpy(identity.astype(np.float32)).to(dev)
+    src_t = torch.from_numpy(sources.astype(np.float32)).to(dev)
 
     def bases(idx) -> torch.Tensor | None:
         if prior is None:
             return None
-        return torch.from_numpy(np.stack([prior.pose_like(sources[k]) for k in idx]).astype(np.float32))
+        return torch.from_numpy(np.stack([prior.pose_like(sources[k]) for k in idx]).astype(np.float32)).to(dev)
 
     cfg = FinetuneConfig(steps=steps)
     if mode == "frame" and steps > 0:
@@ -150,7 +151,7 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
             b = bases([k])
             tuned = finetune(model, src_t[k : k + 1], ident_t, b, cfg)
             with torch.no_grad():
-                yield k, tuned(src_t[k : k + 1], ident_t[None], base=b).numpy()
+                yield k, tuned(src_t[k : k + 1], ident_t[None], base=b).cpu().numpy()
         return
     net = model
     if mode == "identity" and steps > 0:
@@ -162,7 +163,7 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
         for s in range(0, len(sources), chunk):
             e = min(s + chunk, len(sources))
             out = net(src_t[s:e], ident_t[None].expand(e - s, -1, -1), base=bases(range(s, e)), z=z.expand(e - s, -1))
-            yield s, out.numpy()
+            yield s, out.cpu().numpy()
 
 
 def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | None = None) -> np.ndarray:
@@ -229,15 +230,20 @@ def morph(pose, identity_a, identity_b, weights, *, model: NIT | None = None) ->
     model = model or _default_model()
     src_c, back, pelvis = _canonical(src)
     ids_c = [_canonical(x)[0] for x in ids]
-    src_t = torch.from_numpy(src_c.astype(np.float32))[None]
+    dev = next(model.parameters()).device
+
+    def tensor(x: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(x.astype(np.float32))[None].to(dev)
+
+    src_t = tensor(src_c)
     with torch.no_grad():
-        za, zb = (model.encode(torch.from_numpy(x.astype(np.float32))[None]) for x in ids_c)
+        za, zb = (model.encode(tensor(x)) for x in ids_c)
         bases = [None, None]
         if model.config.base == "prior":
-            bases = [torch.from_numpy(_prior_for(x).pose_like(src_c).astype(np.float32))[None] for x in ids_c]
+            bases = [tensor(_prior_for(x).pose_like(src_c)) for x in ids_c]
         out = np.empty((len(w), *src.shape), dtype=np.float32)
         for k, wk in enumerate(w):
             z = (1.0 - wk) * za + wk * zb
             base = None if bases[0] is None else (1.0 - wk) * bases[0] + wk * bases[1]
-            out[k] = model(src_t, src_t, base=base, z=z)[0].numpy()
+            out[k] = model(src_t, src_t, base=base, z=z)[0].cpu().numpy()
     return (out.astype(np.float64) @ back.T + pelvis).astype(np.float32)

@@ -28,9 +28,9 @@ class FinetuneConfig:
     seed: int = 0
 
 
-@functools.lru_cache(maxsize=1)
-def _losses() -> Losses:
-    return Losses()
+@functools.lru_cache(maxsize=2)
+def _losses(device: str = "cpu") -> Losses:
+    return Losses().to(device)
 
 
 def finetune(model: NIT, sources: torch.Tensor, identity: torch.Tensor, bases: torch.Tensor | None,
@@ -52,7 +52,7 @@ def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig) -> NIT:
     tuned.train()
     for p in tuned.parameters():
         p.requires_grad_(True)
-    losses = _losses()
+    losses = _losses(str(sources.device))
     kept = tuned.down1.coalesce().indices()[1]
     k = len(sources)
     ident = identity[None].expand(k, -1, -1)

@@ -103,6 +103,12 @@ class LocalLaplacian:
         self.adjacency = scipy_to_torch(adj)
         self.inv_degree = torch.from_numpy(1.0 / np.asarray(adj.sum(axis=1), dtype=np.float64))
 
+    def to(self, device) -> LocalLaplacian:
+        """Its index and matrix tensors on ``device`` (in place); returns self."""
+        self.faces, self.ref = self.faces.to(device), self.ref.to(device)
+        self.adjacency, self.inv_degree = self.adjacency.to(device), self.inv_degree.to(device)
+        return self
+
     def __call__(self, verts: torch.Tensor) -> torch.Tensor:
         mean = sparse_apply(self.adjacency.to(verts.dtype), verts) * self.inv_degree.to(verts.dtype)
         lap = verts - mean

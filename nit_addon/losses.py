@@ -65,6 +65,12 @@ class Losses:
         i, j = rigidity_pairs(lvl.parts)
         self.pair_i, self.pair_j = torch.from_numpy(i), torch.from_numpy(j)
 
+    def to(self, device) -> Losses:
+        """Its tensors on ``device`` (in place); returns self."""
+        self.local_laplacian.to(device)
+        self.pair_i, self.pair_j = self.pair_i.to(device), self.pair_j.to(device)
+        return self
+
     def rec(self, pred: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
         """Eq. 5: squared L2 distance to the ground truth, averaged over vertices."""
         return ((pred - truth) ** 2).sum(-1).mean(-1)

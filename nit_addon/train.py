@@ -205,7 +205,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     if world > 1:
         # the buffers are the template's sparse sampling matrices: constants that need no broadcast
         step_fn = nn.parallel.DistributedDataParallel(step_fn, broadcast_buffers=False)
-    losses = Losses()
+    losses = Losses().to(device)
     triplets = Triplets(ds, cfg)
     priors = PriorCache(ds) if cfg.model.base == "prior" else None
     kept = _level1_indices()
