@@ -326,6 +326,44 @@ def test_retarget_shape_key_animation_matches_the_core(scene, addon, core):
         assert np.abs(evaluated_world(out) - want[k]).max() < 1e-4, f"frame {k + 1}"
 
 
+def test_retarget_an_armature_animation(scene, addon, core):
+    """A pose source deformed by an animated armature (one bone turning the whole body about Z and
+    lifting it): the operator reads it through the depsgraph, frame by frame."""
+    nit, s, t = core
+    pose = body(addon, "Rigged", s["walk"][2], t.faces, location=(0.5, 0.0, 0.0))
+    arm = bpy.data.objects.new("Rig", bpy.data.armatures.new("Rig"))
+    scene.collection.objects.link(arm)
+    bpy.context.view_layer.objects.active = arm
+    bpy.ops.object.mode_set(mode="EDIT")
+    bone = arm.data.edit_bones.new("root")
+    bone.head, bone.tail = (0.0, 0.0, 0.0), (0.0, 0.0, 0.3)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    group = pose.vertex_groups.new(name="root")
+    group.add(list(range(13718)), 1.0, "REPLACE")
+    pose.modifiers.new("Armature", "ARMATURE").object = arm
+    pb = arm.pose.bones["root"]
+    pb.rotation_mode = "XYZ"
+    for f, angle, lift in ((1, 0.0, 0.0), (3, 60.0, 0.2)):
+        pb.rotation_euler = (0.0, np.radians(angle), 0.0)  # the bone's Y axis is world Z
+        pb.location = (0.0, lift, 0.0)
+        pb.keyframe_insert("rotation_euler", frame=f)
+        pb.keyframe_insert("location", frame=f)
+    body(addon, "Bruno", s["rest"]["Bruno"], t.faces)
+    frames = []
+    for f in (1, 2, 3):
+        scene.frame_set(f)
+        frames.append(evaluated_world(pose))
+    assert np.abs(frames[2] - frames[0]).max() > 0.2  # the rig moves the body
+    r = bpy.ops.nit.retarget_animation(pose_object="Rigged", identity_object="Bruno", frame_start=1, frame_end=3,
+                                       finetune="none")  # fmt: skip
+    assert r == {"FINISHED"}
+    want = nit.transfer_sequence(np.stack(frames).astype(np.float32), s["rest"]["Bruno"], finetune="none")
+    out = bpy.data.objects["Bruno in Rigged"]
+    for k, f in enumerate((1, 2, 3)):
+        scene.frame_set(f)
+        assert np.abs(evaluated_world(out) - want[k]).max() < 1e-4, f"frame {f}"
+
+
 def test_retarget_to_a_pc2_cache(scene, addon, core, tmp_path):
     nit, s, t = core
     n = 4
