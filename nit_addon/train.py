@@ -81,6 +81,8 @@ class Triplets:
         ids = np.unique(ident[self.train])
         lab_ids = np.unique(ident[self.train][pose[self.train] >= 0])
         n_use = int(round(cfg.labelled_fraction * len(lab_ids)))
+        if cfg.labelled_fraction > 0:
+            n_use = max(n_use, 1)  # a non-zero share keeps at least one labelled identity
         rng = np.random.default_rng([cfg.seed, 7])
         use = set(rng.permutation(lab_ids)[:n_use].tolist())
         self.labelled = np.array([pose[i] >= 0 and ident[i] in use for i in self.train])

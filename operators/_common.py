@@ -255,13 +255,20 @@ def add_shape_key(obj, name: str, world: np.ndarray, value: float):
     return kb
 
 
+_FOLLOWERS: dict[bytes, object] = {}
+
+
 def result_to_mesh(nit, result: np.ndarray, identity_world: np.ndarray) -> np.ndarray:
     """A (13718, 3) result in the vertex count of the identity's mesh: 19,158-vertex MakeHuman meshes
-    get their helpers back, following the body."""
+    get their helpers back, following the body (the helper map is built once per identity)."""
     if len(identity_world) == N_TEMPLATE:
         return result
-    makehuman = importlib.import_module(f"{nit.__name__}.makehuman")
-    return makehuman.HelperFollower(identity_world).apply(result)
+    key = identity_world.tobytes()
+    if key not in _FOLLOWERS:
+        makehuman = importlib.import_module(f"{nit.__name__}.makehuman")
+        _FOLLOWERS.clear()
+        _FOLLOWERS[key] = makehuman.HelperFollower(identity_world)
+    return _FOLLOWERS[key].apply(result)
 
 
 def _fcurves(id_data, action):

@@ -30,6 +30,8 @@ OUTPUT_ITEMS = [
     ("PC2", "Mesh Cache (PC2)", "A PC2 file beside the .blend, read by a Mesh Cache modifier: light for long clips"),
 ]
 TIMER_BUDGET_S = 0.08  # work per UI timer tick, so that the window stays responsive
+VIEW_EVENTS = {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM", "MOUSEMOVE",
+               "INBETWEEN_MOUSEMOVE", "NDOF_MOTION"}  # the viewport may still be turned during a bake
 
 
 def pc2_path(obj_name: str) -> str:
@@ -205,8 +207,10 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             self._work.close()  # runs the generator's cleanup
             self.report({"WARNING"}, "NIT retarget cancelled; nothing was created")
             return {"CANCELLED"}
+        if event.type in VIEW_EVENTS:
+            return {"PASS_THROUGH"}
         if event.type != "TIMER":
-            return {"RUNNING_MODAL"}  # the scene must not change under the bake
+            return {"RUNNING_MODAL"}  # anything else could change the scene under the bake
         t_end = time.perf_counter() + TIMER_BUDGET_S
         try:
             while time.perf_counter() < t_end:
