@@ -21,10 +21,11 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+INSIDE_BLENDER = "bpy" in sys.modules  # run by `blender -P` (bpy is built in), not by `python nit_batch.py`
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
-    inside_blender = "--" in sys.argv and not sys.argv[0].endswith(".py")
+    inside_blender = INSIDE_BLENDER
     p = argparse.ArgumentParser(prog="nit_batch.py", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="Both forms:\n" + __doc__.split("\n\n")[1])  # fmt: skip
@@ -71,30 +72,35 @@ def ensure_operators(bpy) -> None:
 
 
 def main(argv: list[str]) -> int:
+    """Exit status: 0 done, 1 the operator refused or failed, 2 bad arguments or files."""
     a = parse(argv)
-    import bpy
-
     out = os.path.abspath(a.output)
     if os.path.exists(out) and not a.overwrite:
         print(f"nit_batch: {out} exists; pass --overwrite to replace it", file=sys.stderr)
         return 2
-    if hasattr(a, "blend"):
-        if not os.path.isfile(a.blend):
-            print(f"nit_batch: no .blend at {a.blend}", file=sys.stderr)
-            return 2
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(a.blend))
-    ensure_operators(bpy)
-    t0 = time.perf_counter()
+    if not os.path.isdir(os.path.dirname(out)):
+        print(f"nit_batch: the folder of {out} does not exist", file=sys.stderr)
+        return 2
+    if hasattr(a, "blend") and not os.path.isfile(a.blend):
+        print(f"nit_batch: no .blend at {a.blend}", file=sys.stderr)
+        return 2
+    import bpy
+
     span = frames(a.frames) if a.frames else None
     # a PC2 cache is written beside the .blend: save as OUT first so that it lands beside OUT
     early = span is not None and (a.output_mode == "PC2" or (a.output_mode == "AUTO" and span[1] - span[0] >= 250))
-    backup = None
-    if early:
-        if os.path.exists(out):
-            backup = out + ".nit-backup"
-            os.replace(out, backup)
-        bpy.ops.wm.save_as_mainfile(filepath=out, check_existing=False, relative_remap=True)
+    backup, wrote_out, done = None, False, False
+    t0 = time.perf_counter()
     try:
+        if hasattr(a, "blend"):
+            bpy.ops.wm.open_mainfile(filepath=os.path.abspath(a.blend))
+        ensure_operators(bpy)
+        if early:
+            if os.path.exists(out):
+                backup = out + ".nit-backup"
+                os.replace(out, backup)
+            bpy.ops.wm.save_as_mainfile(filepath=out, check_existing=False, relative_remap=True)
+            wrote_out = True
         if span is not None:
             bpy.ops.nit.retarget_animation(pose_object=a.pose_object, identity_object=a.identity_object,
                                            frame_start=span[0], frame_end=span[1], finetune=a.finetune,
@@ -103,27 +109,38 @@ def main(argv: list[str]) -> int:
         else:
             bpy.ops.nit.transfer_identity(pose_object=a.pose_object, identity_object=a.identity_object,
                                           finetune_steps=a.finetune_steps, method=a.method)  # fmt: skip
-    except RuntimeError as e:  # an operator's error report
-        if early:
-            os.remove(out)
-            if backup:
-                os.replace(backup, out)
+        result = bpy.context.view_layer.objects.active
+        tmp = out + ".tmp.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, relative_remap=True, copy=True)
+        os.replace(tmp, out)
+        done = True
+    except RuntimeError as e:  # an operator's error report, or Blender refusing a file
         print(f"nit_batch: {str(e).strip()}", file=sys.stderr)
         return 1
-    result = bpy.context.view_layer.objects.active
-    tmp = out + ".tmp.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, relative_remap=True, copy=True)
-    os.replace(tmp, out)
-    if backup:
-        os.remove(backup)
+    except Exception as e:  # anything else still ends in one line and a failing status
+        print(f"nit_batch: failed ({type(e).__name__}: {e})", file=sys.stderr)
+        return 1
+    finally:
+        if not done:
+            if wrote_out and os.path.exists(out):
+                os.remove(out)
+            if backup:
+                os.replace(backup, out)
+        elif backup:
+            os.remove(backup)
     print(f"nit_batch: wrote {result.name!r} to {out} in {time.perf_counter() - t0:.1f} s", flush=True)
     return 0
 
 
 if __name__ == "__main__":
-    argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
-    code = main(argv)
-    if "bpy" in sys.modules and sys.modules["bpy"].app.background and not sys.argv[0].endswith("nit_batch.py"):
+    if INSIDE_BLENDER and "--" not in sys.argv:
+        print("nit_batch: inside Blender give the options after --, as in "
+              "blender -b IN.blend -P nit_batch.py -- --pose-object A ...", file=sys.stderr)  # fmt: skip
+        code = 2
+    else:
+        code = main(sys.argv[sys.argv.index("--") + 1 :] if INSIDE_BLENDER else sys.argv[1:])
+    if INSIDE_BLENDER:
         sys.stdout.flush()
-        os._exit(code)  # inside `blender -b -P`: leave with this status, not Blender's
+        sys.stderr.flush()
+        os._exit(code)  # leave Blender with this status, not its own
     sys.exit(code)

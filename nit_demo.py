@@ -145,7 +145,7 @@ def main(argv: list[str]) -> int:
     t0 = time.perf_counter()
     try:
         timings = build_scene(bpy, nit_pkg)
-    except RuntimeError as e:
+    except Exception as e:  # an operator's report (RuntimeError) or anything else: one line, status 1
         print(f"nit_demo: {str(e).strip()}", file=sys.stderr)
         return 1
     out = os.path.abspath(a.output)

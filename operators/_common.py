@@ -53,11 +53,15 @@ def missing_dependencies() -> list[str]:
 
 
 def torch_version() -> str | None:
+    """The installed torch's version, from its metadata (cheap enough for a panel's draw)."""
     if missing_dependencies():
         return None
-    import torch
+    import importlib.metadata
 
-    return torch.__version__
+    try:
+        return importlib.metadata.version("torch")
+    except importlib.metadata.PackageNotFoundError:
+        return getattr(sys.modules.get("torch"), "__version__", "unknown version")
 
 
 def core():
@@ -86,7 +90,12 @@ def load_network(context=None):
     nit = core()
     prefs = preferences(context)
     path = bpy.path.abspath(prefs.weights_path) if prefs is not None and prefs.weights_path else None
-    device = prefs.device if prefs is not None else "cpu"
+    device = (prefs.device if prefs is not None else "") or "cpu"
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise NitError("the preferences ask for CUDA, but torch sees no GPU: choose CPU in the preferences")
     stamp = os.stat(path).st_mtime_ns if path and os.path.exists(path) else 0
     key = (path, stamp, device)
     if key not in _MODELS:
@@ -117,7 +126,9 @@ def find_object(name: str, role: str):
     if obj is None:
         raise NitError(f"{role}: there is no object named {name!r}")
     if obj.type != "MESH":
-        raise NitError(f"{role}: {obj.name!r} is a {obj.type.lower()}, not a mesh; pick the character's body mesh")
+        kind = obj.type.lower().replace("_", " ")
+        article = "an" if kind[0] in "aeiou" else "a"
+        raise NitError(f"{role}: {obj.name!r} is {article} {kind}, not a mesh; pick the character's body mesh")
     return obj
 
 
@@ -161,6 +172,9 @@ def pick_pair(context, pose_name: str, identity_name: str):
 def world_vertices(obj, depsgraph, role: str, out: np.ndarray | None = None) -> np.ndarray:
     """The evaluated mesh (armature, shape keys and modifiers applied) in world space, (V, 3) float64."""
     ev = obj.evaluated_get(depsgraph)
+    if not ev.is_evaluated:
+        raise NitError(f"{role} {obj.name!r} is disabled in the viewport or in an excluded collection, so Blender "
+                       "does not evaluate its deformation: enable it, then retry")  # fmt: skip
     me = ev.to_mesh()
     try:
         n = len(me.vertices)
@@ -198,6 +212,10 @@ def to_local(world: np.ndarray, matrix) -> np.ndarray:
 def new_result_object(context, identity, name: str, placed_at, basis_world: np.ndarray):
     """A new object with a copy of the identity's mesh (UVs, materials, vertex groups kept, its own
     shape keys dropped), at ``placed_at``'s world matrix, linked beside it; Basis = ``basis_world``."""
+    if len(basis_world) != len(identity.data.vertices):
+        raise NitError(f"identity target {identity.name!r} has {len(identity.data.vertices):,} vertices but "
+                       f"{len(basis_world):,} after its modifiers; the result copies its mesh, so the two must "
+                       "match: disable the modifiers that add or remove vertices")  # fmt: skip
     me = identity.data.copy()
     me.name = name
     obj = bpy.data.objects.new(name, me)

@@ -26,7 +26,7 @@ CPU_INDEX = "https://download.pytorch.org/whl/cpu"
 
 
 def pip_command(target: str, packages: list[str], constraints: str | None, index_url: str | None) -> list[str]:
-    cmd = [sys.executable, "-m", "pip", "install", "--target", target, "--upgrade", "--no-input",
+    cmd = [sys.executable, "-m", "pip", "install", "--target", target, "--no-input",
            "--disable-pip-version-check", "--progress-bar", "off"]  # fmt: skip
     if constraints:
         cmd += ["--constraint", constraints]
@@ -65,7 +65,10 @@ def start_pip(target: str, packages: list[str], index_url: str | None) -> tuple[
     """Start pip (making sure Blender's Python has it); returns the process and its constraints file."""
     env = dict(os.environ, PYTHONNOUSERSITE="1")
     if subprocess.run([sys.executable, "-m", "pip", "--version"], env=env, capture_output=True).returncode:
-        subprocess.run([sys.executable, "-m", "ensurepip", "--upgrade"], env=env, capture_output=True, check=True)
+        r = subprocess.run([sys.executable, "-m", "ensurepip", "--upgrade"], env=env, capture_output=True, text=True)
+        if r.returncode:
+            raise C.NitError(f"Blender's Python ({sys.executable}) has no pip and ensurepip failed; install pip "
+                             "for it (Debian: apt install python3-pip) or use an official Blender build")  # fmt: skip
     constraints = numpy_constraint_file()
     if constraints is None and "numpy" not in packages:
         packages = [*packages, "numpy<2"]
@@ -83,6 +86,10 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
     bl_options = {"REGISTER", "INTERNAL"}
 
     packages = ("torch", "scipy", "safetensors")
+
+    def to_install(self) -> list[str]:
+        """Only what is missing (numpy is added by start_pip where Blender has none)."""
+        return [m for m in C.missing_dependencies() if m != "numpy"] or list(self.packages)
 
     def check_start(self):
         missing = C.missing_dependencies()
@@ -104,14 +111,16 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
             if self.check_start() is None:
                 return {"FINISHED"}
             target = C.site_folder(create=True)
-            proc, constraints = start_pip(target, list(self.packages), self.index_url(context))
+            proc, constraints = start_pip(target, self.to_install(), self.index_url(context))
             lines = []
-            for line in proc.stdout:
-                lines.append(line.rstrip())
-                print(f"NIT pip: {line.rstrip()}", flush=True)
-            proc.wait()
-            if constraints:
-                os.remove(constraints)
+            try:
+                for line in proc.stdout:
+                    lines.append(line.rstrip())
+                    print(f"NIT pip: {line.rstrip()}", flush=True)
+                proc.wait()
+            finally:
+                if constraints:
+                    os.remove(constraints)
             return self.done(proc.returncode, lines, target, keep_numpy=constraints is None)
         except Exception as e:
             from .transfer import report_failure
@@ -124,7 +133,7 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
             if self.check_start() is None:
                 return {"FINISHED"}
             self.target = C.site_folder(create=True)
-            self.proc, self.constraints = start_pip(self.target, list(self.packages), self.index_url(context))
+            self.proc, self.constraints = start_pip(self.target, self.to_install(), self.index_url(context))
         except Exception as e:
             from .transfer import report_failure
 
@@ -140,7 +149,7 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
-        if event.type == "ESC":
+        if event.type == "ESC" and event.value == "PRESS":
             self.proc.terminate()
             self.proc.wait()
             self.stop(context)
@@ -156,6 +165,12 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
         self.stop(context)
         return self.done(self.proc.returncode, self.lines, self.target, keep_numpy=self.constraints is None)
 
+    def cancel(self, context):
+        """Blender ends the modal install (quitting): stop pip too."""
+        self.proc.terminate()
+        self.proc.wait()
+        self.stop(context)
+
     def stop(self, context):
         context.window_manager.event_timer_remove(self._timer)
         context.workspace.status_text_set(None)
@@ -165,7 +180,7 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
     def download_note(self, context) -> str:
         if self.index_url(context):
             return "Downloads the CPU build of PyTorch (about 200 MB) with SciPy and safetensors from PyPI"
-        return "Downloads PyTorch with CUDA (several GB of NVIDIA libraries on Linux and Windows) from PyPI"
+        return "Downloads PyPI's PyTorch: with CUDA on Linux (several GB of NVIDIA libraries), CPU-only elsewhere"
 
     def done(self, returncode: int, lines: list[str], target: str, keep_numpy: bool):
         drop_copied_numpy(target, keep=keep_numpy)

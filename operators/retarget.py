@@ -27,7 +27,8 @@ FINETUNE_ITEMS = [
 OUTPUT_ITEMS = [
     ("AUTO", "Automatic", f"Shape keys up to {SHAPE_KEY_FRAME_LIMIT} frames, a PC2 mesh cache beyond"),
     ("SHAPE_KEYS", "Shape Keys", "One shape key per frame, keyed 0/1: all inside the .blend"),
-    ("PC2", "Mesh Cache (PC2)", "A PC2 file beside the .blend, read by a Mesh Cache modifier: light for long clips"),
+    ("PC2", "Mesh Cache (PC2)", "A PC2 file in <blend name>_nit/ beside the .blend, read by a Mesh Cache "
+     "modifier: light for long clips"),
 ]
 TIMER_BUDGET_S = 0.08  # work per UI timer tick, so that the window stays responsive
 VIEW_EVENTS = {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM", "MOUSEMOVE",
@@ -35,10 +36,16 @@ VIEW_EVENTS = {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "TRACKPADPAN", "
 
 
 def pc2_path(obj_name: str) -> str:
+    """<blend folder>/<blend name>_nit/<object name>.pc2, numbered rather than overwrite another cache."""
     blend = bpy.data.filepath
     stem = os.path.splitext(os.path.basename(blend))[0]
     safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in obj_name)
-    return os.path.join(os.path.dirname(blend), f"{stem}_nit", f"{safe}.pc2")
+    path = os.path.join(os.path.dirname(blend), f"{stem}_nit", f"{safe}.pc2")
+    n = 1
+    while os.path.exists(path):
+        path = os.path.join(os.path.dirname(blend), f"{stem}_nit", f"{safe}.{n:03d}.pc2")
+        n += 1
+    return path
 
 
 class NIT_OT_retarget_animation(bpy.types.Operator):
@@ -202,7 +209,7 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def modal(self, context, event):
-        if event.type == "ESC":
+        if event.type == "ESC" and event.value == "PRESS":
             self.stop_timer(context)
             self._work.close()  # runs the generator's cleanup
             self.report({"WARNING"}, "NIT retarget cancelled; nothing was created")
@@ -222,6 +229,11 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             self.stop_timer(context)
             return report_failure(self, e, "retarget")
         return {"RUNNING_MODAL"}
+
+    def cancel(self, context):
+        """Blender ends the modal bake (a closed window, quitting): clean up as for Esc."""
+        self.stop_timer(context)
+        self._work.close()
 
     def stop_timer(self, context):
         if getattr(self, "_timer", None) is not None:

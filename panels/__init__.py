@@ -16,14 +16,16 @@ def _is_mesh(_self, obj) -> bool:
     return obj.type == "MESH"
 
 
+_DEVICE_ITEMS = [("cpu", "CPU", "Run the network on the processor")]  # kept alive: Blender needs the strings
+
+
 def _devices(_self, _context):
-    items = [("cpu", "CPU", "Run the network on the processor")]
-    if "torch" in __import__("sys").modules:
+    if len(_DEVICE_ITEMS) == 1 and "torch" in __import__("sys").modules:
         import torch
 
         if torch.cuda.is_available():
-            items.append(("cuda", "CUDA", f"Run the network on {torch.cuda.get_device_name(0)}"))
-    return items
+            _DEVICE_ITEMS.append(("cuda", "CUDA", f"Run the network on {torch.cuda.get_device_name(0)}"))
+    return _DEVICE_ITEMS
 
 
 class NITSettings(bpy.types.PropertyGroup):
@@ -189,7 +191,8 @@ class NITPreferences(bpy.types.AddonPreferences):
                                  description="A NIT .safetensors weights file; empty: the shipped weights")  # fmt: skip
     torch_variant: EnumProperty(name="PyTorch Build", default="CPU", items=[
         ("CPU", "CPU only (about 200 MB)", "PyTorch's CPU wheels"),
-        ("DEFAULT", "PyPI default (CUDA on Linux/Windows, GBs)", "PyPI's torch, with NVIDIA libraries")])  # fmt: skip
+        ("DEFAULT", "PyPI default (CUDA on Linux, GBs)",
+         "PyPI's torch: CUDA on Linux, CPU-only elsewhere")])  # fmt: skip
 
     def draw(self, context):
         DRAWN["preferences"] += 1

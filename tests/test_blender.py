@@ -209,6 +209,9 @@ def test_bad_inputs_are_refused_and_make_nothing(scene, addon, core):
     scene.collection.objects.link(cam)
     _refused("'Cube' has 8 vertices; NIT accepts 13,718", pose_object="Cube", identity_object="Bruno")
     _refused("'Cam' is a camera, not a mesh", pose_object="Cam", identity_object="Bruno")
+    arm = bpy.data.objects.new("Rig", bpy.data.armatures.new("Rig"))
+    scene.collection.objects.link(arm)
+    _refused("'Rig' is an armature, not a mesh", pose_object="Rig", identity_object="Bruno")
     _refused("no object named 'Nobody'", pose_object="Nobody", identity_object="Bruno")
     _refused("both the pose source and the identity", pose_object="Bruno", identity_object="Bruno")
     big = body(addon, "Giant", s["rest"]["Chloe"], t.faces)
@@ -217,6 +220,9 @@ def test_bad_inputs_are_refused_and_make_nothing(scene, addon, core):
     broken = body(addon, "Broken", s["rest"]["Chloe"], t.faces)
     broken.data.vertices[7].co = (float("nan"), 0.0, 0.0)  # after creation: mesh.validate() would zero it
     _refused("NaN", pose_object="Broken", identity_object="Bruno")
+    hidden = body(addon, "Hidden", s["rest"]["Chloe"], t.faces)
+    hidden.hide_viewport = True
+    _refused("disabled in the viewport", pose_object="Hidden", identity_object="Bruno")
     sub = bpy.data.objects["Ada"].modifiers.new("Sub", "SUBSURF")
     sub.levels = 1
     _refused("after its modifiers", pose_object="Ada", identity_object="Bruno")
