@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test assets data train clean
+.PHONY: demo test assets data train ablations clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,19 @@ data: $(STAMP)
 
 train: $(STAMP)
 	$(BIN)/nit train --config configs/nit-v1.json --out runs/nit-v1
+
+# The ablations of the README (one core each; resumable like any run): the paper's base (offsets on the
+# source) at the shipped run's budget, and the supervision levels at 1,500 steps; then their errors.
+ABLATIONS := ablation-source ablation-sup-none ablation-sup-one ablation-sup-full
+ablations: $(STAMP)
+	$(BIN)/nit train --config configs/nit-v1.json --base source --max-steps 6301 --out runs/ablation-source --quiet
+	$(BIN)/nit train --config configs/nit-v1.json --labelled-fraction 0 --max-steps 1500 --out runs/ablation-sup-none --quiet
+	$(BIN)/nit train --config configs/nit-v1.json --labelled-fraction 0.01 --max-steps 1500 --out runs/ablation-sup-one --quiet
+	$(BIN)/nit train --config configs/nit-v1.json --max-steps 1500 --out runs/ablation-sup-full --quiet
+	for r in $(ABLATIONS); do \
+		$(BIN)/nit export-weights runs/$$r -o runs/$$r/weights.safetensors && \
+		$(BIN)/nit evaluate --dataset data/extanny --weights runs/$$r/weights.safetensors --set pose-test \
+			--set id-test --max-triplets 40 --json runs/$$r/eval.json; done
 
 clean:
 	rm -rf $(VENV) demo .pytest_cache .ruff_cache
