@@ -1,0 +1,48 @@
+"""The resolution comparison of issue 3: the shipped network's level-1 prediction carried to 13,718
+vertices two ways, on the same test triplets. Prints a markdown table and writes JSON.
+
+    python benchmarks/resolution.py [--dataset data/extanny] [--max-triplets 40] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--dataset", default="data/extanny")
+    p.add_argument("--max-triplets", type=int, default=40)
+    p.add_argument("--json")
+    a = p.parse_args()
+    from nit_addon.api import load_model, transfer
+    from nit_addon.dataset import load_dataset
+    from nit_addon.evaluate import evaluate, markdown_table, triplets
+    from nit_addon.upsample import LaplacianUpsampler
+
+    ds, model, up = load_dataset(a.dataset), load_model(), LaplacianUpsampler()
+
+    def ours(ident):
+        return lambda src, _rest: transfer(src, ident, finetune_steps=0, model=model)
+
+    def paper(ident):
+        return lambda src, _rest: up(transfer(src, ident, finetune_steps=0, model=model)[up.kept], ident)
+
+    methods = {"barycentric offsets on the full-resolution prior (shipped)": ours,
+               "paper: level-1 vertices + identity's local Laplacian coordinates": paper}  # fmt: skip
+    by_set = {s: evaluate(triplets(ds, s, a.max_triplets), methods) for s in ("pose-test", "id-test")}
+    print(markdown_table(by_set))
+    if a.json:
+        slim = {s: {m: {k: v for k, v in r.items() if k != "per_vertex_mm"} for m, r in res.items()}
+                for s, res in by_set.items()}  # fmt: skip
+        with open(a.json, "w") as f:
+            json.dump(slim, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
