@@ -43,7 +43,7 @@ class TrainConfig:
     lr_decay: float = 0.99  # per epoch
     resample_every: int = 5  # epochs
     resample_fraction: float = 0.1
-    labelled_fraction: float = 1.0  # share of the labelled identities whose pose labels are used (Table 1)
+    labelled_fraction: float = 1.0  # share of the labelled part's meshes trained with l_sup (Table 1)
     seed: int = 0
     checkpoint_every: int = 50  # steps
     max_steps: int | None = None  # stop after this many steps in total (train in chunks)
@@ -79,17 +79,18 @@ class Triplets:
         self.train = ds.split("train")
         ident, pose = ds.identity, ds.pose.copy()
         ids = np.unique(ident[self.train])
-        lab_ids = np.unique(ident[self.train][pose[self.train] >= 0])
-        n_use = int(round(cfg.labelled_fraction * len(lab_ids)))
+        posed = pose[self.train] >= 0  # the labelled part: identity and pose known
+        n_use = int(round(cfg.labelled_fraction * int(posed.sum())))
         if cfg.labelled_fraction > 0:
-            n_use = max(n_use, 1)  # a non-zero share keeps at least one labelled identity
+            n_use = max(n_use, 1)
         rng = np.random.default_rng([cfg.seed, 7])
-        use = set(rng.permutation(lab_ids)[:n_use].tolist())
-        self.labelled = np.array([pose[i] >= 0 and ident[i] in use for i in self.train])
+        use = set(rng.permutation(np.flatnonzero(posed))[:n_use].tolist())
+        # targets trained with l_sup: a share of the labelled part (all of it by default); their sources
+        # and ground truths come from the whole labelled part
+        self.labelled = np.array([k in use for k in range(len(self.train))])
         self.by_identity = {int(i): self.train[ident[self.train] == i] for i in ids}
-        self.lab_by_key = {(int(ident[i]), int(pose[i])): int(i) for i, lab in zip(self.train, self.labelled,
-                                                                                   strict=True) if lab}  # fmt: skip
-        self.labelled_meshes = self.train[self.labelled]
+        self.lab_by_key = {(int(ident[i]), int(pose[i])): int(i) for i in self.train[posed]}
+        self.labelled_meshes = self.train[posed]
         self.identity = ident
         self.pose = pose
         self.cfg = cfg
