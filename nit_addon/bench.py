@@ -56,15 +56,16 @@ def bench_network(weights=None, repeats: int = 10) -> dict:
     t = time.perf_counter()
     transfer_sequence(seq, ident, finetune="identity", model=model)
     seq_s = time.perf_counter() - t
-    t = time.perf_counter()
-    transfer_sequence(seq[:8], ident, finetune="identity", model=model)  # the fine-tune and 8 frames
-    tune_s = time.perf_counter() - t
+    # beyond the fine-tune every frame runs feed-forward in batches: time exactly that part, as the
+    # median over runs of the 100 frames with no fine-tune (subtracting a separately timed fine-tune
+    # from the total swung by +-10 ms a frame between runs here)
+    per_frame = _median_ms(lambda: transfer_sequence(seq, ident, finetune="none", model=model), 3) / len(seq)
     return {
         "transfer feed-forward (ms)": _median_ms(lambda: transfer(walk[3], ident, finetune_steps=0, model=model),
                                                 repeats),  # fmt: skip
         "transfer fine-tuned, 50 steps (s)": _median_ms(lambda: transfer(walk[3], ident, model=model), 3) / 1000,
         "sequence of 100 frames, identity fine-tune (s)": seq_s,
-        "sequence per frame beyond the fine-tune (ms)": 1000 * (seq_s - tune_s) / 92,
+        "sequence per frame beyond the fine-tune (ms)": per_frame,
         "untrained weights (timing only)": not (weights or WEIGHTS_PATH.is_file()),
     }
 
