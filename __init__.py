@@ -19,6 +19,7 @@ bl_info = {
 from . import _site  # noqa: E402  (imports only bpy: puts the installed dependencies on sys.path)
 
 _site.add_site_to_path()  # before the operators import numpy, which Debian's Blender 3.4 lacks
+_site.keep_triton_out()
 from . import operators, panels  # noqa: E402
 
 CLASSES = (*operators.CLASSES, *panels.CLASSES)

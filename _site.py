@@ -28,6 +28,15 @@ def add_site_to_path() -> None:
         sys.path.insert(0, path)
 
 
+def keep_triton_out() -> None:
+    """Blender before 4.2 (Debian's 3.4.1 here) crashes when torch loads triton's native library, which
+    PyPI's Linux torch brings along and which torch's optimiser imports on first use (seen: a segfault
+    in triton/knobs.py on the first fine-tune). NIT never uses triton (it is for torch.compile on
+    GPUs), so there its import is made to fail cleanly, before torch is loaded."""
+    if bpy.app.version < (4, 2, 0) and "triton" not in sys.modules and "torch" not in sys.modules:
+        sys.modules["triton"] = None
+
+
 def remove_site_from_path() -> None:
     path = site_folder()
     while path in sys.path:

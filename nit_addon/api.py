@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .finetune import FinetuneConfig, finetune
+from .finetune import FinetuneConfig, iter_finetune
 from .model import NIT, ModelConfig
 from .prior import RotationPrior, _neutral_frames_inv, polar_rotation, triangle_frames
 from .template import ASSETS, load_template
@@ -134,7 +134,8 @@ def _prior_for(identity: np.ndarray) -> RotationPrior:
 def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str, steps: int, chunk: int = 16):
     """Core batch transfer in the canonical frame, as a generator of (first frame, (n, V, 3) results).
     sources (T, V, 3), identity (V, 3) canonical. The fine-tune for mode "identity" runs before the
-    first chunk; mode "frame" yields frame by frame."""
+    first chunk; mode "frame" yields frame by frame. Between fine-tune steps it yields
+    (None, (steps done, steps)) so that a caller can show progress or stop."""
     prior = _prior_for(identity) if model.config.base == "prior" else None
     dev = next(model.parameters()).device  # the network's device; the prior runs on the CPU
     ident_t = torch.from_numpy(identity.astype(np.float32)).to(dev)
@@ -149,7 +150,7 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
     if mode == "frame" and steps > 0:
         for k in range(len(sources)):
             b = bases([k])
-            tuned = finetune(model, src_t[k : k + 1], ident_t, b, cfg)
+            tuned = yield from _tuning(model, src_t[k : k + 1], ident_t, b, cfg)
             with torch.no_grad():
                 yield k, tuned(src_t[k : k + 1], ident_t[None], base=b).cpu().numpy()
         return
@@ -157,13 +158,24 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
     if mode == "identity" and steps > 0:
         keys = np.unique(np.linspace(0, len(sources) - 1, min(KEYFRAMES_FOR_IDENTITY_FINETUNE, len(sources))).round())
         keys = keys.astype(np.int64)
-        net = finetune(model, src_t[keys], ident_t, bases(keys), cfg)
+        net = yield from _tuning(model, src_t[keys], ident_t, bases(keys), cfg)
     with torch.no_grad():
         z = net.encode(ident_t[None])
         for s in range(0, len(sources), chunk):
             e = min(s + chunk, len(sources))
             out = net(src_t[s:e], ident_t[None].expand(e - s, -1, -1), base=bases(range(s, e)), z=z.expand(e - s, -1))
             yield s, out.cpu().numpy()
+
+
+def _tuning(model, sources, identity, bases, cfg):
+    """Fine-tune, yielding (None, (done, total)) after every step; returns the tuned copy."""
+    steps = iter_finetune(model, sources, identity, bases, cfg)
+    while True:
+        try:
+            done = next(steps)
+        except StopIteration as finished:
+            return finished.value
+        yield None, (done, cfg.steps)
 
 
 def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | None = None) -> np.ndarray:
@@ -188,15 +200,16 @@ def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT
     every frame feed-forward (batched); "frame" fine-tunes for every frame (the paper); "none" is
     feed-forward only.
     """
-    chunks = [c for _, c in iter_transfer_sequence(poses, identity, finetune=finetune, model=model, _steps=_steps)]
+    chunks = [c for start, c in iter_transfer_sequence(poses, identity, finetune=finetune, model=model, _steps=_steps)
+              if start is not None]  # fmt: skip
     return np.concatenate(chunks)
 
 
 def iter_transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT | None = None,
                            chunk: int = 16, _steps: int = DEFAULT_FINETUNE_STEPS):  # fmt: skip
     """``transfer_sequence`` as a generator of (first frame index, (n, 13718, 3) float32 results), so that
-    a caller (the Blender operator) can show progress and stop between chunks. Every input is checked
-    before any work."""
+    a caller (the Blender operator) can show progress and stop between chunks; during fine-tuning it
+    yields (None, (steps done, steps)) after every step. Every input is checked before any work."""
     if finetune not in FINETUNE_MODES:
         raise ValueError(f"finetune must be one of {', '.join(FINETUNE_MODES)}, got {finetune!r}")
     arr = np.asarray(poses)
@@ -208,6 +221,9 @@ def iter_transfer_sequence(poses, identity, *, finetune: str = "identity", model
     ident_c, _, _ = _canonical(ident.astype(np.float64))
     canon, backs, pelvises = zip(*(_canonical(f) for f in frames.astype(np.float64)), strict=True)
     for start, out_c in _run_chunks(model, np.stack(canon), ident_c, finetune, _steps, chunk):
+        if start is None:
+            yield None, out_c
+            continue
         idx = range(start, start + len(out_c))
         out = np.stack([o @ backs[k].T + pelvises[k] for o, k in zip(out_c.astype(np.float64), idx, strict=True)])
         yield start, out.astype(np.float32)

@@ -42,15 +42,27 @@ def finetune(model: NIT, sources: torch.Tensor, identity: torch.Tensor, bases: t
     """A fine-tuned copy of ``model`` for one identity. sources (K, 13718, 3) pose sources (one frame,
     or a few frames of a clip), identity (13718, 3), bases (K, 13718, 3) their M_init (None for a
     source-based model). Deterministic for a fixed seed."""
+    steps = iter_finetune(model, sources, identity, bases, cfg)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def iter_finetune(model: NIT, sources: torch.Tensor, identity: torch.Tensor, bases: torch.Tensor | None,
+                  cfg: FinetuneConfig = FinetuneConfig()):  # fmt: skip
+    """``finetune`` as a generator: yields the number of steps done after each step, and returns the
+    fine-tuned copy (as StopIteration's value), so that a UI can show progress and stop in between."""
     was_deterministic = torch.are_deterministic_algorithms_enabled()
     torch.use_deterministic_algorithms(True, warn_only=True)  # scatter-adds in backward must not race
     try:
-        return _finetune(model, sources, identity, bases, cfg)
+        return (yield from _finetune(model, sources, identity, bases, cfg))
     finally:
         torch.use_deterministic_algorithms(was_deterministic)
 
 
-def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig) -> NIT:
+def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig):
     torch.manual_seed(cfg.seed)
     tuned = copy.deepcopy(model)
     tuned.train()
@@ -70,13 +82,14 @@ def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig) -> NIT:
         ident_l1 = bases[:, kept]  # the pose's own creases are not pulled back to the rest pose
     opt = torch.optim.Adam(tuned.parameters(), lr=cfg.lr)
     conditioning = tuned.condition(sources, bases)
-    for _ in range(cfg.steps):
+    for step in range(cfg.steps):
         z = tuned.encode(ident[:1]).expand(k, -1)
         pred = base_l1 + tuned.decode_offsets(z, conditioning)
         loss = losses.finetune(cfg.weights, pred, ident_l1, initial)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
+        yield step + 1
     tuned.eval()
     for p in tuned.parameters():
         p.requires_grad_(False)

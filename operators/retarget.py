@@ -131,8 +131,14 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
                     prog.update("transferring", n + k + 1)
                     yield
             else:
+                done = 0
                 for s, chunk in nit.api.iter_transfer_sequence(bodies, ident_b, finetune=self.finetune, model=model,
                                                                chunk=4, _steps=steps):  # fmt: skip
+                    if s is None:  # a fine-tune step: (done, total)
+                        prog.update(f"fine-tuning, step {chunk[0]} of {chunk[1]}; frames", n + done)
+                        yield
+                        continue
+                    done = s + len(chunk)
                     for j, r in enumerate(chunk):
                         results[s + j] = C.result_to_mesh(nit, r, ident_w)
                     prog.update("transferring", n + s + len(chunk))

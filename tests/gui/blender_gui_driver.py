@@ -104,14 +104,14 @@ def screenshot():
         bpy.ops.screen.screenshot(filepath=SHOT)
 
 
-def start_modal_retarget():
+def start_modal_retarget(finetune="none"):
     """Retarget Animation as its button starts it in the UI: modal, with progress and Esc."""
     s = bpy.context.scene.nit
     win, area, regions = area_and_regions()
     state["objects_before"] = len(bpy.data.objects)
     with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
         r = bpy.ops.nit.retarget_animation("INVOKE_DEFAULT", pose_object=s.pose_object.name,
-                                           identity_object=s.identity_object.name, finetune="none")
+                                           identity_object=s.identity_object.name, finetune=finetune)
     return sorted(r)
 
 
@@ -154,7 +154,7 @@ def tick():
             pass  # one more redraw with the result in view
         elif step == 4:
             screenshot()
-            rep["modal_start"] = start_modal_retarget()
+            rep["modal_start"] = start_modal_retarget("identity")  # its fine-tune runs step by step on the timer
         elif step == 5:
             press_esc()  # cancel the bake while it runs
         elif step == 6:
@@ -163,7 +163,7 @@ def tick():
             win, area, regions = area_and_regions()
             with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
                 bpy.ops.ed.undo_push(message="before the bake")  # what a user's own clicks would have left
-            rep["modal_restart"] = start_modal_retarget()
+            rep["modal_restart"] = start_modal_retarget("identity")
             state["t_modal"] = __import__("time").time()
         elif step == 7:
             done = bpy.data.objects.get("Bruno in Ada.001")
@@ -180,7 +180,7 @@ def tick():
             bpy.ops.wm.quit_blender()
             return None
         state["step"] += 1
-        return 1.0 if step != 4 else 0.05
+        return 1.0 if step != 4 else 1.5  # Esc 1.5 s in: during the identity fine-tune (about 4 s here)
     except Exception:
         rep["errors"].append(traceback.format_exc())
         with open(REPORT, "w") as f:
