@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test assets data train ablations clean
+.PHONY: demo test assets data train ablations zip clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -46,6 +46,13 @@ ablations: $(STAMP)
 		$(BIN)/nit export-weights runs/$$r -o runs/$$r/weights.safetensors && \
 		$(BIN)/nit evaluate --dataset data/extanny --weights runs/$$r/weights.safetensors --set pose-test \
 			--set id-test --max-triplets 40 --json runs/$$r/eval.json; done
+
+# The extension zip, built and validated by Blender's own tool (from the bpy wheel): dist/nit-<version>.zip
+EXT_TOOL = $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
+zip: $(STAMP)
+	mkdir -p dist
+	$(BIN)/python $(EXT_TOOL) validate .
+	$(BIN)/python $(EXT_TOOL) build --source-dir . --output-dir dist
 
 clean:
 	rm -rf $(VENV) demo .pytest_cache .ruff_cache
