@@ -132,12 +132,31 @@ def find_object(name: str, role: str):
     return obj
 
 
+def is_body_count(n: int) -> bool:
+    """Whether a mesh of n vertices can be a NIT body (the template, or the MakeHuman base mesh)."""
+    return n in (N_TEMPLATE, N_BASE_MESH)
+
+
 def count_problem(obj, role: str) -> str | None:
     """Why a mesh object cannot be used, from its vertex count alone (no evaluation), or None."""
     n = len(obj.data.vertices)
-    if n in (N_TEMPLATE, N_BASE_MESH):
+    if is_body_count(n):
         return None
     return f"{role} {obj.name!r} has {n:,} vertices; NIT accepts {ACCEPTED_COUNTS}"
+
+
+def body_object(name: str, role: str):
+    """The mesh object called ``name``, checked for its vertex count before any work, or a NitError."""
+    obj = find_object(name, role)
+    problem = count_problem(obj, role)
+    if problem:
+        raise NitError(problem)
+    return obj
+
+
+def finetune_steps(context, requested: int) -> int:
+    """An operator's fine-tune steps: -1 means the preferences' default."""
+    return requested if requested >= 0 else default_finetune_steps(context)
 
 
 def pick_pair(context, pose_name: str, identity_name: str):
@@ -162,14 +181,10 @@ def pick_pair(context, pose_name: str, identity_name: str):
     pose, ident = find_object(pose_name, "pose source"), find_object(identity_name, "identity target")
     if pose == ident:
         raise NitError(f"{pose.name!r} is both the pose source and the identity target; pick two characters")
-    for obj, role in ((pose, "pose source"), (ident, "identity target")):
-        problem = count_problem(obj, role)
-        if problem:
-            raise NitError(problem)
-    return pose, ident
+    return body_object(pose.name, "pose source"), body_object(ident.name, "identity target")
 
 
-def world_vertices(obj, depsgraph, role: str, out: np.ndarray | None = None) -> np.ndarray:
+def world_vertices(obj, depsgraph, role: str) -> np.ndarray:
     """The evaluated mesh (armature, shape keys and modifiers applied) in world space, (V, 3) float64."""
     ev = obj.evaluated_get(depsgraph)
     if not ev.is_evaluated:
@@ -178,16 +193,21 @@ def world_vertices(obj, depsgraph, role: str, out: np.ndarray | None = None) -> 
     me = ev.to_mesh()
     try:
         n = len(me.vertices)
-        if out is None or len(out) != n:
-            out = np.empty((n, 3), dtype=np.float32)
-        if n not in (N_TEMPLATE, N_BASE_MESH):
+        if not is_body_count(n):
             raise NitError(f"{role} {obj.name!r} has {n:,} vertices after its modifiers; NIT accepts "
                            f"{ACCEPTED_COUNTS}. Disable the modifiers that add or remove vertices")  # fmt: skip
+        out = np.empty((n, 3), dtype=np.float32)
         me.vertices.foreach_get("co", out.ravel())
     finally:
         ev.to_mesh_clear()
     m = np.array(ev.matrix_world, dtype=np.float64)
     return out.astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+def read_body(nit, obj, depsgraph, role: str) -> tuple[np.ndarray, np.ndarray]:
+    """(the evaluated mesh in world space, as it is; the checked (13718, 3) body) for one object."""
+    world = world_vertices(obj, depsgraph, role)
+    return world, check_body(nit, world, role, obj)
 
 
 def check_body(nit, verts: np.ndarray, role: str, obj) -> np.ndarray:

@@ -16,7 +16,7 @@ import bpy
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from . import _common as C
-from .transfer import identity_basis, make_active, report_failure, tag
+from .transfer import finish, identity_basis, report_failure
 
 SHAPE_KEY_FRAME_LIMIT = 250  # longer clips go to a PC2 mesh cache in "AUTO" mode
 FINETUNE_ITEMS = [
@@ -98,7 +98,7 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
         import numpy as np
 
         model = C.load_network(context) if self.method == "NETWORK" else None
-        steps = self.finetune_steps if self.finetune_steps >= 0 else C.default_finetune_steps(context)
+        steps = C.finetune_steps(context, self.finetune_steps)
         prog = C.Progress(context, "NIT retarget", 3 * n)
         here = scene.frame_current
         made_file = None
@@ -107,16 +107,13 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             t0 = time.perf_counter()
             scene.frame_set(frames[0])
             dg = context.evaluated_depsgraph_get()
-            ident_w = C.world_vertices(ident, dg, "identity target")
-            ident_b = C.check_body(nit, ident_w, "identity target", ident)
+            ident_w, ident_b = C.read_body(nit, ident, dg, "identity target")
             bodies = np.empty((n, C.N_TEMPLATE, 3), dtype=np.float32)
-            buf = None
             for k, f in enumerate(frames):
                 if k:
                     scene.frame_set(f)
                     dg = context.evaluated_depsgraph_get()
-                w = C.world_vertices(pose, dg, f"pose source (frame {f})", buf)
-                bodies[k] = C.check_body(nit, w, f"pose source (frame {f})", pose)
+                _, bodies[k] = C.read_body(nit, pose, dg, f"pose source (frame {f})")
                 prog.update("reading frames", k + 1)
                 yield
             scene.frame_set(here)
@@ -166,10 +163,9 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
                 mod.filepath = bpy.path.relpath(path)
                 mod.frame_start = float(frames[0])
             prog.update("written", 3 * n)
-            tag(obj, pose_source=pose.name, identity=ident.name, method=self.method, frames=f"{frames[0]}-{frames[-1]}",
-                finetune=self.finetune if self.method == "NETWORK" else "none", output=output)  # fmt: skip
-            C.place(obj, pose, self.placement)
-            make_active(context, obj)
+            finish(context, obj, pose, self.placement, pose_source=pose.name, identity=ident.name,
+                   method=self.method, frames=f"{frames[0]}-{frames[-1]}",
+                   finetune=self.finetune if self.method == "NETWORK" else "none", output=output)  # fmt: skip
             t["write"] = time.perf_counter() - t0
             self.timings = t
             obj["nit_seconds"] = {k: round(v, 3) for k, v in t.items()}  # how long each stage took

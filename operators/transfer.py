@@ -47,6 +47,13 @@ def make_active(context, obj) -> None:
     context.view_layer.objects.active = obj
 
 
+def finish(context, obj, pose, placement: str, **fields) -> None:
+    """The last steps of every result: its provenance, its place, and the selection on it."""
+    tag(obj, **fields)
+    C.place(obj, pose, placement)
+    make_active(context, obj)
+
+
 class NIT_OT_transfer_identity(bpy.types.Operator):
     """Make a new object: the identity target's body in the pose source's pose"""
 
@@ -76,11 +83,9 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
         pose, ident = C.pick_pair(context, self.pose_object, self.identity_object)
         nit = C.core()
         dg = context.evaluated_depsgraph_get()
-        pose_w = C.world_vertices(pose, dg, "pose source")
-        ident_w = C.world_vertices(ident, dg, "identity target")
-        pose_b = C.check_body(nit, pose_w, "pose source", pose)
-        ident_b = C.check_body(nit, ident_w, "identity target", ident)
-        steps = self.finetune_steps if self.finetune_steps >= 0 else C.default_finetune_steps(context)
+        _, pose_b = C.read_body(nit, pose, dg, "pose source")
+        ident_w, ident_b = C.read_body(nit, ident, dg, "identity target")
+        steps = C.finetune_steps(context, self.finetune_steps)
         if self.method == "PRIOR":
             result = nit.prior_transfer(pose_b, ident_b)
         else:
@@ -90,10 +95,8 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
                                   identity_basis(ident_w, ident, pose))  # fmt: skip
         try:
             C.add_shape_key(obj, "NIT transfer", result, 1.0)
-            tag(obj, pose_source=pose.name, identity=ident.name, method=self.method,
-                finetune_steps=steps if self.method == "NETWORK" else 0)  # fmt: skip
-            C.place(obj, pose, self.placement)
-            make_active(context, obj)
+            finish(context, obj, pose, self.placement, pose_source=pose.name, identity=ident.name,
+                   method=self.method, finetune_steps=steps if self.method == "NETWORK" else 0)  # fmt: skip
         except Exception:
             C.remove_object(obj)
             raise
@@ -131,21 +134,15 @@ class NIT_OT_morph_identity(bpy.types.Operator):
         for name, role in ((a_name, "identity A"), (b_name, "identity B"), (p_name, "pose source")):
             if not name:
                 raise C.NitError(f"no {role}: set it in the NIT panel or pass its name")
-        objs = [C.find_object(n, r) for n, r in ((p_name, "pose source"), (a_name, "identity A"),
-                                                   (b_name, "identity B"))]  # fmt: skip
+        roles = ("pose source", "identity A", "identity B")
+        objs = [C.find_object(n, r) for n, r in zip((p_name, a_name, b_name), roles, strict=True)]
         pose, ida, idb = objs
         if ida == idb:
             raise C.NitError(f"{ida.name!r} is both identity A and identity B; pick two characters")
-        for obj, role in zip(objs, ("pose source", "identity A", "identity B"), strict=True):
-            problem = C.count_problem(obj, role)
-            if problem:
-                raise C.NitError(problem)
+        objs = [C.body_object(o.name, r) for o, r in zip(objs, roles, strict=True)]
         nit = C.core()
         dg = context.evaluated_depsgraph_get()
-        worlds = [C.world_vertices(o, dg, r) for o, r in zip(objs, ("pose source", "identity A", "identity B"),
-                                                              strict=True)]  # fmt: skip
-        bodies = [C.check_body(nit, w, r, o) for w, r, o in zip(worlds, ("pose source", "identity A", "identity B"),
-                                                                objs, strict=True)]  # fmt: skip
+        worlds, bodies = zip(*(C.read_body(nit, o, dg, r) for o, r in zip(objs, roles, strict=True)), strict=True)
         import numpy as np
 
         weights = np.linspace(0.0, 1.0, self.samples)
@@ -169,9 +166,8 @@ class NIT_OT_morph_identity(bpy.types.Operator):
                 var.targets[0].id = obj
                 var.targets[0].data_path = f'["{MORPH_PROPERTY}"]'
                 drv.expression = f"max(0.0, 1.0 - abs(w * {last} - {k}))"  # a tent: neighbours blend linearly
-            tag(obj, pose_source=pose.name, identity=ida.name, identity_b=idb.name, method="NETWORK")
-            C.place(obj, pose, self.placement)
-            make_active(context, obj)
+            finish(context, obj, pose, self.placement, pose_source=pose.name, identity=ida.name,
+                   identity_b=idb.name, method="NETWORK")  # fmt: skip
         except Exception:
             C.remove_object(obj)
             raise

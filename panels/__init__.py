@@ -59,7 +59,7 @@ def pair_problem(s, second=None) -> str | None:
         return "Pick two different objects"
     for obj, role in ((s.pose_object, "Pose source"), (s.identity_object, "Identity")):
         n = len(obj.data.vertices)
-        if n not in (C.N_TEMPLATE, C.N_BASE_MESH):
+        if not C.is_body_count(n):
             return f"{role}: {n:,} vertices, not a NIT body"
     if second == "morph":
         if s.identity_b is None:
@@ -67,7 +67,7 @@ def pair_problem(s, second=None) -> str | None:
         if s.identity_b == s.identity_object:
             return "Morph To is the identity"
         n = len(s.identity_b.data.vertices)
-        if n not in (C.N_TEMPLATE, C.N_BASE_MESH):
+        if not C.is_body_count(n):
             return f"Morph To: {n:,} vertices, not a NIT body"
     return None
 
