@@ -101,8 +101,8 @@ def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
     names = t.part_names
     parts = [names.index(p) for p in ("hips", "belly")]
     tri = np.flatnonzero(np.isin(t.part_labels[t.faces[:, 0]], parts))
-    f = triangle_frames(torch.as_tensor(verts, dtype=torch.float64), torch.as_tensor(t.faces[tri]))
-    r = polar_rotation((f @ _neutral_frames_inv(t)[tri]).mean(0, keepdim=True))[0].numpy()
+    f = triangle_frames(np.asarray(verts, dtype=np.float64), t.faces[tri])
+    r = polar_rotation((f @ _neutral_frames_inv(t)[tri]).mean(0, keepdims=True))[0]
     fwd = r @ np.array([0.0, -1.0, 0.0])
     return float(np.arctan2(fwd[0], -fwd[1])), t.pelvis(verts)
 

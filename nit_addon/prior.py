@@ -9,6 +9,9 @@ the source's own rest shape (which NIT is never given).
 
 The same solver with full deformation gradients from the source's *rest* mesh is classical
 deformation transfer, used as an oracle baseline in evaluation.
+
+numpy alone: the prior runs where neither torch nor scipy is installed (scipy's sparse LU is used
+where it is, for speed), so that Blender can offer it before the dependencies are installed.
 """
 
 from __future__ import annotations
@@ -16,33 +19,38 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
-import torch
 
+from .banded import BandedCholesky
 from .template import Template, load_template
 from .validate import as_body
 
 
-def triangle_frames(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products along the last axis (np.cross is several times slower on many short vectors)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def triangle_frames(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Sumner-Popović frames [v2-v1, v3-v1, v4-v1] with v4 = v1 + c/sqrt(|c|), c = (v2-v1) x (v3-v1).
     verts (..., V, 3), faces (F, 3) -> (..., F, 3, 3), the three edge vectors as columns."""
     v1, v2, v3 = (verts[..., faces[:, k], :] for k in range(3))
     e1, e2 = v2 - v1, v3 - v1
-    c = torch.cross(e1, e2, dim=-1)
-    e3 = c / torch.sqrt(torch.linalg.vector_norm(c, dim=-1, keepdim=True).clamp_min(1e-30))
-    return torch.stack([e1, e2, e3], dim=-1)
+    c = _cross(e1, e2)
+    e3 = c / np.sqrt(np.maximum(np.linalg.norm(c, axis=-1, keepdims=True), 1e-30))
+    return np.stack([e1, e2, e3], axis=-1)
 
 
-def _inv_transpose(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def _inv_transpose(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(..., 3, 3) -> (inverse transpose, determinant), in closed form (cofactors)."""
     a, b, c = x[..., :, 0], x[..., :, 1], x[..., :, 2]
-    bc, ca, ab = torch.cross(b, c, dim=-1), torch.cross(c, a, dim=-1), torch.cross(a, b, dim=-1)
+    bc, ca, ab = _cross(b, c), _cross(c, a), _cross(a, b)
     det = (a * bc).sum(-1)
-    return torch.stack([bc, ca, ab], dim=-1) / det[..., None, None], det
+    return np.stack([bc, ca, ab], axis=-1) / det[..., None, None], det
 
 
-def polar_rotation(f: torch.Tensor, max_iters: int = 30, tol: float | None = None) -> torch.Tensor:
+def polar_rotation(f: np.ndarray, max_iters: int = 30, tol: float | None = None) -> np.ndarray:
     """The rotation R of the polar decomposition F = R S, for (..., 3, 3) matrices.
 
     Scaled Newton iteration (Higham 1986), R <- (g R + (g R)^-T) / 2 with g = |det R|^(-1/3): a few
@@ -50,24 +58,23 @@ def polar_rotation(f: torch.Tensor, max_iters: int = 30, tol: float | None = Non
     no entry moves by more than tol; body deformations converge in 6 iterations. Matrices with
     det <= 0 (degenerate or reflected triangles) fall back to an SVD with the determinant fix.
     """
+    f = np.asarray(f)
     if tol is None:
-        tol = 1e-12 if f.dtype == torch.float64 else 1e-6
+        tol = 1e-12 if f.dtype == np.float64 else 1e-6
     _, det0 = _inv_transpose(f)
     good = det0 > 1e-30
-    r = torch.where(good[..., None, None], f, torch.eye(3, dtype=f.dtype).expand_as(f))
+    r = np.where(good[..., None, None], f, np.eye(3, dtype=f.dtype))
     for _ in range(max_iters):
         inv_t, det = _inv_transpose(r)
-        g = det.abs().clamp_min(1e-30) ** (-1.0 / 3.0)
-        nxt = 0.5 * (g[..., None, None] * r + inv_t / g[..., None, None])
-        done = bool((nxt - r).abs().max() < tol)
+        g = (np.maximum(np.abs(det), 1e-30) ** (-1.0 / 3.0)).astype(f.dtype)[..., None, None]
+        nxt = 0.5 * (g * r + inv_t / g)
+        done = bool(np.abs(nxt - r).max() < tol)
         r = nxt
         if done:
             break
-    if not bool(good.all()):
-        u, _, vt = torch.linalg.svd(f[~good])
-        d = torch.sign(torch.linalg.det(u @ vt))
-        u = u.clone()
-        u[..., :, 2] *= d[..., None]
+    if not good.all():
+        u, _, vt = np.linalg.svd(f[~good])
+        u[..., :, 2] *= np.sign(np.linalg.det(u @ vt))[..., None]
         r[~good] = u @ vt
     return r
 
@@ -82,44 +89,70 @@ class PoissonSolver:
     """Factorised least squares on one rest mesh: find X whose per-triangle gradients best match
     given 3x3 targets, Σ_t area_t |∇_t X - M_t P_t|², where P_t projects onto the rest triangle's
     plane. The system matrix is the cotangent Laplacian of the rest mesh, factorised once here with
-    one vertex pinned per connected piece.
+    one vertex pinned per connected piece: by scipy's SuperLU where scipy is installed, else by the
+    numpy band Cholesky of ``banded`` (Blender without the dependencies; the same result to 1e-9 m).
 
     rest (V, 3) float metres; faces (F, 3); components (V,) piece label per vertex.
     """
 
-    def __init__(self, rest: np.ndarray, faces: np.ndarray, components: np.ndarray):
+    def __init__(self, rest: np.ndarray, faces: np.ndarray, components: np.ndarray, backend: str | None = None):
         rest = np.asarray(rest, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
-        nv, nf = len(rest), len(self.faces)
+        nv = len(rest)
         p1, p2, p3 = (rest[self.faces[:, k]] for k in range(3))
         e = np.stack([p2 - p1, p3 - p1], axis=-1)  # (F, 3, 2)
         a, b, d = (e[:, :, 0] ** 2).sum(1), (e[:, :, 0] * e[:, :, 1]).sum(1), (e[:, :, 1] ** 2).sum(1)
         inv_gram = np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / (a * d - b * b)[:, None, None]
         pinv = np.einsum("fij,fkj->fik", inv_gram, e)  # (F, 2, 3) = (EᵀE)⁻¹Eᵀ, the 2x2 inverse in closed form
-        self.proj = torch.from_numpy(np.einsum("fik,fkj->fij", e, pinv))  # (F, 3, 3) tangent projection
-        g = np.stack([-pinv[:, 0] - pinv[:, 1], pinv[:, 0], pinv[:, 1]], axis=1)  # (F, 3 corners, 3 dims)
-        area = 0.5 * np.linalg.norm(np.cross(p2 - p1, p3 - p1), axis=1)
-        rows = (np.arange(nf)[:, None, None] * 3 + np.arange(3)[None, None, :]).repeat(3, axis=1)
-        cols = np.broadcast_to(self.faces[:, :, None], (nf, 3, 3))
-        self.grad = sp.csr_matrix((g.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * nf, nv))
-        self.gt_w = (self.grad.T @ sp.diags(np.repeat(area, 3))).tocsr()  # Gᵀ W, (V, 3F)
-        lap = (self.gt_w @ self.grad).tocsc()
+        self.proj = np.einsum("fik,fkj->fij", e, pinv)  # (F, 3, 3) tangent projection
+        self.grad = np.stack([-pinv[:, 0] - pinv[:, 1], pinv[:, 0], pinv[:, 1]], axis=1)  # (F, 3 corners, 3 dims)
+        self.area = 0.5 * np.linalg.norm(_cross(p2 - p1, p3 - p1), axis=1)
         comps = np.asarray(components)
         self.pins = np.array([np.flatnonzero(comps == c)[0] for c in np.unique(comps)])
         self.free = np.setdiff1d(np.arange(nv), self.pins)
-        # the Laplacian is symmetric: a symmetric ordering keeps the factors small (31 vs 38 ms here)
-        self.lu = spla.splu(lap[self.free][:, self.free].tocsc(), permc_spec="MMD_AT_PLUS_A",
-                            options={"SymmetricMode": True})  # fmt: skip
+        # the Laplacian GᵀWG, entry by entry: area_t ∇φ_a·∇φ_b for the corners a, b of each triangle
+        vals = self.area[:, None, None] * np.einsum("fai,fbi->fab", self.grad, self.grad)
+        rows = np.broadcast_to(self.faces[:, :, None], vals.shape).ravel()
+        cols = np.broadcast_to(self.faces[:, None, :], vals.shape).ravel()
+        index = np.full(nv, -1, dtype=np.int64)
+        index[self.free] = np.arange(len(self.free))
+        r, c = index[rows], index[cols]
+        keep = (r >= 0) & (c >= 0)
+        r, c, v = r[keep], c[keep], vals.ravel()[keep]
+        if backend is None:
+            backend = "scipy" if _has_scipy() else "numpy"
+        self.backend = backend
+        if backend == "scipy":
+            import scipy.sparse as sp
+            import scipy.sparse.linalg as spla
+
+            lap = sp.csc_matrix((v, (r, c)), shape=(len(self.free), len(self.free)))
+            # the Laplacian is symmetric: a symmetric ordering keeps the factors small (31 vs 38 ms here)
+            self._solve = spla.splu(lap, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True}).solve
+        elif backend == "numpy":
+            self._solve = BandedCholesky(len(self.free), r, c, v).solve
+        else:
+            raise ValueError(f"backend must be 'scipy' or 'numpy', got {backend!r}")
         self.n_vertices = nv
 
-    def solve(self, targets: torch.Tensor) -> np.ndarray:
+    def solve(self, targets: np.ndarray) -> np.ndarray:
         """targets (F, 3, 3) -> X (V, 3) float64, each piece at an arbitrary translation."""
-        m = (targets.to(self.proj.dtype) @ self.proj).numpy()  # (F, 3, 3)
-        b = np.transpose(m, (0, 2, 1)).reshape(-1, 3)  # row (t, j) holds column j of M_t P_t
-        rhs = self.gt_w @ b
+        m = np.asarray(targets, dtype=np.float64) @ self.proj  # (F, 3, 3): row i holds coordinate i
+        # Gᵀ W b: every corner collects area_t M_t P_t ∇φ_corner
+        contrib = self.area[:, None, None] * np.einsum("fij,fcj->fci", m, self.grad)
+        rhs = np.stack([np.bincount(self.faces.ravel(), contrib[..., i].ravel(), self.n_vertices)
+                        for i in range(3)], axis=1)  # fmt: skip
         x = np.zeros((self.n_vertices, 3))
-        x[self.free] = self.lu.solve(rhs[self.free])
+        x[self.free] = self._solve(rhs[self.free])
         return x
+
+
+def _has_scipy() -> bool:
+    try:
+        import scipy.sparse.linalg  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 class RotationPrior:
@@ -132,39 +165,36 @@ class RotationPrior:
     therefore comes back exactly.
     """
 
-    def __init__(self, identity: np.ndarray, template: Template | None = None):
+    def __init__(self, identity: np.ndarray, template: Template | None = None, backend: str | None = None):
         self.t = template or load_template()
-        self.faces_t = torch.as_tensor(self.t.faces)
-        self.neutral_inv = _neutral_frames_inv(self.t)
-        self.neutral_inv32 = self.neutral_inv.float()
+        self.neutral_inv32 = _neutral_frames_inv(self.t).astype(np.float32)
         self.identity = np.asarray(identity, dtype=np.float64)
-        self.solver = PoissonSolver(self.identity, self.t.faces, self.t.components)
-        self.unrotate = self.rotations(self.identity).transpose(-1, -2)
+        self.solver = PoissonSolver(self.identity, self.t.faces, self.t.components, backend)
+        self.unrotate = np.swapaxes(self.rotations(self.identity), -1, -2)
         self.anchors = _piece_anchors(self.t)
         self.offsets = _piece_offsets(self.t, self.anchors, self.identity)
 
-    def rotations(self, posed: np.ndarray) -> torch.Tensor:
+    def rotations(self, posed: np.ndarray) -> np.ndarray:
         """(F, 3, 3) float64 rotations of the deformation gradients neutral -> posed, (V, 3) metres.
         Computed in float32 (rotations to 2e-7, half the time of float64); the solve stays float64."""
-        frames = triangle_frames(torch.tensor(np.asarray(posed), dtype=torch.float32), self.faces_t)
-        return polar_rotation(frames @ self.neutral_inv32).double()
+        frames = triangle_frames(np.asarray(posed, dtype=np.float32), self.t.faces)
+        return polar_rotation(frames @ self.neutral_inv32).astype(np.float64)
 
     def pose_like(self, source: np.ndarray) -> np.ndarray:
         """The identity in the pose of ``source`` (13718, 3), its pelvis on the source's. (13718, 3) float64."""
         rot = self.rotations(source) @ self.unrotate
         x = self.solver.solve(rot)
-        return place_pieces(x, rot.numpy(), self.t, self.anchors, self.offsets, np.asarray(source))
+        return place_pieces(x, rot, self.t, self.anchors, self.offsets, np.asarray(source))
 
 
 _ANCHORS: dict[int, list[_Anchor]] = {}
-_NEUTRAL_INV: dict[int, torch.Tensor] = {}
+_NEUTRAL_INV: dict[int, np.ndarray] = {}
 
 
-def _neutral_frames_inv(t: Template) -> torch.Tensor:
-    """(F, 3, 3) inverses of the neutral body's triangle frames, computed once per template."""
+def _neutral_frames_inv(t: Template) -> np.ndarray:
+    """(F, 3, 3) float64 inverses of the neutral body's triangle frames, computed once per template."""
     if id(t) not in _NEUTRAL_INV:
-        neutral = torch.from_numpy(t.neutral).double()
-        _NEUTRAL_INV[id(t)] = torch.linalg.inv(triangle_frames(neutral, torch.as_tensor(t.faces)))
+        _NEUTRAL_INV[id(t)] = np.linalg.inv(triangle_frames(t.neutral.astype(np.float64), t.faces))
     return _NEUTRAL_INV[id(t)]
 
 
@@ -207,15 +237,14 @@ def deformation_transfer(source_rest: np.ndarray, source_posed: np.ndarray, iden
     source's rest mesh to its posed mesh, applied to the identity's rest mesh. An oracle baseline: it
     needs the source's rest pose, which NIT is never given."""
     t = template or load_template()
-    faces = torch.as_tensor(t.faces)
-    grads = triangle_frames(torch.tensor(np.asarray(source_posed), dtype=torch.float64), faces) @ torch.linalg.inv(
-        triangle_frames(torch.tensor(np.asarray(source_rest), dtype=torch.float64), faces)
+    grads = triangle_frames(np.asarray(source_posed, dtype=np.float64), t.faces) @ np.linalg.inv(
+        triangle_frames(np.asarray(source_rest, dtype=np.float64), t.faces)
     )
     solver = PoissonSolver(identity_rest, t.faces, t.components)
     x = solver.solve(grads)
     anchors = _piece_anchors(t)
     offsets = _piece_offsets(t, anchors, np.asarray(identity_rest, dtype=np.float64))
-    return place_pieces(x, polar_rotation(grads).numpy(), t, anchors, offsets, source_posed)
+    return place_pieces(x, polar_rotation(grads), t, anchors, offsets, source_posed)
 
 
 def prior_transfer(pose, identity) -> np.ndarray:

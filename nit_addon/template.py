@@ -1,17 +1,20 @@
 """The shipped template: topology, neutral body, mesh hierarchy and body parts, loaded from
-``assets/template.npz`` (built by ``python -m nit_addon.build_assets``). Loading needs numpy and
-scipy only, never anny.
+``assets/template.npz`` (built by ``python -m nit_addon.build_assets``). Loading needs numpy only
+(the hierarchy, built on first use, needs scipy), never anny.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
-from functools import cache
+from dataclasses import dataclass, field
+from functools import cache, cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 ASSETS = Path(__file__).parent / "assets"
 TEMPLATE_PATH = ASSETS / "template.npz"
@@ -41,8 +44,14 @@ class Template:
     part_names: tuple[str, ...]
     base_mesh_vertex_indices: np.ndarray  # (13718,) int: template vertex i is base-mesh vertex [i]
     pelvis_weights: np.ndarray  # (13718,) affine weights: pelvis_weights @ verts is the pelvis joint
-    levels: tuple[Level, ...]
     meta: dict
+    arrays: dict = field(repr=False)  # the raw assets, from which ``levels`` is built on first use
+
+    @cached_property
+    def levels(self) -> tuple[Level, ...]:
+        """The hierarchy, level 0 the full template (the network needs it; it needs scipy, which the
+        rotation prior does not, so that is imported only here)."""
+        return _levels(self.arrays, self.meta)
 
     def pelvis(self, verts: np.ndarray) -> np.ndarray:
         """The pelvis joint (anny's root bone head) of (..., 13718, 3) bodies in any pose: (..., 3).
@@ -66,7 +75,25 @@ def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
     meta = json.loads(a["meta_json"].tobytes().decode())
     neutral = a["neutral_vertices"]
     parts = a["part_labels"].astype(np.int64)
-    levels = [Level(neutral, a["faces"].astype(np.int64), a["spirals_0"].astype(np.int64), None, None, parts)]
+    return Template(
+        neutral=neutral,
+        faces=a["faces"].astype(np.int64),
+        components=a["components"].astype(np.int64),
+        part_labels=parts,
+        part_names=tuple(meta["part_names"]),
+        base_mesh_vertex_indices=a["base_mesh_vertex_indices"].astype(np.int64),
+        pelvis_weights=a["pelvis_weights"].astype(np.float64),
+        meta=meta,
+        arrays=a,
+    )
+
+
+def _levels(a: dict, meta: dict) -> tuple[Level, ...]:
+    import scipy.sparse as sp
+
+    parts = a["part_labels"].astype(np.int64)
+    levels = [Level(a["neutral_vertices"], a["faces"].astype(np.int64), a["spirals_0"].astype(np.int64),
+                    None, None, parts)]  # fmt: skip
     for lvl in range(1, len(meta["levels"])):
         kept = a[f"kept_{lvl}"].astype(np.int64)
         finer = levels[-1]
@@ -77,14 +104,4 @@ def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
         )
         levels.append(Level(finer.vertices[kept], a[f"faces_{lvl}"].astype(np.int64),
                             a[f"spirals_{lvl}"].astype(np.int64), down, up, finer.parts[kept]))  # fmt: skip
-    return Template(
-        neutral=neutral,
-        faces=levels[0].faces,
-        components=a["components"].astype(np.int64),
-        part_labels=parts,
-        part_names=tuple(meta["part_names"]),
-        base_mesh_vertex_indices=a["base_mesh_vertex_indices"].astype(np.int64),
-        pelvis_weights=a["pelvis_weights"].astype(np.float64),
-        levels=tuple(levels),
-        meta=meta,
-    )
+    return tuple(levels)

@@ -26,6 +26,7 @@ import torch
 from torch import nn
 
 from .dataset import Dataset, load_dataset
+from .geometry import procrustes_align
 from .losses import Losses, LossWeights
 from .model import NIT, ModelConfig
 from .prior import RotationPrior
@@ -48,6 +49,12 @@ class TrainConfig:
     checkpoint_every: int = 50  # steps
     max_steps: int | None = None  # stop after this many steps in total (train in chunks)
     max_minutes: float | None = None  # or after this much wall time in this run
+    # Not in the paper, off by default: move each ground truth rigidly (Procrustes) onto the base (M_init,
+    # or the source) before l_rec. The data's global placement of the truth differs from the prior's
+    # (pelvis on the source's pelvis) by 21 mm on average; the metric ignores it, and without this the
+    # network spends its capacity on it (see the README).
+    align_truth: bool = False
+    init: str | None = None  # start from these weights (a NIT safetensors file) instead of random ones
     weights: LossWeights = field(default_factory=LossWeights)
     model: ModelConfig = field(default_factory=ModelConfig)
 
@@ -153,6 +160,10 @@ class PriorCache:
         return self.cache[key]
 
 
+def ckpt_path_exists(out: Path) -> bool:
+    return (out / "checkpoint.pt").exists()
+
+
 def _level1_indices() -> np.ndarray:
     return load_template().levels[1].down.indices.astype(np.int64)
 
@@ -194,6 +205,14 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     torch.use_deterministic_algorithms(True, warn_only=True)  # a resumed run must retrace the same steps
     torch.manual_seed(cfg.seed)
     model = NIT(cfg.model).to(device)
+    if cfg.init is not None and not ckpt_path_exists(out):
+        from .api import load_model
+
+        start = load_model(cfg.init)
+        if start.config != cfg.model:
+            raise ValueError(f"init weights {cfg.init} are for {start.config}, this run trains {cfg.model}")
+        model.load_state_dict(start.state_dict())
+        model.to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_decay)
     start_epoch, start_step, global_step = 0, 0, 0
@@ -254,6 +273,9 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
             base = None
             if priors is not None:
                 base = torch.from_numpy(np.stack([priors.get(int(s), int(i)) for s, i in batch[:, :2]])).to(device)
+            if cfg.align_truth:
+                onto = (src if base is None else base)[:, kept].cpu().numpy()
+                truth = torch.from_numpy(procrustes_align(truth.cpu().numpy(), onto).astype(np.float32)).to(device)
             pred, z, z_same = step_fn(src, ident, same, base)
             terms = losses.training(cfg.weights, pred, ident[:, kept], z, z_same, truth=truth, labelled=labelled)
             opt.zero_grad(set_to_none=True)

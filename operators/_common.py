@@ -24,6 +24,7 @@ N_TEMPLATE = 13718  # nit_addon.template.N_VERTICES, repeated so that the check 
 N_BASE_MESH = 19158  # the MakeHuman / MPFB base mesh with helpers
 ACCEPTED_COUNTS = f"{N_TEMPLATE:,} (the NIT / anny template) or {N_BASE_MESH:,} (the MakeHuman / MPFB base mesh)"
 DEPENDENCIES = ("numpy", "torch", "scipy", "safetensors")
+PRIOR_DEPENDENCIES = ("numpy",)  # the geometric prior runs on Blender's own numpy
 METHOD_ITEMS = [
     ("NETWORK", "Neural (NIT)", "The trained network on the geometric prior, with test-time fine-tuning"),
     ("PRIOR", "Geometric prior", "Rotation-only deformation transfer: no network, no weights file"),
@@ -37,8 +38,9 @@ class NitError(Exception):
 # --- dependencies -------------------------------------------------------------------------------
 
 
-def missing_dependencies() -> list[str]:
-    """The dependencies that cannot be imported (cheap: imported ones are not looked up again)."""
+def missing_dependencies(method: str = "NETWORK") -> list[str]:
+    """The dependencies of a method ("NETWORK" or "PRIOR") that cannot be imported (cheap: imported
+    ones are not looked up again)."""
     def missing(m: str) -> bool:
         if sys.modules.get(m) is not None:
             return False
@@ -49,7 +51,7 @@ def missing_dependencies() -> list[str]:
         except (ImportError, ValueError):
             return True
 
-    return [m for m in DEPENDENCIES if missing(m)]
+    return [m for m in (PRIOR_DEPENDENCIES if method == "PRIOR" else DEPENDENCIES) if missing(m)]
 
 
 def torch_version() -> str | None:
@@ -64,12 +66,15 @@ def torch_version() -> str | None:
         return getattr(sys.modules.get("torch"), "__version__", "unknown version")
 
 
-def core():
-    """The nit_addon package, or a NitError that says how to get torch."""
-    missing = missing_dependencies()
+def core(method: str = "NETWORK"):
+    """The nit_addon package, or a NitError that says how to get what the method needs. The
+    geometric prior ("PRIOR") needs numpy alone; the network needs torch too."""
+    missing = missing_dependencies(method)
     if missing:
-        raise NitError(f"NIT needs {', '.join(missing)}, which Blender's Python cannot import: "
-                       "use Install Dependencies in the NIT panel or the add-on preferences")  # fmt: skip
+        hint = " (or choose the Geometric prior method, which needs only numpy)" if "numpy" not in missing else ""
+        raise NitError(f"NIT's {'geometric prior' if method == 'PRIOR' else 'network'} needs {', '.join(missing)}, "
+                       "which Blender's Python cannot import: use Install Dependencies in the NIT panel or the "
+                       f"add-on preferences{hint}")  # fmt: skip
     global np
     if np is None:
         import numpy as np
@@ -227,6 +232,11 @@ def check_body(nit, verts: np.ndarray, role: str, obj) -> np.ndarray:
 def to_local(world: np.ndarray, matrix) -> np.ndarray:
     m = np.linalg.inv(np.array(matrix, dtype=np.float64))
     return world @ m[:3, :3].T + m[:3, 3]
+
+
+def result_name(identity, pose, method: str) -> str:
+    """"Bruno in Ada"; a geometric-prior result says so: "Bruno in Ada (prior)"."""
+    return f"{identity.name} in {pose.name}" + (" (prior)" if method == "PRIOR" else "")
 
 
 def new_result_object(context, identity, name: str, placed_at, basis_world: np.ndarray):

@@ -94,7 +94,7 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
         frames = self.frame_range(scene)
         n = len(frames)
         output = self.choose_output(n)
-        nit = C.core()
+        nit = C.core(self.method)
         import numpy as np
 
         model = C.load_network(context) if self.method == "NETWORK" else None
@@ -143,7 +143,7 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             t["network"] = time.perf_counter() - t0
 
             t0 = time.perf_counter()
-            name = f"{ident.name} in {pose.name}"
+            name = C.result_name(ident, pose, self.method)
             obj = self.result = C.new_result_object(context, ident, name, pose, identity_basis(ident_w, ident, pose))
             if output == "SHAPE_KEYS":
                 names = []
@@ -189,8 +189,9 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
         except Exception as e:
             return report_failure(self, e, "retarget")
         t = self.timings
+        stage = "prior" if self.method == "PRIOR" else "network"
         self.report({"INFO"}, f"NIT: made {self.result.name!r} (reading {t['evaluate']:.1f} s, "
-                              f"network {t['network']:.1f} s, writing {t['write']:.1f} s)")  # fmt: skip
+                              f"{stage} {t['network']:.1f} s, writing {t['write']:.1f} s)")  # fmt: skip
         return {"FINISHED"}
 
     # --- the UI: a modal wrapper with progress, ETA and Esc -----------------------------------------

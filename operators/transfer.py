@@ -81,7 +81,7 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
 
     def run(self, context):
         pose, ident = C.pick_pair(context, self.pose_object, self.identity_object)
-        nit = C.core()
+        nit = C.core(self.method)
         dg = context.evaluated_depsgraph_get()
         _, pose_b = C.read_body(nit, pose, dg, "pose source")
         ident_w, ident_b = C.read_body(nit, ident, dg, "identity target")
@@ -91,7 +91,7 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
         else:
             result = nit.transfer(pose_b, ident_b, finetune_steps=steps, model=C.load_network(context))
         result = C.result_to_mesh(nit, result, ident_w)
-        obj = C.new_result_object(context, ident, f"{ident.name} in {pose.name}", pose,
+        obj = C.new_result_object(context, ident, C.result_name(ident, pose, self.method), pose,
                                   identity_basis(ident_w, ident, pose))  # fmt: skip
         try:
             C.add_shape_key(obj, "NIT transfer", result, 1.0)

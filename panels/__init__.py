@@ -112,10 +112,13 @@ class NIT_PT_sidebar(bpy.types.Panel):
         if s is None:
             layout.label(text="NIT settings are not registered", icon="ERROR")
             return
-        missing = C.missing_dependencies()
+        missing = C.missing_dependencies(s.method)
         box = layout.box()
-        if missing:
-            box.label(text=f"Missing: {', '.join(missing)}", icon="ERROR")
+        missing_network = C.missing_dependencies()
+        if missing_network:
+            box.label(text=f"Missing: {', '.join(missing_network)}", icon="ERROR")
+            if not C.missing_dependencies("PRIOR"):  # numpy is there: the geometric prior works already
+                box.label(text="Geometric prior: ready", icon="CHECKMARK")
             box.operator("nit.install_dependencies", icon="IMPORT")
         else:
             box.label(text=f"PyTorch {C.torch_version().split('+')[0]} ready", icon="CHECKMARK")
@@ -134,7 +137,8 @@ class NIT_PT_sidebar(bpy.types.Panel):
         if s.finetune_steps < 0 and s.method == "NETWORK":
             col.label(text=f"-1: default ({C.default_finetune_steps(context)} steps)")
 
-        problem = pair_problem(s) or ("Install dependencies first" if missing else None)
+        need = "Install, or pick Geometric prior" if s.method == "NETWORK" else "Install dependencies first"
+        problem = pair_problem(s) or (need if missing else None)
         op = _button(layout, problem is None, problem, "nit.transfer_identity", "Transfer Identity", "MOD_ARMATURE")
         op.pose_object = s.pose_object.name if s.pose_object else ""
         op.identity_object = s.identity_object.name if s.identity_object else ""
@@ -170,7 +174,7 @@ class NIT_PT_sidebar(bpy.types.Panel):
         box.label(text="Morph", icon="SHAPEKEY_DATA")
         box.label(text="Morph To (second identity):")
         box.prop(s, "identity_b", text="", icon="USER")
-        morph_problem = pair_problem(s, "morph") or ("Install dependencies first" if missing else None)
+        morph_problem = pair_problem(s, "morph") or ("Install dependencies first" if missing_network else None)
         if morph_problem is None and s.method != "NETWORK":
             morph_problem = "Needs the Neural method"
         op = _button(box, morph_problem is None, morph_problem, "nit.morph_identity", "Morph Identities",

@@ -156,7 +156,7 @@ def test_transfer_prior_method_needs_no_network(scene, addon, core):
     body(addon, "Chloe", s["rest"]["Chloe"], t.faces)
     assert bpy.ops.nit.transfer_identity(pose_object="Ada", identity_object="Chloe", method="PRIOR") == {"FINISHED"}
     want = nit.prior_transfer(s["walk"][0] + np.float32([1.0, 0.0, 0.0]), s["rest"]["Chloe"])
-    assert np.abs(evaluated_world(bpy.data.objects["Chloe in Ada"]) - want).max() < 1e-4
+    assert np.abs(evaluated_world(bpy.data.objects["Chloe in Ada (prior)"]) - want).max() < 1e-4
 
 
 def test_transfer_from_the_selection(scene, addon, core):
@@ -242,18 +242,24 @@ def test_a_corrupt_weights_file_is_reported_and_makes_nothing(scene, addon, core
         prefs.weights_path = ""
 
 
-def test_missing_torch_is_reported_without_a_traceback(zip_path, tmp_path):
-    """A fresh Blender process where torch cannot be imported (its import is blocked)."""
+def test_without_torch_and_scipy_the_network_is_refused_and_the_prior_works(zip_path, tmp_path, core):
+    """A fresh Blender process where torch and scipy cannot be imported (Blender as shipped has numpy
+    only): the network is refused with what to do, creating nothing; the geometric prior runs, in
+    one transfer and in a retarget, and gives the core's prior."""
+    nit, s, _ = core
+    out = tmp_path / "prior.npy"
     script = f"""
 import os, sys
 sys.modules["torch"] = None
+sys.modules["scipy"] = None
 os.environ["BLENDER_USER_RESOURCES"] = {str(tmp_path)!r}
 import bpy
 bpy.ops.extensions.package_install_files(filepath={str(zip_path)!r}, repo="user_default", enable_on_install=True)
 import numpy as np
-for name in ("A", "B"):
+z = np.load({str(ROOT / "nit_addon" / "assets" / "samples.npz")!r})
+for name, verts in (("A", z["walk"][5]), ("B", z["rest_Bruno"])):
     me = bpy.data.meshes.new(name)
-    me.from_pydata(np.random.default_rng(0).random((13718, 3)).tolist(), [], [])
+    me.from_pydata(verts.tolist(), [], [])
     bpy.context.scene.collection.objects.link(bpy.data.objects.new(name, me))
 n = len(bpy.data.objects)
 try:
@@ -263,17 +269,28 @@ except RuntimeError as e:
 print("OBJECTS", len(bpy.data.objects) - n)
 import importlib
 c = importlib.import_module("bl_ext.user_default.nit.operators._common")
-print("MISSING", c.missing_dependencies())
-try:
-    c.core()
-except c.NitError as e:
-    print("CORE", e)
+print("MISSING", c.missing_dependencies(), c.missing_dependencies("PRIOR"))
+assert bpy.ops.nit.transfer_identity(pose_object="A", identity_object="B", method="PRIOR") == {{"FINISHED"}}
+obj = bpy.context.active_object
+print("METHOD", obj["nit_method"], obj.name)
+key = obj.data.shape_keys.key_blocks["NIT transfer"]
+co = np.empty(3 * len(key.data), dtype=np.float32)
+key.data.foreach_get("co", co)
+np.save({str(out)!r}, co.reshape(-1, 3) + np.float32(obj.matrix_world.translation))
+bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 3
+assert bpy.ops.nit.retarget_animation(pose_object="A", identity_object="B", method="PRIOR") == {{"FINISHED"}}
+print("FRAMES", len(bpy.context.active_object.data.shape_keys.key_blocks) - 1)
+print("TORCH", "torch" in {{k for k, v in sys.modules.items() if v is not None}})
 """
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert "MISSING ['torch']" in r.stdout, r.stdout + r.stderr
-    assert "CORE NIT needs torch" in r.stdout and "Install Dependencies" in r.stdout
-    assert "REPORT Error: NIT needs torch" in r.stdout and "OBJECTS 0" in r.stdout
-    assert "Traceback" not in r.stdout + r.stderr
+    log = r.stdout + r.stderr
+    assert "MISSING ['torch', 'scipy'] []" in r.stdout, log
+    assert "REPORT Error: NIT's network needs torch, scipy" in r.stdout and "Install Dependencies" in r.stdout, log
+    assert "Geometric prior" in r.stdout and "OBJECTS 0" in r.stdout, log
+    assert "METHOD PRIOR B in A (prior)" in r.stdout and "FRAMES 3" in r.stdout and "TORCH False" in r.stdout, log
+    assert "Traceback" not in log, log
+    want = nit.prior_transfer(s["walk"][5], s["rest"]["Bruno"])
+    assert np.abs(np.load(out) - want).max() < 1e-4  # 0.1 mm
 
 
 def test_install_dependencies_does_nothing_when_torch_is_importable(addon):

@@ -26,3 +26,25 @@ def test_helpers_move_rigidly_with_the_body(template):
     r, t = random_rigid(rng, translate=2.0)
     out = HelperFollower(base).apply(template.neutral @ r + t)
     assert np.abs(out[helpers] - (base[helpers] @ r + t)).max() < 1e-4
+
+
+def test_numpy_frames_and_neighbours_match_the_torch_and_scipy_ones(template):
+    """The follower runs without torch and scipy (Blender before its dependencies are installed):
+    its frames are geometry.local_frames', its neighbours cKDTree's."""
+    import torch
+    from scipy.spatial import cKDTree
+
+    from nit_addon.geometry import local_frames, reference_neighbors
+    from nit_addon.makehuman import _lowest_neighbour, _nearest
+
+    rng = np.random.default_rng(4)
+    base, helpers = _base_mesh(template, rng)
+    follower = HelperFollower(base)
+    assert np.array_equal(follower._ref, reference_neighbors(template.faces, template.n_vertices))
+    verts = template.neutral.astype(np.float64) + rng.normal(scale=0.003, size=template.neutral.shape)
+    want = local_frames(torch.from_numpy(verts)[None], torch.as_tensor(template.faces),
+                        torch.as_tensor(_lowest_neighbour(template.faces, template.n_vertices)))[0].numpy()  # fmt: skip
+    assert np.abs(follower._frames(verts) - want).max() < 1e-9
+    d, i = _nearest(template.neutral.astype(np.float64), base[helpers], 4)
+    d_ref, i_ref = cKDTree(template.neutral).query(base[helpers], k=4)
+    assert np.array_equal(i, i_ref) and np.abs(d - d_ref).max() < 1e-9

@@ -1,26 +1,79 @@
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
-import torch
 from conftest import random_rigid
 
 from nit_addon import prior_transfer
+from nit_addon.banded import BandedCholesky
 from nit_addon.geometry import mean_vertex_error_mm
 from nit_addon.prior import RotationPrior, deformation_transfer, polar_rotation
 
 
 def test_polar_rotation_matches_the_svd_polar_factor():
     rng = np.random.default_rng(0)
-    f = torch.from_numpy(rng.normal(size=(500, 3, 3)) + 2 * np.eye(3))
+    f = rng.normal(size=(500, 3, 3)) + 2 * np.eye(3)
     f[::7, :, 0] *= -1  # some reflections: the determinant fix must still give rotations
     r = polar_rotation(f)
-    assert torch.allclose(r @ r.transpose(-1, -2), torch.eye(3, dtype=r.dtype).expand_as(r), atol=1e-9)
-    assert torch.allclose(torch.linalg.det(r), torch.ones(500, dtype=r.dtype), atol=1e-9)
-    u, _, vt = torch.linalg.svd(f)
-    proper = torch.linalg.det(f) > 0
-    assert torch.allclose(r[proper], (u @ vt)[proper], atol=1e-9)  # the polar factor itself
-    fix = torch.ones(500, 3, dtype=f.dtype)
-    fix[:, 2] = torch.sign(torch.linalg.det(u @ vt))
-    assert torch.allclose(r[~proper], (u * fix[:, None, :] @ vt)[~proper], atol=1e-9)  # nearest rotation
+    assert np.allclose(r @ np.swapaxes(r, -1, -2), np.eye(3), atol=1e-9)
+    assert np.allclose(np.linalg.det(r), 1.0, atol=1e-9)
+    u, _, vt = np.linalg.svd(f)
+    proper = np.linalg.det(f) > 0
+    assert np.allclose(r[proper], (u @ vt)[proper], atol=1e-9)  # the polar factor itself
+    fix = np.ones((500, 3))
+    fix[:, 2] = np.sign(np.linalg.det(u @ vt))
+    assert np.allclose(r[~proper], (u * fix[:, None, :] @ vt)[~proper], atol=1e-9)  # nearest rotation
+
+
+def test_numpy_band_cholesky_solves_like_scipy(tiny_dataset):
+    """The solver Blender gets without scipy: the same prior as scipy's sparse LU, to 1e-8 m."""
+    ds = tiny_dataset
+    ident, src = (np.asarray(ds.vertices[ds.find(i, p)]) for i, p in ((1, 0), (0, 3)))
+    with_scipy = RotationPrior(ident, backend="scipy").pose_like(src)
+    numpy_only = RotationPrior(ident, backend="numpy")
+    assert numpy_only.solver.backend == "numpy"
+    assert np.abs(numpy_only.pose_like(src) - with_scipy).max() < 1e-8
+
+
+def test_band_cholesky_on_a_random_spd_matrix():
+    rng = np.random.default_rng(2)
+    n = 300
+    i, j = rng.integers(n, size=(2, 900))
+    w = rng.uniform(0.1, 1.0, 900)
+    a = np.zeros((n, n))
+    np.add.at(a, (i, j), -w)
+    a = a + a.T
+    a -= np.diag(a.sum(1)) - np.eye(n) * 0.01  # a weighted graph Laplacian plus a little: SPD
+    r, c = np.nonzero(a)
+    solver = BandedCholesky(n, r, c, a[r, c], block=16)
+    b = rng.normal(size=(n, 3))
+    assert np.abs(a @ solver.solve(b) - b).max() < 1e-8
+
+
+def test_prior_needs_neither_torch_nor_scipy(tmp_path, template):
+    """What Blender offers before its dependencies are installed: a fresh interpreter where importing
+    torch or scipy fails still runs prior_transfer, and gets the same bodies."""
+    from nit_addon.samples import load_samples
+
+    s = load_samples()
+    out = tmp_path / "out.npy"
+    script = f"""
+import sys
+sys.modules["torch"] = None
+sys.modules["scipy"] = None
+sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
+import numpy as np
+import nit_addon
+z = np.load(nit_addon.template.ASSETS / "samples.npz")
+np.save({str(out)!r}, nit_addon.prior_transfer(z["walk"][5], z["rest_Bruno"]))
+assert "torch" not in {{k for k, v in sys.modules.items() if v is not None}}
+print("OK", nit_addon.prior.PoissonSolver.__name__)
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "OK" in r.stdout, r.stdout + r.stderr
+    assert np.abs(np.load(out) - prior_transfer(s["walk"][5], s["rest"]["Bruno"])).max() < 1e-6
 
 
 def test_the_identity_itself_as_pose_source_comes_back(template):
