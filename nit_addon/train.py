@@ -160,10 +160,6 @@ class PriorCache:
         return self.cache[key]
 
 
-def ckpt_path_exists(out: Path) -> bool:
-    return (out / "checkpoint.pt").exists()
-
-
 def _level1_indices() -> np.ndarray:
     return load_template().levels[1].down.indices.astype(np.int64)
 
@@ -205,7 +201,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     torch.use_deterministic_algorithms(True, warn_only=True)  # a resumed run must retrace the same steps
     torch.manual_seed(cfg.seed)
     model = NIT(cfg.model).to(device)
-    if cfg.init is not None and not ckpt_path_exists(out):
+    if cfg.init is not None and not (out / "checkpoint.pt").exists():  # a resumed run has its own weights
         from .api import load_model
 
         start = load_model(cfg.init)

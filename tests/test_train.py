@@ -74,3 +74,30 @@ def test_two_process_ddp_keeps_replicas_identical(tiny_dataset, tmp_path):
     rep = json.loads((out / "replicas.json").read_text())
     assert rep["world_size"] == 2 and len(set(rep["checksums"])) == 1
     assert torch.load(out / "checkpoint.pt", weights_only=True)["global_step"] == 3
+
+
+def test_init_weights_start_the_run(tiny_dataset, tmp_path):
+    from nit_addon.api import save_model
+    from nit_addon.model import NIT
+    from nit_addon.train import _checksum
+
+    torch.manual_seed(7)
+    start = NIT()
+    torch.nn.init.normal_(start.out.linear.weight, std=1e-3)  # not what a fresh run would draw
+    save_model(start, tmp_path / "start.safetensors")
+    cfg = _cfg(tiny_dataset, init=str(tmp_path / "start.safetensors"), max_steps=0)
+    assert train(cfg, tmp_path / "run", progress=False)["checksums"] == [_checksum(start)]
+    with pytest.raises(ValueError, match="init weights"):
+        bad = TrainConfig(**{**cfg.__dict__, "model": type(cfg.model)(channels=(8, 16, 32, 32))})
+        train(bad, tmp_path / "other", progress=False)
+
+
+def test_aligned_truth_removes_the_placement_from_l_rec(tiny_dataset, tmp_path):
+    """A fresh network outputs its base exactly (zero-initialised last layer): on the first step l_rec is
+    then the truth's distance to the base, which rigid alignment can only shrink."""
+    rec = {}
+    for align in (False, True):
+        train(_cfg(tiny_dataset, align_truth=align, max_steps=1), tmp_path / str(align), progress=False)
+        row = (tmp_path / str(align) / "log.csv").read_text().splitlines()[1].split(",")
+        rec[align] = float(row[5])
+    assert rec[False] > 0 and rec[True] < 0.9 * rec[False]
