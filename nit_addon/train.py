@@ -55,6 +55,10 @@ class TrainConfig:
     # network spends its capacity on it (see the README).
     align_truth: bool = False
     init: str | None = None  # start from these weights (a NIT safetensors file) instead of random ones
+    # Not in the paper, on by default: also train on identity-only targets with l_weaksup. Off, every
+    # triplet is labelled (l_sup): on ExtAnny the weak losses alone pull the network away from the
+    # truth (the supervision ablation of the README), and two thirds of every batch were weak.
+    weak_triplets: bool = True
     weights: LossWeights = field(default_factory=LossWeights)
     model: ModelConfig = field(default_factory=ModelConfig)
 
@@ -98,6 +102,8 @@ class Triplets:
         self.by_identity = {int(i): self.train[ident[self.train] == i] for i in ids}
         self.lab_by_key = {(int(ident[i]), int(pose[i])): int(i) for i in self.train[posed]}
         self.labelled_meshes = self.train[posed]
+        if not cfg.weak_triplets:  # targets from the labelled share only
+            self.train, self.labelled = self.train[self.labelled], self.labelled[self.labelled]
         self.identity = ident
         self.pose = pose
         self.cfg = cfg

@@ -38,6 +38,15 @@ def test_no_labels_means_every_triplet_is_weak(tiny_dataset):
     assert (rows[:, 3] < 0).all()
 
 
+def test_without_weak_triplets_every_target_is_labelled(tiny_dataset):
+    ds = tiny_dataset
+    rows = Triplets(ds, _cfg(ds, weak_triplets=False)).at_epoch(0)
+    train_split = ds.split("train")
+    assert (rows[:, 3] >= 0).all() and len(rows) == int((ds.pose[train_split] >= 0).sum())
+    for s, a, same, gt in rows:
+        assert ds.pose[gt] == ds.pose[s] and ds.identity[gt] == ds.identity[a] != ds.identity[s]
+
+
 def test_interrupted_training_resumes_with_no_loss_of_progress(tiny_dataset, tmp_path):
     cfg = _cfg(tiny_dataset)
     straight = train(TrainConfig(**{**cfg.__dict__, "max_steps": 5}), tmp_path / "straight", progress=False)
