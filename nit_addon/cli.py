@@ -187,7 +187,7 @@ def _export(a: argparse.Namespace) -> None:
     from .bench import machine
     from .dataset import load_dataset
     from .model import NIT
-    from .train import TrainConfig
+    from .train import TrainConfig, Triplets
 
     cfg = TrainConfig.from_dict(json.loads((a.run / "config.json").read_text()))
     ck = torch.load(a.run / "checkpoint.pt", weights_only=True)
@@ -204,7 +204,7 @@ def _export(a: argparse.Namespace) -> None:
         "method": "Basset et al., Neural Human Deformation Transfer (3DV 2021), offsets on the rotation prior"
         if cfg.model.base == "prior" else "Basset et al. 2021, offsets on the pose source (eq. 2)",
         "data": {"generator": ds.meta["generator"], "seed": ds.meta["seed"], "arguments": ds.meta["arguments"],
-                 "train_meshes": len(ds.split("train"))},
+                 "train_meshes": len(ds.split("train")), "train_targets": len(Triplets(ds, cfg).train)},
         "config": cfg.to_dict(),
         "training": {"steps": int(ck["global_step"]), "epochs_completed": int(ck["epoch"]),
                      "hours": round(secs / 3600, 2), "machine": a.machine or machine()},
