@@ -37,9 +37,30 @@ def main() -> None:
                "paper: level-1 vertices + identity's local Laplacian coordinates": paper}  # fmt: skip
     by_set = {s: evaluate(triplets(ds, s, a.max_triplets), methods) for s in ("pose-test", "id-test")}
     print(markdown_table(by_set))
+    # the ceiling of any level-1 prediction: the true residual over the prior at the 2,297 level-1
+    # vertices, carried up by the shipped barycentric up-sampling. What a full-resolution last decoder
+    # stage could gain over it is bounded by this figure.
+    import numpy as np
+
+    from nit_addon.geometry import per_vertex_error_mm
+    from nit_addon.prior import RotationPrior
+    from nit_addon.template import load_template
+
+    t = load_template()
+    kept, upm = t.levels[1].down.indices, t.levels[1].up.astype(np.float64)
+    ceiling = {}
+    for s in ("pose-test", "id-test"):
+        errs, priors = [], {}
+        for c in triplets(ds, s, a.max_triplets):
+            prior = priors.setdefault(c.identity_key, RotationPrior(c.identity))
+            base = prior.pose_like(c.source)
+            errs.append(per_vertex_error_mm(base + upm @ (c.truth - base)[kept], c.truth).mean())
+        ceiling[s] = float(np.mean(errs))
+        print(f"{s}: ideal level-1 offsets on the prior, barycentric up-sampling: {ceiling[s]:.2f} mm")
     if a.json:
         slim = {s: {m: {k: v for k, v in r.items() if k != "per_vertex_mm"} for m, r in res.items()}
                 for s, res in by_set.items()}  # fmt: skip
+        slim["ideal level-1 offsets (mean mm)"] = ceiling
         with open(a.json, "w") as f:
             json.dump(slim, f, indent=1)
 

@@ -210,6 +210,11 @@ def _export(a: argparse.Namespace) -> None:
                      "hours": round(secs / 3600, 2), "machine": a.machine or machine()},
         "metrics": json.loads(Path(a.metrics).read_text()) if a.metrics else None,
     }  # fmt: skip
+    if cfg.init:  # the run started from other weights: their card's history, recursively
+        from .api import model_card
+
+        before = model_card(cfg.init)
+        card["training"]["started_from"] = {"weights": cfg.init, **{k: before.get(k) for k in ("data", "training")}}
     motion = Path(a.metrics).with_name(Path(a.metrics).stem + "_motion.json") if a.metrics else None
     if motion is not None and motion.is_file():
         card["metrics"]["motion"] = json.loads(motion.read_text())

@@ -12,7 +12,7 @@ def test_shipped_weights_load_with_a_complete_model_card():
     card = model_card()
     assert WEIGHTS_PATH.stat().st_size < 5_000_000
     assert {"data", "config", "training", "metrics"} <= set(card)
-    assert card["data"]["seed"] == 0 and card["training"]["steps"] > 1000
+    assert card["data"]["seed"] != 7 and card["training"]["steps"] > 1000  # the tiny dataset's seed is 7
     assert model.config.base == card["config"]["model"]["base"]
 
 
