@@ -176,8 +176,11 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
                 os.remove(made_file)
             raise
         finally:
-            if scene.frame_current != here:
-                scene.frame_set(here)
+            try:
+                if scene.frame_current != here:
+                    scene.frame_set(here)
+            except ReferenceError:  # Blender is quitting mid-bake and has freed the scene: nothing to restore
+                pass
             prog.end()
 
     # --- synchronous: Python and background mode --------------------------------------------------

@@ -106,7 +106,7 @@ def gui_run(legacy_user):
                str(report), str(shot), str(ROOT)]  # fmt: skip
         blender = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                    start_new_session=True)  # fmt: skip
-        log, _ = blender.communicate(timeout=300)
+        log, _ = blender.communicate(timeout=600)
     finally:
         for proc in (blender, xvfb):  # always stop Blender and Xvfb, whatever happened
             if proc is not None and proc.poll() is None:
@@ -126,7 +126,7 @@ def test_the_transfer_runs_through_the_panel(gui_run):
     assert rep["enabled"] and rep["blender"].startswith(("3.", "4."))
     assert rep["nit_tab_open"] and rep["drawn"]["panel"] > 0  # the panel's draw() ran in the window
     assert rep["operator"] == ["FINISHED"]
-    assert rep["result"] and rep["shape_keys"] == ["Basis", "NIT transfer"]
+    assert rep["result"] and rep["shape_keys"] == ["Basis", "NIT transfer"], json.dumps(rep) + log[-3000:]
 
 
 def test_the_modal_retarget_cancels_cleanly_and_finishes(gui_run):

@@ -127,6 +127,7 @@ def finish():
     res = bpy.data.objects.get("Bruno in Ada")
     rep = state["report"]
     rep["result"] = res is not None
+    rep["objects"] = sorted(o.name for o in bpy.data.objects)
     rep["shape_keys"] = [k.name for k in res.data.shape_keys.key_blocks] if res and res.data.shape_keys else []
     rep["drawn"] = dict(nit_module().DRAWN)
     rep["tab_clicks"] = state["wheel"]
@@ -167,7 +168,7 @@ def tick():
             state["t_modal"] = __import__("time").time()
         elif step == 7:
             done = bpy.data.objects.get("Bruno in Ada.001")
-            if done is None and __import__("time").time() - state["t_modal"] < 60:
+            if done is None and __import__("time").time() - state["t_modal"] < 300:  # 8 s on an idle 2-core box
                 return 0.5  # the modal bake runs on its timer meanwhile
             rep["modal_result_keys"] = len(done.data.shape_keys.key_blocks) if done else 0
         elif step == 8:
