@@ -43,7 +43,7 @@ def test_without_weak_triplets_every_target_is_labelled(tiny_dataset):
     rows = Triplets(ds, _cfg(ds, weak_triplets=False)).at_epoch(0)
     train_split = ds.split("train")
     assert (rows[:, 3] >= 0).all() and len(rows) == int((ds.pose[train_split] >= 0).sum())
-    for s, a, same, gt in rows:
+    for s, a, _same, gt in rows:
         assert ds.pose[gt] == ds.pose[s] and ds.identity[gt] == ds.identity[a] != ds.identity[s]
 
 
