@@ -33,12 +33,16 @@ def bench_prior(repeats: int = 20) -> dict:
     rng = np.random.default_rng(0)
     identity = t.neutral * np.array([1.08, 1.1, 0.97], dtype=np.float32)
     source = t.neutral + rng.normal(scale=0.002, size=t.neutral.shape).astype(np.float32)
-    prior = RotationPrior(identity)
-    prior.pose_like(source)  # warm-up
-    return {
-        "prior factorise an identity (ms)": _median_ms(lambda: RotationPrior(identity), max(3, repeats // 4)),
-        "prior one frame once factorised (ms)": _median_ms(lambda: prior.pose_like(source), repeats),
-    }
+    out = {}
+    for backend, label in (("scipy", ""), ("numpy", ", numpy only (Blender without SciPy)")):
+        prior = RotationPrior(identity, backend=backend)
+        prior.pose_like(source)  # warm-up
+        out |= {
+            f"prior factorise an identity{label} (ms)": _median_ms(lambda b=backend: RotationPrior(identity, backend=b),
+                                                                  max(3, repeats // 4)),
+            f"prior one frame once factorised{label} (ms)": _median_ms(lambda p=prior: p.pose_like(source), repeats),
+        }  # fmt: skip
+    return out
 
 
 def bench_network(weights=None, repeats: int = 10) -> dict:

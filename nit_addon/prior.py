@@ -42,12 +42,16 @@ def triangle_frames(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.stack([e1, e2, e3], axis=-1)
 
 
-def _inv_transpose(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(..., 3, 3) -> (inverse transpose, determinant), in closed form (cofactors)."""
-    a, b, c = x[..., :, 0], x[..., :, 1], x[..., :, 2]
-    bc, ca, ab = _cross(b, c), _cross(c, a), _cross(a, b)
-    det = (a * bc).sum(-1)
-    return np.stack([bc, ca, ab], axis=-1) / det[..., None, None], det
+def _cofactors(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For matrices stored component-major, r[i, j] = entry (i, j) of every matrix ((3, 3, N)):
+    (the cofactor matrices, i.e. det · inverse transpose, and the determinants (N,)). Working on
+    contiguous rows of N values is twice as fast in numpy as on (N, 3, 3) strided views."""
+    (a0, b0, c0), (a1, b1, c1), (a2, b2, c2) = r  # columns a, b, c
+    bc = (b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0)
+    ca = (c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0)
+    ab = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
+    det = a0 * bc[0] + a1 * bc[1] + a2 * bc[2]
+    return np.array([[bc[k], ca[k], ab[k]] for k in range(3)]), det
 
 
 def polar_rotation(f: np.ndarray, max_iters: int = 30, tol: float | None = None) -> np.ndarray:
@@ -61,22 +65,24 @@ def polar_rotation(f: np.ndarray, max_iters: int = 30, tol: float | None = None)
     f = np.asarray(f)
     if tol is None:
         tol = 1e-12 if f.dtype == np.float64 else 1e-6
-    _, det0 = _inv_transpose(f)
-    good = det0 > 1e-30
-    r = np.where(good[..., None, None], f, np.eye(3, dtype=f.dtype))
+    r = np.ascontiguousarray(np.moveaxis(f.reshape(-1, 3, 3), 0, -1))  # (3, 3, N)
+    good = _cofactors(r)[1] > 1e-30
+    r = np.where(good, r, np.eye(3, dtype=f.dtype)[:, :, None])
     for _ in range(max_iters):
-        inv_t, det = _inv_transpose(r)
-        g = (np.maximum(np.abs(det), 1e-30) ** (-1.0 / 3.0)).astype(f.dtype)[..., None, None]
-        nxt = 0.5 * (g * r + inv_t / g)
+        cof, det = _cofactors(r)
+        g = np.maximum(np.abs(det), 1e-30) ** (-1.0 / 3.0)
+        nxt = 0.5 * (g * r + cof / (det * g))
         done = bool(np.abs(nxt - r).max() < tol)
         r = nxt
         if done:
             break
+    out = np.ascontiguousarray(np.moveaxis(r, -1, 0)).reshape(f.shape)
     if not good.all():
-        u, _, vt = np.linalg.svd(f[~good])
+        bad = ~good.reshape(f.shape[:-2])
+        u, _, vt = np.linalg.svd(f[bad])
         u[..., :, 2] *= np.sign(np.linalg.det(u @ vt))[..., None]
-        r[~good] = u @ vt
-    return r
+        out[bad] = u @ vt
+    return out
 
 
 @dataclass
@@ -104,9 +110,11 @@ class PoissonSolver:
         a, b, d = (e[:, :, 0] ** 2).sum(1), (e[:, :, 0] * e[:, :, 1]).sum(1), (e[:, :, 1] ** 2).sum(1)
         inv_gram = np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / (a * d - b * b)[:, None, None]
         pinv = np.einsum("fij,fkj->fik", inv_gram, e)  # (F, 2, 3) = (EᵀE)⁻¹Eᵀ, the 2x2 inverse in closed form
-        self.proj = np.einsum("fik,fkj->fij", e, pinv)  # (F, 3, 3) tangent projection
+        proj = np.einsum("fik,fkj->fij", e, pinv)  # (F, 3, 3) tangent projection
         self.grad = np.stack([-pinv[:, 0] - pinv[:, 1], pinv[:, 0], pinv[:, 1]], axis=1)  # (F, 3 corners, 3 dims)
         self.area = 0.5 * np.linalg.norm(_cross(p2 - p1, p3 - p1), axis=1)
+        # Gᵀ W b in one product per triangle: corner c collects area_t M_t P_t ∇φ_c
+        self.collect = self.area[:, None, None] * np.einsum("fjk,fck->fjc", proj, self.grad)  # (F, 3, 3 corners)
         comps = np.asarray(components)
         self.pins = np.array([np.flatnonzero(comps == c)[0] for c in np.unique(comps)])
         self.free = np.setdiff1d(np.arange(nv), self.pins)
@@ -137,10 +145,8 @@ class PoissonSolver:
 
     def solve(self, targets: np.ndarray) -> np.ndarray:
         """targets (F, 3, 3) -> X (V, 3) float64, each piece at an arbitrary translation."""
-        m = np.asarray(targets, dtype=np.float64) @ self.proj  # (F, 3, 3): row i holds coordinate i
-        # Gᵀ W b: every corner collects area_t M_t P_t ∇φ_corner
-        contrib = self.area[:, None, None] * np.einsum("fij,fcj->fci", m, self.grad)
-        rhs = np.stack([np.bincount(self.faces.ravel(), contrib[..., i].ravel(), self.n_vertices)
+        contrib = np.asarray(targets, dtype=np.float64) @ self.collect  # (F, 3 coordinates, 3 corners)
+        rhs = np.stack([np.bincount(self.faces.ravel(), contrib[:, i].ravel(), self.n_vertices)
                         for i in range(3)], axis=1)  # fmt: skip
         x = np.zeros((self.n_vertices, 3))
         x[self.free] = self._solve(rhs[self.free])
