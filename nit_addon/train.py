@@ -213,8 +213,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
         start = load_model(cfg.init)
         if start.config != cfg.model:
             raise ValueError(f"init weights {cfg.init} are for {start.config}, this run trains {cfg.model}")
-        model.load_state_dict(start.state_dict())
-        model.to(device)
+        model.load_state_dict(start.state_dict())  # copies into the model's tensors, on its device
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_decay)
     start_epoch, start_step, global_step = 0, 0, 0

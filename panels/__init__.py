@@ -112,12 +112,12 @@ class NIT_PT_sidebar(bpy.types.Panel):
         if s is None:
             layout.label(text="NIT settings are not registered", icon="ERROR")
             return
-        missing = C.missing_dependencies(s.method)
+        missing_network, missing_prior = C.missing_dependencies(), C.missing_dependencies("PRIOR")
+        missing = missing_prior if s.method == "PRIOR" else missing_network
         box = layout.box()
-        missing_network = C.missing_dependencies()
         if missing_network:
             box.label(text=f"Missing: {', '.join(missing_network)}", icon="ERROR")
-            if not C.missing_dependencies("PRIOR"):  # numpy is there: the geometric prior works already
+            if not missing_prior:  # numpy is there: the geometric prior works already
                 box.label(text="Geometric prior: ready", icon="CHECKMARK")
             box.operator("nit.install_dependencies", icon="IMPORT")
         else:

@@ -69,10 +69,10 @@ import nit_addon
 z = np.load(nit_addon.template.ASSETS / "samples.npz")
 np.save({str(out)!r}, nit_addon.prior_transfer(z["walk"][5], z["rest_Bruno"]))
 assert "torch" not in {{k for k, v in sys.modules.items() if v is not None}}
-print("OK", nit_addon.prior.PoissonSolver.__name__)
+print("OK scipy", nit_addon.prior._has_scipy())
 """
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0 and "OK" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "OK scipy False" in r.stdout, r.stdout + r.stderr  # the numpy solver ran
     assert np.abs(np.load(out) - prior_transfer(s["walk"][5], s["rest"]["Bruno"])).max() < 1e-6
 
 
