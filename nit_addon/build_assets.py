@@ -112,6 +112,7 @@ def build(out: Path) -> dict:
         "components": comp.astype(np.int8),
         "part_labels": part_labels,
         "base_mesh_vertex_indices": model.base_mesh_vertex_indices.numpy().astype(np.int32),
+        "mirror": mirror_map(neutral, faces).astype(np.int32),
     }
     level_verts, level_faces, level_comp = neutral, faces, comp
     arrays["spirals_0"] = hierarchy.spiral_indices(level_verts, level_faces, SPIRAL_LENGTH).astype(np.int32)
@@ -159,6 +160,39 @@ def build(out: Path) -> dict:
     _save(out, arrays, meta)
     load_template.cache_clear()
     return meta
+
+
+def mirror_map(neutral: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """The left-right vertex permutation of the template: vertex i's mirror image (x -> -x) is vertex
+    [i]. Nearest neighbours on the neutral body (MakeHuman's mesh is symmetric to 0.4 mm), with the
+    few ties of its slightly asymmetric vertices settled by an optimal assignment. Checked: an
+    involution that maps every triangle onto a triangle."""
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(neutral, dtype=np.float64)
+    flipped = v * [-1.0, 1.0, 1.0]
+    _, perm = cKDTree(v).query(flipped)
+    hit, count = np.unique(perm, return_counts=True)
+    clash = np.flatnonzero(np.isin(perm, hit[count > 1]))
+    free = np.concatenate([hit[count > 1], np.setdiff1d(np.arange(len(v)), hit)])
+    rows, cols = linear_sum_assignment(np.linalg.norm(flipped[clash][:, None] - v[free][None], axis=-1))
+    perm[clash[rows]] = free[cols]
+    if not (perm[perm] == np.arange(len(v))).all():
+        raise RuntimeError("the template's mirror map is not an involution")
+    known = set(map(tuple, np.sort(faces, axis=1).tolist()))
+    if not all(tuple(f) in known for f in np.sort(perm[faces], axis=1).tolist()):
+        raise RuntimeError("the template's mirror map does not map triangles onto triangles")
+    return perm
+
+
+def add_mirror(path: Path) -> None:
+    """Add the mirror map to an already built template file (no anny needed)."""
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(arrays.pop("meta_json").tobytes().decode())
+    arrays["mirror"] = mirror_map(arrays["neutral_vertices"], arrays["faces"].astype(np.int64)).astype(np.int32)
+    _save(path, arrays, meta)
 
 
 def _save(out: Path, arrays: dict, meta: dict) -> None:

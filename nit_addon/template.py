@@ -44,6 +44,7 @@ class Template:
     part_names: tuple[str, ...]
     base_mesh_vertex_indices: np.ndarray  # (13718,) int: template vertex i is base-mesh vertex [i]
     pelvis_weights: np.ndarray  # (13718,) affine weights: pelvis_weights @ verts is the pelvis joint
+    mirror: np.ndarray  # (13718,) int: the left-right permutation, vertex i's mirror image is [i]
     meta: dict
     arrays: dict = field(repr=False)  # the raw assets, from which ``levels`` is built on first use
 
@@ -57,6 +58,12 @@ class Template:
         """The pelvis joint (anny's root bone head) of (..., 13718, 3) bodies in any pose: (..., 3).
         An affine regressor fitted on anny bodies (0.4 mm mean residual, build_assets)."""
         return np.einsum("v,...vi->...i", self.pelvis_weights, np.asarray(verts, dtype=np.float64))
+
+    def reflect(self, verts: np.ndarray) -> np.ndarray:
+        """(..., 13718, 3) bodies mirrored left-right (x -> -x), still on the template: the left hand's
+        vertices hold the mirrored right hand. A mirrored body is a valid body in the mirrored pose."""
+        v = np.asarray(verts)
+        return v[..., self.mirror, :] * np.array([-1.0, 1.0, 1.0], dtype=v.dtype)
 
     @property
     def n_vertices(self) -> int:
@@ -83,6 +90,7 @@ def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
         part_names=tuple(meta["part_names"]),
         base_mesh_vertex_indices=a["base_mesh_vertex_indices"].astype(np.int64),
         pelvis_weights=a["pelvis_weights"].astype(np.float64),
+        mirror=a["mirror"].astype(np.int64),
         meta=meta,
         arrays=a,
     )

@@ -59,6 +59,10 @@ class TrainConfig:
     # triplet is labelled (l_sup): on ExtAnny the weak losses alone pull the network away from the
     # truth (the supervision ablation of the README), and two thirds of every batch were weak.
     weak_triplets: bool = True
+    # Not in the paper, off by default: mirror each triplet left-right (all its meshes, and its M_init)
+    # with probability one half. A mirrored body in a mirrored pose is as valid as the original, so
+    # this doubles the poses and identities seen, at no cost in data synthesis.
+    mirror: bool = False
     weights: LossWeights = field(default_factory=LossWeights)
     model: ModelConfig = field(default_factory=ModelConfig)
 
@@ -232,6 +236,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     triplets = Triplets(ds, cfg)
     priors = PriorCache(ds) if cfg.model.base == "prior" else None
     kept = _level1_indices()
+    tmpl = load_template()
     per_rank = cfg.batch_size // world
     n_batches = len(triplets.train) // cfg.batch_size  # whole batches only, so every process gets its share
     if n_batches == 0:
@@ -265,15 +270,25 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
         order = np.random.default_rng([cfg.seed, 2, epoch]).permutation(len(rows))
         for b in range(start_step if epoch == start_epoch else 0, n_batches):
             batch = rows[order[b * cfg.batch_size : (b + 1) * cfg.batch_size]][rank * per_rank : (rank + 1) * per_rank]
-            src = torch.from_numpy(np.stack([v[i] for i in batch[:, 0]])).to(device)
-            ident = torch.from_numpy(np.stack([v[i] for i in batch[:, 1]])).to(device)
-            same = torch.from_numpy(np.stack([v[i] for i in batch[:, 2]])).to(device)
+            flip = np.zeros(len(batch), dtype=bool)
+            if cfg.mirror:
+                flip = np.random.default_rng([cfg.seed, 3, epoch, b, rank]).random(len(batch)) < 0.5
+
+            def meshes(rows_, full=None):
+                out_ = np.stack([v[i] if full is None else full(k) for k, i in enumerate(rows_)])
+                out_[flip] = tmpl.reflect(out_[flip])
+                return out_
+
+            src = torch.from_numpy(meshes(batch[:, 0])).to(device)
+            ident = torch.from_numpy(meshes(batch[:, 1])).to(device)
+            same = torch.from_numpy(meshes(batch[:, 2])).to(device)
             labelled = torch.from_numpy(batch[:, 3] >= 0).to(device)
-            truth = torch.from_numpy(np.stack([v[i][kept] if i >= 0 else v[s][kept] for i, s in
-                                               zip(batch[:, 3], batch[:, 0], strict=True)])).to(device)  # fmt: skip
+            truth = torch.from_numpy(meshes(np.where(batch[:, 3] >= 0, batch[:, 3], batch[:, 0]))[:, kept]).to(device)
             base = None
             if priors is not None:
-                base = torch.from_numpy(np.stack([priors.get(int(s), int(i)) for s, i in batch[:, :2]])).to(device)
+                # the prior commutes with the mirror (the neutral body is symmetric to 0.4 mm): reflect M_init
+                base = torch.from_numpy(meshes(batch[:, 0], lambda k: priors.get(int(batch[k, 0]), int(batch[k, 1]))))
+                base = base.to(device)
             if cfg.align_truth:
                 onto = (src if base is None else base)[:, kept].cpu().numpy()
                 truth = torch.from_numpy(procrustes_align(truth.cpu().numpy(), onto).astype(np.float32)).to(device)
