@@ -12,11 +12,13 @@ import torch
 from .finetune import FinetuneConfig, iter_finetune
 from .model import NIT, ModelConfig
 from .prior import RotationPrior, _neutral_frames_inv, polar_rotation, triangle_frames
+from .refine import consensus
 from .template import ASSETS, load_template
 from .validate import as_body
 
 WEIGHTS_PATH = ASSETS / "nit_weights.safetensors"
 DEFAULT_FINETUNE_STEPS = 50
+DEFAULT_REFINE = True  # single transfers; sequences default to off (speed)
 FINETUNE_MODES = ("identity", "frame", "none")
 KEYFRAMES_FOR_IDENTITY_FINETUNE = 8
 
@@ -131,40 +133,53 @@ def _prior_for(identity: np.ndarray) -> RotationPrior:
     return _PRIORS[key]
 
 
-def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str, steps: int, chunk: int = 16):
+def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str, steps: int, chunk: int = 16,
+                refine: bool = False):  # fmt: skip
     """Core batch transfer in the canonical frame, as a generator of (first frame, (n, V, 3) results).
     sources (T, V, 3), identity (V, 3) canonical. The fine-tune for mode "identity" runs before the
     first chunk; mode "frame" yields frame by frame. Between fine-tune steps it yields
-    (None, (steps done, steps)) so that a caller can show progress or stop."""
-    prior = _prior_for(identity) if model.config.base == "prior" else None
+    (None, (steps done, steps)) so that a caller can show progress or stop. ``refine`` replaces each
+    network answer by the consensus of ``refine.consensus`` (four network passes and a solve)."""
+    prior = _prior_for(identity) if model.config.base == "prior" or refine else None
+    uses_prior = model.config.base == "prior"
     dev = next(model.parameters()).device  # the network's device; the prior runs on the CPU
     ident_t = torch.from_numpy(identity.astype(np.float32)).to(dev)
     src_t = torch.from_numpy(sources.astype(np.float32)).to(dev)
 
-    def bases(idx) -> torch.Tensor | None:
-        if prior is None:
-            return None
-        return torch.from_numpy(np.stack([prior.pose_like(sources[k]) for k in idx]).astype(np.float32)).to(dev)
+    def bases(idx) -> np.ndarray | None:
+        return np.stack([prior.pose_like(sources[k]) for k in idx]) if uses_prior else None
+
+    def tensor(x: np.ndarray | None) -> torch.Tensor | None:
+        return None if x is None else torch.from_numpy(x.astype(np.float32)).to(dev)
+
+    def answer(net: NIT, s: int, e: int, z=None) -> np.ndarray:
+        b = bases(range(s, e))
+        direct = None
+        if net is not model or not refine:
+            with torch.no_grad():
+                ident = ident_t[None].expand(e - s, -1, -1)
+                zz = None if z is None else z.expand(e - s, -1)
+                direct = net(src_t[s:e], ident, base=tensor(b), z=zz).cpu().numpy()
+        if refine:  # the fine-tuned copy answers the direct question only, see refine.consensus
+            return consensus(model, sources[s:e], identity, prior, b, direct).astype(np.float32)
+        return direct
 
     cfg = FinetuneConfig(steps=steps)
     if mode == "frame" and steps > 0:
         for k in range(len(sources)):
-            b = bases([k])
-            tuned = yield from _tuning(model, src_t[k : k + 1], ident_t, b, cfg)
-            with torch.no_grad():
-                yield k, tuned(src_t[k : k + 1], ident_t[None], base=b).cpu().numpy()
+            tuned = yield from _tuning(model, src_t[k : k + 1], ident_t, tensor(bases([k])), cfg)
+            yield k, answer(tuned, k, k + 1)
         return
     net = model
     if mode == "identity" and steps > 0:
         keys = np.unique(np.linspace(0, len(sources) - 1, min(KEYFRAMES_FOR_IDENTITY_FINETUNE, len(sources))).round())
         keys = keys.astype(np.int64)
-        net = yield from _tuning(model, src_t[keys], ident_t, bases(keys), cfg)
+        net = yield from _tuning(model, src_t[keys], ident_t, tensor(bases(keys)), cfg)
     with torch.no_grad():
         z = net.encode(ident_t[None])
-        for s in range(0, len(sources), chunk):
-            e = min(s + chunk, len(sources))
-            out = net(src_t[s:e], ident_t[None].expand(e - s, -1, -1), base=bases(range(s, e)), z=z.expand(e - s, -1))
-            yield s, out.cpu().numpy()
+    for s in range(0, len(sources), chunk):
+        e = min(s + chunk, len(sources))
+        yield s, answer(net, s, e, z)
 
 
 def _tuning(model, sources, identity, bases, cfg):
@@ -178,35 +193,39 @@ def _tuning(model, sources, identity, bases, cfg):
         yield None, (done, cfg.steps)
 
 
-def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | None = None) -> np.ndarray:
+def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | None = None,
+             refine: bool = DEFAULT_REFINE) -> np.ndarray:  # fmt: skip
     """The identity target's body in the pose source's pose.
 
     pose, identity: (13718, 3) arrays in metres on the template (the identity in any pose). The
     result (13718, 3) float32 sits where the pose source sits: translate the source or turn it about
     Z and the result follows. finetune_steps None means the default 50; 0 is feed-forward only.
+    refine: the consensus of four estimates (``nit_addon.refine``), about 0.3 s more.
     """
     steps = DEFAULT_FINETUNE_STEPS if finetune_steps is None else int(finetune_steps)
     if steps < 0:
         raise ValueError(f"finetune_steps must be 0 or more, got {steps}")
     return transfer_sequence(np.asarray(pose)[None] if np.ndim(pose) == 2 else pose, identity,
-                             finetune="frame" if steps else "none", model=model, _steps=steps)[0]  # fmt: skip
+                             finetune="frame" if steps else "none", model=model, refine=refine,
+                             _steps=steps)[0]  # fmt: skip
 
 
 def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT | None = None,
-                      _steps: int = DEFAULT_FINETUNE_STEPS) -> np.ndarray:  # fmt: skip
+                      refine: bool = False, _steps: int = DEFAULT_FINETUNE_STEPS) -> np.ndarray:  # fmt: skip
     """Every frame of a pose sequence (T, 13718, 3) with one identity; returns (T, 13718, 3) float32.
 
     finetune: "identity" fine-tunes once for the identity on up to 8 frames of the clip, then runs
     every frame feed-forward (batched); "frame" fine-tunes for every frame (the paper); "none" is
-    feed-forward only.
+    feed-forward only. refine: each frame by consensus (``nit_addon.refine``), about 0.2 s a frame
+    more; off by default for sequences, which then stay within 30 ms a frame.
     """
-    chunks = [c for start, c in iter_transfer_sequence(poses, identity, finetune=finetune, model=model, _steps=_steps)
-              if start is not None]  # fmt: skip
+    chunks = [c for start, c in iter_transfer_sequence(poses, identity, finetune=finetune, model=model, refine=refine,
+                                                       _steps=_steps) if start is not None]  # fmt: skip
     return np.concatenate(chunks)
 
 
 def iter_transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT | None = None,
-                           chunk: int = 16, _steps: int = DEFAULT_FINETUNE_STEPS):  # fmt: skip
+                           chunk: int = 16, refine: bool = False, _steps: int = DEFAULT_FINETUNE_STEPS):  # fmt: skip
     """``transfer_sequence`` as a generator of (first frame index, (n, 13718, 3) float32 results), so that
     a caller (the Blender operator) can show progress and stop between chunks; during fine-tuning it
     yields (None, (steps done, steps)) after every step. Every input is checked before any work."""
@@ -220,7 +239,7 @@ def iter_transfer_sequence(poses, identity, *, finetune: str = "identity", model
     model = model or _default_model()
     ident_c, _, _ = _canonical(ident.astype(np.float64))
     canon, backs, pelvises = zip(*(_canonical(f) for f in frames.astype(np.float64)), strict=True)
-    for start, out_c in _run_chunks(model, np.stack(canon), ident_c, finetune, _steps, chunk):
+    for start, out_c in _run_chunks(model, np.stack(canon), ident_c, finetune, _steps, chunk, refine):
         if start is None:
             yield None, out_c
             continue

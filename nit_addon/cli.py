@@ -136,7 +136,7 @@ def _transfer(a: argparse.Namespace) -> None:
     else:
         from .api import transfer
 
-        out = transfer(pose, ident, finetune_steps=a.finetune_steps, model=model)
+        out = transfer(pose, ident, finetune_steps=a.finetune_steps, model=model, refine=a.refine)
     print(f"wrote {write_mesh(a.output, _to_file_topology(out, ident_file_verts), faces)}")
 
 
@@ -168,7 +168,7 @@ def _retarget(a: argparse.Namespace) -> None:
 
     model = load_model(a.weights)
 
-    out = transfer_sequence(poses, ident, finetune=a.finetune, model=model)
+    out = transfer_sequence(poses, ident, finetune=a.finetune, model=model, refine=a.refine)
     a.output.mkdir(parents=True, exist_ok=True)
     from tqdm import tqdm
 
@@ -287,6 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--identity", type=Path, required=True)
     p.add_argument("-o", "--output", type=Path, required=True)
     p.add_argument("--finetune-steps", dest="finetune_steps", type=int, default=None, help="default 50; 0: none")
+    p.add_argument("--no-refine", dest="refine", action="store_false",
+                   help="the network's answer alone, not the consensus of four (nit_addon/refine.py)")
     p.add_argument("--weights", type=Path)
     p.add_argument("--prior", action="store_true", help="the geometric method only: no network, no torch weights")
     p.set_defaults(func=_transfer)
@@ -296,6 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--identity", type=Path, required=True)
     p.add_argument("-o", "--output", type=Path, required=True, help="folder for the frames")
     p.add_argument("--finetune", choices=["identity", "frame", "none"], default="identity")
+    p.add_argument("--refine", action="store_true", help="refine every frame by consensus (~0.2 s a frame more)")
     p.add_argument("--weights", type=Path)
     p.set_defaults(func=_retarget)
 

@@ -106,13 +106,17 @@ def _bind(prior):
 
 
 def network_methods(model, finetune_steps: int = 50) -> dict:
-    """The network feed-forward and fine-tuned, as evaluation methods (same factory shape as above)."""
+    """The network feed-forward and fine-tuned, each alone and refined by consensus (``refine``), as
+    evaluation methods (same factory shape as above). transfer()'s default is fine-tuned + refined."""
     from .api import transfer
 
-    def make(steps):
-        return lambda ident: (lambda src, src_rest: transfer(src, ident, finetune_steps=steps, model=model))
+    def make(steps, refine):
+        return lambda ident: (lambda src, src_rest: transfer(src, ident, finetune_steps=steps, model=model,
+                                                             refine=refine))  # fmt: skip
 
-    return {"NIT feed-forward": make(0), f"NIT fine-tuned ({finetune_steps} steps)": make(finetune_steps)}
+    return {"NIT feed-forward": make(0, False), f"NIT fine-tuned ({finetune_steps} steps)": make(finetune_steps, False),
+            "NIT refined": make(0, True),
+            f"NIT fine-tuned ({finetune_steps} steps) + refined": make(finetune_steps, True)}  # fmt: skip
 
 
 def evaluate(cases: list[Triplet], methods: dict) -> dict:
@@ -225,7 +229,8 @@ def motion_evaluation(ds: Dataset, model=None, max_cases: int = 4, finetune_step
     acceleration x[t+1] - 2 x[t] + x[t-1] against the ground truth's (mm per frame²).
 
     Modes: the rotation prior per frame, and with a model the network with no fine-tuning, one
-    fine-tune per identity ("identity"), and a fine-tune per frame ("frame", the paper)."""
+    fine-tune per identity ("identity"), a fine-tune per frame ("frame", the paper), and every frame
+    refined by consensus with no fine-tuning ("refined")."""
     import time
 
     from .dataset import load_dataset
@@ -236,7 +241,7 @@ def motion_evaluation(ds: Dataset, model=None, max_cases: int = 4, finetune_step
     n_ids = len(sub.meta["identities"])
     cases = [(b, a, seq) for seq in sub.meta["sequences"] for b in range(n_ids) for a in range(n_ids) if a != b]
     cases = cases[:: max(1, len(cases) // max_cases)][:max_cases]
-    modes = ["prior"] + (["none", "identity", "frame"] if model is not None else [])
+    modes = ["prior"] + (["none", "identity", "frame", "refined"] if model is not None else [])
     out: dict[str, dict] = {m: {"error_mm": [], "jitter_mm": [], "seconds": 0.0} for m in modes}
     for b, a, seq in cases:
         src = np.stack([sub.vertices[sub.find(a, p)] for p in seq["poses"]])
@@ -250,7 +255,9 @@ def motion_evaluation(ds: Dataset, model=None, max_cases: int = 4, finetune_step
             else:
                 from .api import transfer_sequence
 
-                pred = transfer_sequence(src, ident, finetune=m, model=model, _steps=finetune_steps)
+                refined = m == "refined"
+                pred = transfer_sequence(src, ident, finetune="none" if refined else m, model=model, refine=refined,
+                                         _steps=finetune_steps)  # fmt: skip
             out[m]["seconds"] += time.time() - t0
             pred = pred.astype(np.float64)
             out[m]["error_mm"].append(float(mean_vertex_error_mm(pred, truth).mean()))

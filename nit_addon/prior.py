@@ -192,6 +192,16 @@ class RotationPrior:
         x = self.solver.solve(rot)
         return place_pieces(x, rot, self.t, self.anchors, self.offsets, np.asarray(source))
 
+    def deformation_transfer(self, source_ref: np.ndarray, source_posed: np.ndarray) -> np.ndarray:
+        """Classical deformation transfer onto this identity: the full deformation gradients from
+        ``source_ref`` (the source's body in the identity's pose as given) to ``source_posed``, solved
+        on the identity's factorised mesh. (13718, 3) float64, its pelvis on the posed source's."""
+        grads = triangle_frames(np.asarray(source_posed, dtype=np.float64), self.t.faces) @ np.linalg.inv(
+            triangle_frames(np.asarray(source_ref, dtype=np.float64), self.t.faces)
+        )
+        x = self.solver.solve(grads)
+        return place_pieces(x, polar_rotation(grads), self.t, self.anchors, self.offsets, np.asarray(source_posed))
+
 
 _ANCHORS: dict[int, list[_Anchor]] = {}
 _NEUTRAL_INV: dict[int, np.ndarray] = {}
@@ -242,15 +252,7 @@ def deformation_transfer(source_rest: np.ndarray, source_posed: np.ndarray, iden
     """Classical deformation transfer (Sumner & Popović 2004): the full deformation gradients from the
     source's rest mesh to its posed mesh, applied to the identity's rest mesh. An oracle baseline: it
     needs the source's rest pose, which NIT is never given."""
-    t = template or load_template()
-    grads = triangle_frames(np.asarray(source_posed, dtype=np.float64), t.faces) @ np.linalg.inv(
-        triangle_frames(np.asarray(source_rest, dtype=np.float64), t.faces)
-    )
-    solver = PoissonSolver(identity_rest, t.faces, t.components)
-    x = solver.solve(grads)
-    anchors = _piece_anchors(t)
-    offsets = _piece_offsets(t, anchors, np.asarray(identity_rest, dtype=np.float64))
-    return place_pieces(x, polar_rotation(grads), t, anchors, offsets, source_posed)
+    return RotationPrior(identity_rest, template).deformation_transfer(source_rest, source_posed)
 
 
 def prior_transfer(pose, identity) -> np.ndarray:

@@ -274,7 +274,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
             if cfg.mirror:
                 flip = np.random.default_rng([cfg.seed, 3, epoch, b, rank]).random(len(batch)) < 0.5
 
-            def meshes(rows_, full=None):
+            def meshes(rows_, full=None, flip=flip):
                 out_ = np.stack([v[i] if full is None else full(k) for k, i in enumerate(rows_)])
                 out_[flip] = tmpl.reflect(out_[flip])
                 return out_
@@ -287,8 +287,8 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
             base = None
             if priors is not None:
                 # the prior commutes with the mirror (the neutral body is symmetric to 0.4 mm): reflect M_init
-                base = torch.from_numpy(meshes(batch[:, 0], lambda k: priors.get(int(batch[k, 0]), int(batch[k, 1]))))
-                base = base.to(device)
+                pairs = [(int(s), int(i)) for s, i in batch[:, :2]]
+                base = torch.from_numpy(meshes(batch[:, 0], lambda k, pairs=pairs: priors.get(*pairs[k]))).to(device)
             if cfg.align_truth:
                 onto = (src if base is None else base)[:, kept].cpu().numpy()
                 truth = torch.from_numpy(procrustes_align(truth.cpu().numpy(), onto).astype(np.float32)).to(device)

@@ -114,6 +114,10 @@ def load_network(context=None):
     return _MODELS[key]
 
 
+REFINE_DESCRIPTION = ("Average four answers: the direct one, the mirrored one, and the reverse question through "
+                      "deformation transfer (about 0.2 s more a body; see the README)")
+
+
 def default_finetune_steps(context=None) -> int:
     prefs = preferences(context)
     return int(prefs.finetune_steps) if prefs is not None else 50

@@ -13,7 +13,7 @@ import os
 import time
 
 import bpy
-from bpy.props import EnumProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from . import _common as C
 from .transfer import finish, identity_basis, report_failure
@@ -62,6 +62,8 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
     finetune: EnumProperty(name="Fine-tune", items=FINETUNE_ITEMS, default="identity")
     finetune_steps: IntProperty(name="Fine-tune Steps", default=-1, min=-1, soft_max=200,
                                 description="-1: the add-on preferences' default")  # fmt: skip
+    refine: BoolProperty(name="Refine", default=False,
+                         description=C.REFINE_DESCRIPTION + "; off by default for animations, for speed")
     output: EnumProperty(name="Output", items=OUTPUT_ITEMS, default="AUTO")
     method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
     placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
@@ -130,7 +132,7 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             else:
                 done = 0
                 for s, chunk in nit.api.iter_transfer_sequence(bodies, ident_b, finetune=self.finetune, model=model,
-                                                               chunk=4, _steps=steps):  # fmt: skip
+                                                               chunk=4, refine=self.refine, _steps=steps):  # fmt: skip
                     if s is None:  # a fine-tune step: (done, total)
                         prog.update(f"fine-tuning, step {chunk[0]} of {chunk[1]}; frames", n + done)
                         yield
@@ -165,7 +167,8 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             prog.update("written", 3 * n)
             finish(context, obj, pose, self.placement, pose_source=pose.name, identity=ident.name,
                    method=self.method, frames=f"{frames[0]}-{frames[-1]}",
-                   finetune=self.finetune if self.method == "NETWORK" else "none", output=output)  # fmt: skip
+                   finetune=self.finetune if self.method == "NETWORK" else "none", output=output,
+                   refine=self.refine and self.method == "NETWORK")  # fmt: skip
             t["write"] = time.perf_counter() - t0
             self.timings = t
             obj["nit_seconds"] = {k: round(v, 3) for k, v in t.items()}  # how long each stage took

@@ -7,7 +7,7 @@ import traceback
 from typing import TYPE_CHECKING
 
 import bpy
-from bpy.props import EnumProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from . import _common as C
 
@@ -68,6 +68,7 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
     finetune_steps: IntProperty(name="Fine-tune Steps", default=-1, min=-1, soft_max=200,
                                 description="Test-time fine-tuning steps; -1: the add-on preferences' default; "
                                 "0: feed-forward only")  # fmt: skip
+    refine: BoolProperty(name="Refine", default=True, description=C.REFINE_DESCRIPTION)
     method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
     placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
 
@@ -89,14 +90,16 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
         if self.method == "PRIOR":
             result = nit.prior_transfer(pose_b, ident_b)
         else:
-            result = nit.transfer(pose_b, ident_b, finetune_steps=steps, model=C.load_network(context))
+            result = nit.transfer(pose_b, ident_b, finetune_steps=steps, model=C.load_network(context),
+                                  refine=self.refine)  # fmt: skip
         result = C.result_to_mesh(nit, result, ident_w)
         obj = C.new_result_object(context, ident, C.result_name(ident, pose, self.method), pose,
                                   identity_basis(ident_w, ident, pose))  # fmt: skip
         try:
             C.add_shape_key(obj, "NIT transfer", result, 1.0)
             finish(context, obj, pose, self.placement, pose_source=pose.name, identity=ident.name,
-                   method=self.method, finetune_steps=steps if self.method == "NETWORK" else 0)  # fmt: skip
+                   method=self.method, finetune_steps=steps if self.method == "NETWORK" else 0,
+                   refine=self.refine and self.method == "NETWORK")  # fmt: skip
         except Exception:
             C.remove_object(obj)
             raise

@@ -42,6 +42,10 @@ class NITSettings(bpy.types.PropertyGroup):
     finetune_steps: IntProperty(name="Fine-tune Steps", default=-1, min=-1, soft_max=200,
                                 description="Test-time fine-tuning steps; -1: the preferences' default")  # fmt: skip
     finetune: EnumProperty(name="Fine-tune", items=FINETUNE_ITEMS, default="identity")
+    refine: BoolProperty(name="Refine", default=True,
+                         description="Transfer: average four answers (direct, mirrored, reverse), ~0.2 s more")
+    refine_animation: BoolProperty(name="Refine Frames", default=False,
+                                   description="Retarget: refine every frame (~0.2 s a frame more)")  # fmt: skip
     output: EnumProperty(name="Output", items=OUTPUT_ITEMS, default="AUTO")
     use_scene_range: BoolProperty(name="Scene Frame Range", default=True,
                                   description="Retarget the scene's frame range")  # fmt: skip
@@ -136,6 +140,9 @@ class NIT_PT_sidebar(bpy.types.Panel):
         row.prop(s, "finetune_steps", text="Fine-tune Steps")
         if s.finetune_steps < 0 and s.method == "NETWORK":
             col.label(text=f"-1: default ({C.default_finetune_steps(context)} steps)")
+        row = col.row(align=True)
+        row.enabled = s.method == "NETWORK"
+        row.prop(s, "refine")
 
         need = "Install, or pick Geometric prior" if s.method == "NETWORK" else "Install dependencies first"
         problem = pair_problem(s) or (need if missing else None)
@@ -143,6 +150,7 @@ class NIT_PT_sidebar(bpy.types.Panel):
         op.pose_object = s.pose_object.name if s.pose_object else ""
         op.identity_object = s.identity_object.name if s.identity_object else ""
         op.finetune_steps, op.method, op.placement = s.finetune_steps, s.method, s.placement
+        op.refine = s.refine
 
         box = layout.box()
         box.label(text="Animation", icon="ACTION")
@@ -150,6 +158,9 @@ class NIT_PT_sidebar(bpy.types.Panel):
             box.label(text="Source not animated", icon="INFO")
         col = box.column(align=True)
         col.prop(s, "finetune", text="")
+        sub = col.row(align=True)
+        sub.enabled = s.method == "NETWORK"
+        sub.prop(s, "refine_animation")
         col.prop(s, "output", text="")
         box.prop(s, "use_scene_range")
         scene = context.scene
@@ -166,7 +177,7 @@ class NIT_PT_sidebar(bpy.types.Panel):
         op.pose_object = s.pose_object.name if s.pose_object else ""
         op.identity_object = s.identity_object.name if s.identity_object else ""
         op.finetune, op.output, op.method, op.finetune_steps = s.finetune, s.output, s.method, s.finetune_steps
-        op.placement = s.placement
+        op.placement, op.refine = s.placement, s.refine_animation
         if not s.use_scene_range:
             op.frame_start, op.frame_end = s.frame_start, s.frame_end
 

@@ -58,15 +58,42 @@ def test_fine_tuning_is_private_and_deterministic(tiny_dataset, tiny_model):
     assert not np.array_equal(a, transfer(src, ident, finetune_steps=0, model=model))
 
 
-def test_result_follows_a_moved_and_turned_source(tiny_dataset, tiny_model):
+@pytest.mark.parametrize("refine", [False, True])
+def test_result_follows_a_moved_and_turned_source(tiny_dataset, tiny_model, refine):
     model, _ = tiny_model
     src, ident = _pair(tiny_dataset)
-    base = transfer(src, ident, finetune_steps=0, model=model).astype(np.float64)
+    base = transfer(src, ident, finetune_steps=0, model=model, refine=refine).astype(np.float64)
     c, s = np.cos(1.1), np.sin(1.1)
     rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
     shift = np.array([2.0, -3.0, 0.4])
-    moved = transfer(src @ rz.T + shift, ident, finetune_steps=0, model=model)
+    moved = transfer(src @ rz.T + shift, ident, finetune_steps=0, model=model, refine=refine)
     assert np.abs(moved - (base @ rz.T + shift)).max() < 1e-3
+
+
+def test_refinement_is_the_consensus_of_its_four_answers(tiny_dataset, tiny_model):
+    """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
+    answers (the source's body in the identity's pose) to the source."""
+    from nit_addon.api import _canonical
+    from nit_addon.prior import deformation_transfer
+    from nit_addon.template import load_template
+
+    model, _ = tiny_model
+    t = load_template()
+    src, ident = _pair(tiny_dataset)
+    src, back, pelvis = _canonical(src.astype(np.float64))  # mirror images are taken facing -Y
+    ident = _canonical(ident.astype(np.float64))[0]
+
+    def ff(p, i):
+        return transfer(p, i, finetune_steps=0, model=model, refine=False).astype(np.float64)
+
+    direct, mirrored = ff(src, ident), t.reflect(ff(t.reflect(src), t.reflect(ident)))
+    src_in_ident = 0.5 * (ff(ident, src) + t.reflect(ff(t.reflect(ident), t.reflect(src))))
+    by_hand = 0.25 * (direct + mirrored) + 0.5 * deformation_transfer(src_in_ident, src, ident)
+    refined = transfer(src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True)
+    refined = (refined - pelvis) @ back  # back to the canonical frame
+    err = np.linalg.norm(refined - by_hand, axis=1)
+    assert err.mean() < 2e-3  # the API reflects M_init rather than re-solving it for the mirror images
+    assert np.linalg.norm(refined - direct, axis=1).mean() > 5 * err.mean()
 
 
 def test_sequence_modes(tiny_dataset, tiny_model):
@@ -76,7 +103,9 @@ def test_sequence_modes(tiny_dataset, tiny_model):
     ident = np.asarray(ds.vertices[ds.find(1, 0)])
     none = transfer_sequence(poses, ident, finetune="none", model=model)
     assert none.shape == poses.shape
-    assert np.allclose(none[1], transfer(poses[1], ident, finetune_steps=0, model=model), atol=1e-5)
+    assert np.allclose(none[1], transfer(poses[1], ident, finetune_steps=0, model=model, refine=False), atol=1e-5)
+    refined = transfer_sequence(poses[:2], ident, finetune="none", model=model, refine=True)
+    assert np.allclose(refined[1], transfer(poses[1], ident, finetune_steps=0, model=model), atol=1e-5)
     assert transfer_sequence(poses, ident, finetune="identity", model=model, _steps=3).shape == poses.shape
     with pytest.raises(ValueError, match="finetune must be one of"):
         transfer_sequence(poses, ident, finetune="sometimes", model=model)

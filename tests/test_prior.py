@@ -136,3 +136,11 @@ def test_bad_input_is_named(template, bad, message):
         prior_transfer(bad, template.neutral)
     with pytest.raises(ValueError, match=message):
         prior_transfer(template.neutral, bad)
+
+
+def test_deformation_transfer_of_no_deformation_returns_the_identity(tiny_dataset):
+    """The source unchanged (its reference is itself): the identity comes back as it is."""
+    ds = tiny_dataset
+    src, ident = (np.asarray(ds.vertices[ds.find(i, p)], dtype=np.float64) for i, p in ((0, 2), (1, 3)))
+    out = RotationPrior(ident).deformation_transfer(src, src)
+    assert mean_vertex_error_mm(out, ident) < 0.01

@@ -26,3 +26,18 @@ def test_shipped_network_beats_copying_the_source_on_unseen_bodies(tiny_dataset)
         err = mean_vertex_error_mm(transfer(src, ident, finetune_steps=0, model=model), truth)
         assert err < 0.5 * mean_vertex_error_mm(src, truth)
         assert err < 40
+
+
+def test_refinement_beats_the_network_alone_on_unseen_bodies(tiny_dataset):
+    """The consensus of four answers against the direct answer, both ways round, every pose."""
+    ds = tiny_dataset
+    model = load_model()
+    a, b = ds.meta["test_identities"]
+    errs = {False: [], True: []}
+    for s_id, t_id in ((a, b), (b, a)):
+        for p in range(1, len(ds.meta["poses"])):
+            src, ident, truth = (np.asarray(ds.vertices[ds.find(i, q)]) for i, q in ((s_id, p), (t_id, 0), (t_id, p)))
+            for refine in errs:
+                out = transfer(src, ident, finetune_steps=0, model=model, refine=refine)
+                errs[refine].append(mean_vertex_error_mm(out, truth))
+    assert np.mean(errs[True]) < 0.95 * np.mean(errs[False])

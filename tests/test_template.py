@@ -56,3 +56,16 @@ def test_makehuman_base_mesh_map(template):
     idx = template.base_mesh_vertex_indices
     assert idx.shape == (N_VERTICES,)
     assert len(np.unique(idx)) == N_VERTICES and idx.max() < N_BASE_MESH_VERTICES
+
+
+def test_mirror_map_is_the_left_right_symmetry(template):
+    m = template.mirror
+    assert np.array_equal(m[m], np.arange(N_VERTICES))  # an involution
+    faces = {tuple(f) for f in np.sort(template.faces, axis=1).tolist()}
+    assert all(tuple(f) in faces for f in np.sort(m[template.faces], axis=1).tolist())
+    assert np.abs(template.reflect(template.neutral) - template.neutral).max() < 5e-4  # symmetric to 0.5 mm
+    names = template.part_names
+    left, right = names.index("hand.L"), names.index("hand.R")
+    assert (template.part_labels[m][template.part_labels == left] == right).all()
+    assert (template.neutral[template.part_labels == left][:, 0] > 0).all()  # +X is the body's left
+    assert np.array_equal(template.reflect(template.reflect(template.neutral)), template.neutral)

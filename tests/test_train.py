@@ -47,8 +47,9 @@ def test_without_weak_triplets_every_target_is_labelled(tiny_dataset):
         assert ds.pose[gt] == ds.pose[s] and ds.identity[gt] == ds.identity[a] != ds.identity[s]
 
 
-def test_interrupted_training_resumes_with_no_loss_of_progress(tiny_dataset, tmp_path):
-    cfg = _cfg(tiny_dataset)
+@pytest.mark.parametrize("mirror", [False, True])
+def test_interrupted_training_resumes_with_no_loss_of_progress(tiny_dataset, tmp_path, mirror):
+    cfg = TrainConfig(**{**_cfg(tiny_dataset).__dict__, "mirror": mirror})
     straight = train(TrainConfig(**{**cfg.__dict__, "max_steps": 5}), tmp_path / "straight", progress=False)
     train(TrainConfig(**{**cfg.__dict__, "max_steps": 3}), tmp_path / "chunks", progress=False)
     resumed = train(TrainConfig(**{**cfg.__dict__, "max_steps": 5}), tmp_path / "chunks", progress=False)
@@ -110,3 +111,11 @@ def test_aligned_truth_removes_the_placement_from_l_rec(tiny_dataset, tmp_path):
         row = (tmp_path / str(align) / "log.csv").read_text().splitlines()[1].split(",")
         rec[align] = float(row[5])
     assert rec[False] > 0 and rec[True] < 0.9 * rec[False]
+
+
+def test_mirrored_triplets_change_the_training(tiny_dataset, tmp_path):
+    cfg = _cfg(tiny_dataset)
+    plain = train(TrainConfig(**{**cfg.__dict__, "max_steps": 2}), tmp_path / "plain", progress=False)
+    mirrored_cfg = TrainConfig(**{**cfg.__dict__, "max_steps": 2, "mirror": True})
+    mirrored = train(mirrored_cfg, tmp_path / "mirror", progress=False)
+    assert plain["checksums"] != mirrored["checksums"]
