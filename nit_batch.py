@@ -37,6 +37,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--finetune", choices=["identity", "frame", "none"], default="identity",
                    help="retarget fine-tuning (default: once per identity)")  # fmt: skip
     p.add_argument("--finetune-steps", type=int, default=-1, help="-1: the add-on's default (50)")
+    p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=None,
+                   help="refine by consensus (default: on for one transfer, off for a retarget)")
     p.add_argument("--output-mode", choices=["AUTO", "SHAPE_KEYS", "PC2"], default="AUTO")
     p.add_argument("--method", choices=["NETWORK", "PRIOR"], default="NETWORK")
     p.add_argument("-o", "--output", required=True, help="the .blend to write")
@@ -105,10 +107,11 @@ def main(argv: list[str]) -> int:
             bpy.ops.nit.retarget_animation(pose_object=a.pose_object, identity_object=a.identity_object,
                                            frame_start=span[0], frame_end=span[1], finetune=a.finetune,
                                            finetune_steps=a.finetune_steps, output=a.output_mode,
-                                           method=a.method)  # fmt: skip
+                                           method=a.method, refine=bool(a.refine))  # fmt: skip
         else:
             bpy.ops.nit.transfer_identity(pose_object=a.pose_object, identity_object=a.identity_object,
-                                          finetune_steps=a.finetune_steps, method=a.method)  # fmt: skip
+                                          finetune_steps=a.finetune_steps, method=a.method,
+                                          refine=a.refine is not False)  # fmt: skip
         result = bpy.context.view_layer.objects.active
         tmp = out + ".tmp.blend"
         bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, relative_remap=True, copy=True)

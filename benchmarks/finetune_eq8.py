@@ -22,7 +22,8 @@ def main() -> None:
 
     model, ds = load_model(sys.argv[1]), load_dataset("data/extanny")
     api.FinetuneConfig = lambda steps: FinetuneConfig(steps=steps, reference="identity")
-    methods = {"eq8": lambda ident: (lambda src, rest: transfer(src, ident, finetune_steps=50, model=model))}
+    methods = {"eq8": lambda ident: (lambda src, rest: transfer(src, ident, finetune_steps=50, model=model,
+                                                                        refine=False))}  # fmt: skip
     out = {}
     for name in sys.argv[2:] or ["pose-test", "id-test", "extreme", "dressed"]:
         r = evaluate(triplets(ds, name, 40), methods)["eq8"]

@@ -28,10 +28,10 @@ def main() -> None:
     ds, model, up = load_dataset(a.dataset), load_model(), LaplacianUpsampler()
 
     def ours(ident):
-        return lambda src, _rest: transfer(src, ident, finetune_steps=0, model=model)
+        return lambda src, _rest: transfer(src, ident, finetune_steps=0, model=model, refine=False)
 
     def paper(ident):
-        return lambda src, _rest: up(transfer(src, ident, finetune_steps=0, model=model)[up.kept], ident)
+        return lambda src, _rest: up(transfer(src, ident, finetune_steps=0, model=model, refine=False)[up.kept], ident)
 
     methods = {"barycentric offsets on the full-resolution prior (shipped)": ours,
                "paper: level-1 vertices + identity's local Laplacian coordinates": paper}  # fmt: skip

@@ -6,9 +6,11 @@ I/O need numpy alone: torch is imported on first use of the network, so that ``i
 arrays in metres in the template's vertex order:
 
 - ``load_model(path=None)``: the network, the shipped weights by default.
-- ``transfer(pose, identity, *, finetune_steps=None, model=None)``: one transfer (50 fine-tune steps by
-  default, 0 for feed-forward).
-- ``transfer_sequence(poses, identity, *, finetune="identity", model=None)``: a (T, 13718, 3) clip.
+- ``transfer(pose, identity, *, finetune_steps=None, model=None, refine=True)``: one transfer (50
+  fine-tune steps by default, 0 for none; refined by the consensus of four answers unless
+  ``refine=False``, see ``nit_addon.refine``).
+- ``transfer_sequence(poses, identity, *, finetune="identity", model=None, refine=False)``: a
+  (T, 13718, 3) clip.
 - ``prior_transfer(pose, identity)``: rotation-only deformation transfer, no network.
 - ``load_template()``, ``read_template_mesh``, ``write_mesh``.
 """

@@ -152,8 +152,8 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
     def tensor(x: np.ndarray | None) -> torch.Tensor | None:
         return None if x is None else torch.from_numpy(x.astype(np.float32)).to(dev)
 
-    def answer(net: NIT, s: int, e: int, z=None) -> np.ndarray:
-        b = bases(range(s, e))
+    def answer(net: NIT, s: int, e: int, z=None, b: np.ndarray | None = None) -> np.ndarray:
+        b = bases(range(s, e)) if b is None else b
         direct = None
         if net is not model or not refine:
             with torch.no_grad():
@@ -167,8 +167,9 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
     cfg = FinetuneConfig(steps=steps)
     if mode == "frame" and steps > 0:
         for k in range(len(sources)):
-            tuned = yield from _tuning(model, src_t[k : k + 1], ident_t, tensor(bases([k])), cfg)
-            yield k, answer(tuned, k, k + 1)
+            b = bases([k])
+            tuned = yield from _tuning(model, src_t[k : k + 1], ident_t, tensor(b), cfg)
+            yield k, answer(tuned, k, k + 1, b=b)
         return
     net = model
     if mode == "identity" and steps > 0:
@@ -199,8 +200,9 @@ def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | 
 
     pose, identity: (13718, 3) arrays in metres on the template (the identity in any pose). The
     result (13718, 3) float32 sits where the pose source sits: translate the source or turn it about
-    Z and the result follows. finetune_steps None means the default 50; 0 is feed-forward only.
-    refine: the consensus of four estimates (``nit_addon.refine``), about 0.3 s more.
+    Z and the result follows. finetune_steps None means the default 50; 0 means no fine-tuning.
+    refine: the consensus of four answers (``nit_addon.refine``), about 0.2 s more; with
+    ``finetune_steps=0, refine=False`` it is the network's single feed-forward answer.
     """
     steps = DEFAULT_FINETUNE_STEPS if finetune_steps is None else int(finetune_steps)
     if steps < 0:

@@ -46,8 +46,9 @@ def bench_prior(repeats: int = 20) -> dict:
 
 
 def bench_network(weights=None, repeats: int = 10) -> dict:
-    """The transfer API on 13,718-vertex bodies: feed-forward (a new identity, and one already seen),
-    the default fine-tuned transfer, and a 100-frame sequence with one identity fine-tune."""
+    """The transfer API on 13,718-vertex bodies: feed-forward, refined, fine-tuned, and the default
+    (fine-tuned and refined), with the identity already factorised; and a 100-frame sequence with one
+    identity fine-tune."""
     from .api import WEIGHTS_PATH, load_model, transfer, transfer_sequence
     from .model import NIT
     from .samples import load_samples
@@ -64,10 +65,14 @@ def bench_network(weights=None, repeats: int = 10) -> dict:
     # median over runs of the 100 frames with no fine-tune (subtracting a separately timed fine-tune
     # from the total swung by +-10 ms a frame between runs here)
     per_frame = _median_ms(lambda: transfer_sequence(seq, ident, finetune="none", model=model), 3) / len(seq)
+    def one(steps, refine):
+        return lambda: transfer(walk[3], ident, finetune_steps=steps, model=model, refine=refine)
+
     return {
-        "transfer feed-forward (ms)": _median_ms(lambda: transfer(walk[3], ident, finetune_steps=0, model=model),
-                                                repeats),  # fmt: skip
-        "transfer fine-tuned, 50 steps (s)": _median_ms(lambda: transfer(walk[3], ident, model=model), 3) / 1000,
+        "transfer feed-forward (ms)": _median_ms(one(0, False), repeats),
+        "transfer refined, no fine-tune (ms)": _median_ms(one(0, True), repeats),
+        "transfer fine-tuned, 50 steps (s)": _median_ms(one(50, False), 3) / 1000,
+        "transfer default: fine-tuned + refined (s)": _median_ms(one(50, True), 3) / 1000,
         "sequence of 100 frames, identity fine-tune (s)": seq_s,
         "sequence per frame beyond the fine-tune (ms)": per_frame,
         "untrained weights (timing only)": not (weights or WEIGHTS_PATH.is_file()),

@@ -44,17 +44,23 @@ def consensus(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: Rotati
     uses_prior = net.config.base == "prior"
     prior = prior or RotationPrior(identity, t)
 
-    def run(src: np.ndarray, ident: np.ndarray, base: np.ndarray | None) -> np.ndarray:
-        """N on (2n) questions: the given ones and their mirror images, answers mirrored back."""
-        both = lambda x: None if x is None else np.concatenate([x, t.reflect(x)])  # noqa: E731
-        tensor = lambda x: None if x is None else torch.from_numpy(x.astype(np.float32)).to(dev)  # noqa: E731
+    def run(src: np.ndarray, ident: np.ndarray, base: np.ndarray | None, mirror_only: bool = False):
+        """N on the given questions and their mirror images, answers mirrored back: (given, mirrored),
+        given None with ``mirror_only``."""
+
+        def questions(x):
+            return None if x is None else (t.reflect(x) if mirror_only else np.concatenate([x, t.reflect(x)]))
+
+        def tensor(x):
+            return None if x is None else torch.from_numpy(x.astype(np.float32)).to(dev)
+
         with torch.no_grad():
-            out = net(tensor(both(src)), tensor(both(ident)), base=tensor(both(base))).cpu().numpy()
+            out = net(tensor(questions(src)), tensor(questions(ident)), base=tensor(questions(base))).cpu().numpy()
         out = out.astype(np.float64)
-        return out[:n], t.reflect(out[n:])
+        return (None, t.reflect(out)) if mirror_only else (out[:n], t.reflect(out[n:]))
 
     idents = np.broadcast_to(identity, sources.shape)
-    answers, mirrored = run(sources, idents, bases if uses_prior else None)
+    answers, mirrored = run(sources, idents, bases if uses_prior else None, mirror_only=direct is not None)
     direct = answers if direct is None else np.asarray(direct, dtype=np.float64)
     reverse_bases = None
     if uses_prior:  # M_init of the reverse questions: each source's body in the identity's pose

@@ -67,7 +67,7 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
                                     "panel's picker, else the active object)")  # fmt: skip
     finetune_steps: IntProperty(name="Fine-tune Steps", default=-1, min=-1, soft_max=200,
                                 description="Test-time fine-tuning steps; -1: the add-on preferences' default; "
-                                "0: feed-forward only")  # fmt: skip
+                                "0: none")  # fmt: skip
     refine: BoolProperty(name="Refine", default=True, description=C.REFINE_DESCRIPTION)
     method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
     placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")

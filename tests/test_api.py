@@ -40,10 +40,11 @@ def test_missing_corrupt_and_foreign_weights_are_named(tmp_path, tiny_model):
         load_model(tmp_path / "mismatch.safetensors")
 
 
-def test_transfer_shape_and_feed_forward(tiny_dataset, tiny_model):
+@pytest.mark.parametrize("refine", [False, True])
+def test_transfer_shape_feed_forward_and_refined(tiny_dataset, tiny_model, refine):
     model, _ = tiny_model
     src, ident = _pair(tiny_dataset)
-    out = transfer(src, ident, finetune_steps=0, model=model)
+    out = transfer(src, ident, finetune_steps=0, model=model, refine=refine)
     assert out.shape == (13718, 3) and out.dtype == np.float32 and np.isfinite(out).all()
 
 

@@ -23,7 +23,7 @@ def test_shipped_network_beats_copying_the_source_on_unseen_bodies(tiny_dataset)
     a, b = ds.meta["test_identities"]
     for p in ds.meta["test_poses"] + [2]:
         src, ident, truth = (np.asarray(ds.vertices[ds.find(i, q)]) for i, q in ((a, p), (b, 0), (b, p)))
-        err = mean_vertex_error_mm(transfer(src, ident, finetune_steps=0, model=model), truth)
+        err = mean_vertex_error_mm(transfer(src, ident, finetune_steps=0, model=model, refine=False), truth)
         assert err < 0.5 * mean_vertex_error_mm(src, truth)
         assert err < 40
 

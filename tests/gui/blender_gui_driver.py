@@ -91,7 +91,8 @@ def transfer():
     with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
         r = bpy.ops.nit.transfer_identity("EXEC_DEFAULT", pose_object=s.pose_object.name,
                                           identity_object=s.identity_object.name,
-                                          finetune_steps=s.finetune_steps, method=s.method, placement=s.placement)
+                                          finetune_steps=s.finetune_steps, method=s.method, placement=s.placement,
+                                          refine=s.refine)
         for obj in bpy.data.objects:
             obj.select_set(obj.type == "MESH")
         bpy.ops.view3d.view_selected()
