@@ -12,7 +12,7 @@ import torch
 from .finetune import FinetuneConfig, iter_finetune
 from .model import NIT, ModelConfig
 from .prior import RotationPrior, _neutral_frames_inv, polar_rotation, triangle_frames
-from .refine import consensus
+from .refine import DIRECT_WEIGHT, consensus_parts
 from .template import ASSETS, load_template
 from .validate import as_body
 
@@ -134,14 +134,16 @@ def _prior_for(identity: np.ndarray) -> RotationPrior:
 
 
 def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str, steps: int, chunk: int = 16,
-                refine: bool = False):  # fmt: skip
+                refine: bool = False, reference: str | None = None):  # fmt: skip
     """Core batch transfer in the canonical frame, as a generator of (first frame, (n, V, 3) results).
     sources (T, V, 3), identity (V, 3) canonical. The fine-tune for mode "identity" runs before the
     first chunk; mode "frame" yields frame by frame. Between fine-tune steps it yields
     (None, (steps done, steps)) so that a caller can show progress or stop. ``refine`` replaces each
     network answer by the consensus of ``refine.consensus`` (four network passes and a solve)."""
-    prior = _prior_for(identity) if model.config.base == "prior" or refine else None
+    cfg = FinetuneConfig(steps=steps) if reference is None else FinetuneConfig(steps=steps, reference=reference)
+    to_consensus = steps > 0 and mode != "none" and cfg.reference == "consensus"
     uses_prior = model.config.base == "prior"
+    prior = _prior_for(identity) if uses_prior or refine or to_consensus else None
     dev = next(model.parameters()).device  # the network's device; the prior runs on the CPU
     ident_t = torch.from_numpy(identity.astype(np.float32)).to(dev)
     src_t = torch.from_numpy(sources.astype(np.float32)).to(dev)
@@ -152,40 +154,50 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
     def tensor(x: np.ndarray | None) -> torch.Tensor | None:
         return None if x is None else torch.from_numpy(x.astype(np.float32)).to(dev)
 
-    def answer(net: NIT, s: int, e: int, z=None, b: np.ndarray | None = None) -> np.ndarray:
-        b = bases(range(s, e)) if b is None else b
-        direct = None
-        if net is not model or not refine:
-            with torch.no_grad():
-                ident = ident_t[None].expand(e - s, -1, -1)
-                zz = None if z is None else z.expand(e - s, -1)
-                direct = net(src_t[s:e], ident, base=tensor(b), z=zz).cpu().numpy()
-        if refine:  # the fine-tuned copy answers the direct question only, see refine.consensus
-            return consensus(model, sources[s:e], identity, prior, b, direct).astype(np.float32)
-        return direct
+    def direct(net: NIT, s: int, e: int, b: np.ndarray | None, z=None) -> np.ndarray:
+        with torch.no_grad():
+            zz = None if z is None else z.expand(e - s, -1)
+            return net(src_t[s:e], ident_t[None].expand(e - s, -1, -1), base=tensor(b), z=zz).cpu().numpy()
 
-    cfg = FinetuneConfig(steps=steps)
+    def tune(idx: np.ndarray, b: np.ndarray | None, parts=None):
+        """Fine-tune on the frames idx; returns the tuned copy (through ``yield from``)."""
+        target = None
+        if to_consensus:
+            d, others = parts if parts is not None else consensus_parts(model, sources[idx], identity, prior, b)
+            target = tensor(DIRECT_WEIGHT * d + others)
+        return (yield from _tuning(model, src_t[idx], ident_t, tensor(b), cfg, target))
+
     if mode == "frame" and steps > 0:
         for k in range(len(sources)):
             b = bases([k])
-            tuned = yield from _tuning(model, src_t[k : k + 1], ident_t, tensor(b), cfg)
-            yield k, answer(tuned, k, k + 1, b=b)
+            parts = consensus_parts(model, sources[k : k + 1], identity, prior, b) if refine or to_consensus else None
+            tuned = yield from tune(np.array([k]), b, parts)
+            out = direct(tuned, k, k + 1, b)
+            if refine:  # the tuned copy answers the direct question; the other three stay as they were
+                out = DIRECT_WEIGHT * out + parts[1]
+            yield k, out.astype(np.float32)
         return
     net = model
     if mode == "identity" and steps > 0:
         keys = np.unique(np.linspace(0, len(sources) - 1, min(KEYFRAMES_FOR_IDENTITY_FINETUNE, len(sources))).round())
         keys = keys.astype(np.int64)
-        net = yield from _tuning(model, src_t[keys], ident_t, tensor(bases(keys)), cfg)
+        net = yield from tune(keys, bases(keys))
     with torch.no_grad():
         z = net.encode(ident_t[None])
     for s in range(0, len(sources), chunk):
         e = min(s + chunk, len(sources))
-        yield s, answer(net, s, e, z)
+        b = bases(range(s, e))
+        if refine:
+            d, others = consensus_parts(model, sources[s:e], identity, prior, b, need_direct=net is model)
+            out = DIRECT_WEIGHT * (d if net is model else direct(net, s, e, b, z)) + others
+        else:
+            out = direct(net, s, e, b, z)
+        yield s, out.astype(np.float32)
 
 
-def _tuning(model, sources, identity, bases, cfg):
+def _tuning(model, sources, identity, bases, cfg, consensus=None):
     """Fine-tune, yielding (None, (done, total)) after every step; returns the tuned copy."""
-    steps = iter_finetune(model, sources, identity, bases, cfg)
+    steps = iter_finetune(model, sources, identity, bases, cfg, consensus)
     while True:
         try:
             done = next(steps)
@@ -195,7 +207,7 @@ def _tuning(model, sources, identity, bases, cfg):
 
 
 def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | None = None,
-             refine: bool = DEFAULT_REFINE) -> np.ndarray:  # fmt: skip
+             refine: bool = DEFAULT_REFINE, _reference: str | None = None) -> np.ndarray:  # fmt: skip
     """The identity target's body in the pose source's pose.
 
     pose, identity: (13718, 3) arrays in metres on the template (the identity in any pose). The
@@ -209,11 +221,12 @@ def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | 
         raise ValueError(f"finetune_steps must be 0 or more, got {steps}")
     return transfer_sequence(np.asarray(pose)[None] if np.ndim(pose) == 2 else pose, identity,
                              finetune="frame" if steps else "none", model=model, refine=refine,
-                             _steps=steps)[0]  # fmt: skip
+                             _steps=steps, _reference=_reference)[0]  # fmt: skip
 
 
 def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT | None = None,
-                      refine: bool = False, _steps: int = DEFAULT_FINETUNE_STEPS) -> np.ndarray:  # fmt: skip
+                      refine: bool = False, _steps: int = DEFAULT_FINETUNE_STEPS,
+                      _reference: str | None = None) -> np.ndarray:  # fmt: skip
     """Every frame of a pose sequence (T, 13718, 3) with one identity; returns (T, 13718, 3) float32.
 
     finetune: "identity" fine-tunes once for the identity on up to 8 frames of the clip, then runs
@@ -222,12 +235,14 @@ def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT
     more; off by default for sequences, which then stay within 30 ms a frame.
     """
     chunks = [c for start, c in iter_transfer_sequence(poses, identity, finetune=finetune, model=model, refine=refine,
-                                                       _steps=_steps) if start is not None]  # fmt: skip
+                                                       _steps=_steps, _reference=_reference)
+              if start is not None]  # fmt: skip
     return np.concatenate(chunks)
 
 
 def iter_transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT | None = None,
-                           chunk: int = 16, refine: bool = False, _steps: int = DEFAULT_FINETUNE_STEPS):  # fmt: skip
+                           chunk: int = 16, refine: bool = False, _steps: int = DEFAULT_FINETUNE_STEPS,
+                           _reference: str | None = None):  # fmt: skip
     """``transfer_sequence`` as a generator of (first frame index, (n, 13718, 3) float32 results), so that
     a caller (the Blender operator) can show progress and stop between chunks; during fine-tuning it
     yields (None, (steps done, steps)) after every step. Every input is checked before any work."""
@@ -241,7 +256,7 @@ def iter_transfer_sequence(poses, identity, *, finetune: str = "identity", model
     model = model or _default_model()
     ident_c, _, _ = _canonical(ident.astype(np.float64))
     canon, backs, pelvises = zip(*(_canonical(f) for f in frames.astype(np.float64)), strict=True)
-    for start, out_c in _run_chunks(model, np.stack(canon), ident_c, finetune, _steps, chunk, refine):
+    for start, out_c in _run_chunks(model, np.stack(canon), ident_c, finetune, _steps, chunk, refine, _reference):
         if start is None:
             yield None, out_c
             continue

@@ -28,16 +28,26 @@ from .model import NIT
 from .prior import RotationPrior
 from .template import load_template
 
+DIRECT_WEIGHT = 0.25  # the direct answer's share; the mirrored one has as much, the cycle the rest
+
 
 def consensus(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: RotationPrior | None,
-              bases: np.ndarray | None, direct: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+              bases: np.ndarray | None) -> np.ndarray:  # fmt: skip
     """Refined results (n, V, 3) float64 for canonical sources (n, V, 3) and one canonical identity
     (V, 3). ``prior`` is the identity's factorised RotationPrior (its solver does the deformation
-    transfer), ``bases`` the sources' M_init from it (None for a network that rides on the source).
-    ``direct``: the direct answers (n, V, 3) where they come from elsewhere, a network fine-tuned for
-    this identity; the other three questions are about other bodies (the mirrored identity, the
-    source), so they are asked of ``net``, the network as trained (measured: asked of the fine-tuned
-    copy, the consensus was 29% worse: 12.2 against 9.5 mm on 12 pose-test triplets)."""
+    transfer), ``bases`` the sources' M_init from it (None for a network that rides on the source)."""
+    direct, others = consensus_parts(net, sources, identity, prior, bases)
+    return DIRECT_WEIGHT * direct + others
+
+
+def consensus_parts(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: RotationPrior | None,
+                    bases: np.ndarray | None, need_direct: bool = True):  # fmt: skip
+    """(direct answers, the weighted sum of the other three) of ``consensus``: the consensus is
+    ``DIRECT_WEIGHT * direct + others``. A network fine-tuned for this identity may then replace the
+    direct answers; the other three questions are about other bodies (the mirrored identity, the
+    source), so they stay with ``net``, the network as trained (measured: asked of the fine-tuned copy,
+    the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets). ``need_direct``
+    False skips the direct pass (and returns None for it). Returns (n, V, 3) float64 arrays."""
     t = load_template()
     n = len(sources)
     dev = next(net.parameters()).device
@@ -60,12 +70,11 @@ def consensus(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: Rotati
         return (None, t.reflect(out)) if mirror_only else (out[:n], t.reflect(out[n:]))
 
     idents = np.broadcast_to(identity, sources.shape)
-    answers, mirrored = run(sources, idents, bases if uses_prior else None, mirror_only=direct is not None)
-    direct = answers if direct is None else np.asarray(direct, dtype=np.float64)
+    direct, mirrored = run(sources, idents, bases if uses_prior else None, mirror_only=not need_direct)
     reverse_bases = None
     if uses_prior:  # M_init of the reverse questions: each source's body in the identity's pose
         reverse_bases = np.stack([RotationPrior(s, t).pose_like(identity) for s in sources])
     s_in_i, s_in_i_m = run(idents, sources, reverse_bases)
     s_in_i = 0.5 * (s_in_i + s_in_i_m)
     cycle = np.stack([prior.deformation_transfer(ref, src) for ref, src in zip(s_in_i, sources, strict=True)])
-    return 0.25 * (direct + mirrored) + 0.5 * cycle
+    return direct, DIRECT_WEIGHT * mirrored + (1.0 - 2 * DIRECT_WEIGHT) * cycle

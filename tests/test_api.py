@@ -124,3 +124,29 @@ def test_bad_input_is_named(tiny_dataset, tiny_model, what, message):
             transfer_sequence(src, ident, model=model)
         else:
             transfer(bad, ident, finetune_steps=0, model=model)
+
+
+def test_fine_tuning_to_the_consensus_moves_the_answer_towards_it(tiny_dataset, tiny_model):
+    """The default fine-tune (reference "consensus") teaches the network its refined result: the tuned
+    copy's own answer ends nearer the consensus than the untuned answer was."""
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    ff = transfer(src, ident, finetune_steps=0, model=model, refine=False)
+    target = transfer(src, ident, finetune_steps=0, model=model, refine=True)
+    tuned = transfer(src, ident, finetune_steps=20, model=model, refine=False)
+    before, after = (np.linalg.norm(x - target, axis=1).mean() for x in (ff, tuned))
+    assert after < 0.8 * before
+
+
+def test_fine_tuning_references_are_checked(tiny_dataset, tiny_model):
+    from nit_addon.finetune import FinetuneConfig, finetune
+
+    model, _ = tiny_model
+    src, ident = (torch.from_numpy(x.astype(np.float32)) for x in _pair(tiny_dataset))
+    with pytest.raises(ValueError, match="reference must be one of"):
+        finetune(model, src[None], ident, None, FinetuneConfig(steps=1, reference="truth"))
+    with pytest.raises(ValueError, match="needs the refined results"):
+        finetune(model, src[None], ident, None, FinetuneConfig(steps=1))
+    for reference in ("prior", "identity"):
+        out = transfer(src.numpy(), ident.numpy(), finetune_steps=2, model=model, refine=False, _reference=reference)
+        assert np.isfinite(out).all()
