@@ -20,7 +20,7 @@ WEIGHTS_PATH = ASSETS / "nit_weights.safetensors"
 DEFAULT_FINETUNE_STEPS = 50
 DEFAULT_REFINE = True  # single transfers; sequences default to off (speed)
 FINETUNE_MODES = ("identity", "frame", "none")
-KEYFRAMES_FOR_IDENTITY_FINETUNE = 8
+KEYFRAMES_FOR_IDENTITY_FINETUNE = 4  # motion set: 4 -> 7.0 mm, 8 -> 7.2 mm at twice the time
 
 
 class WeightsError(ValueError):
@@ -229,7 +229,7 @@ def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT
                       _reference: str | None = None) -> np.ndarray:  # fmt: skip
     """Every frame of a pose sequence (T, 13718, 3) with one identity; returns (T, 13718, 3) float32.
 
-    finetune: "identity" fine-tunes once for the identity on up to 8 frames of the clip, then runs
+    finetune: "identity" fine-tunes once for the identity on up to 4 frames of the clip, then runs
     every frame feed-forward (batched); "frame" fine-tunes for every frame (the paper); "none" is
     feed-forward only. refine: each frame by consensus (``nit_addon.refine``), about 0.2 s a frame
     more; off by default for sequences, which then stay within 30 ms a frame.
