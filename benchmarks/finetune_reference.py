@@ -1,7 +1,6 @@
 """Fine-tuning against another reference than the default consensus, on the same 40 triplets per set
-as `nit evaluate --max-triplets 40`, fine-tuned alone and fine-tuned then refined; writes
-docs/eval_ft_REFERENCE.json. "identity" is eq. 8 as written (the identity target as given), "prior"
-compares with M_init.
+as `nit evaluate --max-triplets 40` (fine-tuned, not refined); writes docs/eval_ft_REFERENCE.json.
+"identity" is eq. 8 as written (the identity target as given), "prior" compares with M_init.
 
     python benchmarks/finetune_reference.py identity|prior [WEIGHTS] [SET ...]
 """
@@ -28,11 +27,10 @@ def main() -> None:
     sets = [a for a in sys.argv[2:] if not a.endswith(".safetensors")] or ["pose-test", "id-test", "extreme", "dressed"]
     model, ds = load_model(weights), load_dataset("data/extanny")
 
-    def method(refine):
-        return lambda ident: (lambda src, rest: transfer(src, ident, finetune_steps=50, model=model, refine=refine,
-                                                         _reference=reference))  # fmt: skip
+    def tuned(ident):
+        return lambda src, _: transfer(src, ident, finetune_steps=50, model=model, refine=False, _reference=reference)
 
-    methods = {"fine-tuned": method(False), "fine-tuned + refined": method(True)}
+    methods = {"fine-tuned": tuned}
     out = {}
     for name in sets:
         res = evaluate(triplets(ds, name, 40), methods)
