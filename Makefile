@@ -29,13 +29,14 @@ assets: $(STAMP)
 
 # The datasets (the default ExtAnny, whose test sets the README reports, and the larger labelled set
 # the last run trains on), and the chain of runs behind the shipped weights, each resumable and
-# deterministic: nit-v1 from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3 (see the README).
+# deterministic: nit-v1 from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4 (see the README).
 data: $(STAMP)
 	$(BIN)/nit make-dataset data/extanny --seed 0 --overwrite
 	$(BIN)/nit make-dataset data/extanny-train --identities 64 --poses 96 --weak-identities 0 --test-identities 2 \
 		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --seed 1 --overwrite
 
 V4_STEPS ?= 6678
+V5_STEPS ?= 9652
 train: $(STAMP)
 	$(BIN)/nit train --config configs/nit-v1.json --out runs/nit-v1 --max-steps 6301
 	$(BIN)/nit export-weights runs/nit-v1 -o runs/nit-v1/nit-v1.safetensors
@@ -43,10 +44,12 @@ train: $(STAMP)
 	$(BIN)/nit export-weights runs/nit-v3 -o runs/nit-v3/nit-v3.safetensors
 	$(BIN)/nit train --config configs/nit-v4.json --out runs/nit-v4 --max-steps $(V4_STEPS)
 	$(BIN)/nit export-weights runs/nit-v4 -o runs/nit-v4/nit-v4.safetensors
-	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v4/nit-v4.safetensors --max-triplets 40 \
+	$(BIN)/nit train --config configs/nit-v5.json --out runs/nit-v5 --max-steps $(V5_STEPS)
+	$(BIN)/nit export-weights runs/nit-v5 -o runs/nit-v5/nit-v5.safetensors
+	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v5/nit-v5.safetensors --max-triplets 40 \
 		--json docs/eval.json --plot docs/curve.png --sheet docs/sheet.png
-	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v4/nit-v4.safetensors --set motion --json docs/eval.json
-	$(BIN)/nit export-weights runs/nit-v4 -o nit_addon/assets/nit_weights.safetensors --metrics docs/eval.json
+	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v5/nit-v5.safetensors --set motion --json docs/eval.json
+	$(BIN)/nit export-weights runs/nit-v5 -o nit_addon/assets/nit_weights.safetensors --metrics docs/eval.json
 
 # The ablations of the README (one core each; resumable like any run): the paper's base (offsets on the
 # source) at the shipped run's budget, and the supervision levels at 1,500 steps; then their errors.
