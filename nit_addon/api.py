@@ -12,7 +12,7 @@ import torch
 from .finetune import FinetuneConfig, iter_finetune
 from .model import NIT, ModelConfig
 from .prior import RotationPrior, _neutral_frames_inv, polar_rotation, triangle_frames
-from .refine import DIRECT_WEIGHT, consensus_parts
+from .refine import combine, consensus, consensus_parts
 from .template import ASSETS, load_template
 from .validate import as_body
 
@@ -163,8 +163,8 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
         """Fine-tune on the frames idx; returns the tuned copy (through ``yield from``)."""
         target = None
         if to_consensus:
-            d, others = parts if parts is not None else consensus_parts(model, sources[idx], identity, prior, b)
-            target = tensor(DIRECT_WEIGHT * d + others)
+            refined = combine(*parts) if parts is not None else consensus(model, sources[idx], identity, prior, b)
+            target = tensor(refined)
         return (yield from _tuning(model, src_t[idx], ident_t, tensor(b), cfg, target))
 
     if mode == "frame" and steps > 0:
@@ -174,7 +174,7 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
             tuned = yield from tune(np.array([k]), b, parts)
             out = direct(tuned, k, k + 1, b)
             if refine:  # the tuned copy answers the direct question; the other three stay as they were
-                out = DIRECT_WEIGHT * out + parts[1]
+                out = combine(out, parts[1])
             yield k, out.astype(np.float32)
         return
     net = model
@@ -189,7 +189,7 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
         b = bases(range(s, e))
         if refine:
             d, others = consensus_parts(model, sources[s:e], identity, prior, b, need_direct=net is model)
-            out = DIRECT_WEIGHT * (d if net is model else direct(net, s, e, b, z)) + others
+            out = combine(d if net is model else direct(net, s, e, b, z), others)
         else:
             out = direct(net, s, e, b, z)
         yield s, out.astype(np.float32)

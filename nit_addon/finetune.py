@@ -86,13 +86,14 @@ def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig, consens
     k = len(sources)
     ident = identity[None].expand(k, -1, -1)
     base_l1 = (sources if bases is None else bases)[:, kept]
-    with torch.no_grad():
-        initial, _ = tuned.forward_level1(sources, ident, bases)
-    ident_l1 = ident[:, kept]
-    if cfg.reference == "prior" and bases is not None:
-        ident_l1 = bases[:, kept]  # the pose's own creases are not pulled back to the rest pose
     if cfg.reference == "consensus":  # the refined result is both what to keep and where to stay
         ident_l1 = initial = consensus[:, kept]
+    else:
+        with torch.no_grad():
+            initial, _ = tuned.forward_level1(sources, ident, bases)
+        ident_l1 = ident[:, kept]
+        if cfg.reference == "prior" and bases is not None:
+            ident_l1 = bases[:, kept]  # the pose's own creases are not pulled back to the rest pose
     opt = torch.optim.Adam(tuned.parameters(), lr=cfg.lr)
     conditioning = tuned.condition(sources, bases)
     for step in range(cfg.steps):

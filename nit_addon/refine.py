@@ -36,14 +36,18 @@ def consensus(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: Rotati
     """Refined results (n, V, 3) float64 for canonical sources (n, V, 3) and one canonical identity
     (V, 3). ``prior`` is the identity's factorised RotationPrior (its solver does the deformation
     transfer), ``bases`` the sources' M_init from it (None for a network that rides on the source)."""
-    direct, others = consensus_parts(net, sources, identity, prior, bases)
+    return combine(*consensus_parts(net, sources, identity, prior, bases))
+
+
+def combine(direct: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """The consensus from its parts (``consensus_parts``), the direct answers possibly replaced."""
     return DIRECT_WEIGHT * direct + others
 
 
 def consensus_parts(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: RotationPrior | None,
                     bases: np.ndarray | None, need_direct: bool = True):  # fmt: skip
     """(direct answers, the weighted sum of the other three) of ``consensus``: the consensus is
-    ``DIRECT_WEIGHT * direct + others``. A network fine-tuned for this identity may then replace the
+    ``combine(direct, others)``. A network fine-tuned for this identity may then replace the
     direct answers; the other three questions are about other bodies (the mirrored identity, the
     source), so they stay with ``net``, the network as trained (measured: asked of the fine-tuned copy,
     the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets). ``need_direct``

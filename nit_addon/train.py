@@ -274,21 +274,19 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
             if cfg.mirror:
                 flip = np.random.default_rng([cfg.seed, 3, epoch, b, rank]).random(len(batch)) < 0.5
 
-            def meshes(rows_, full=None, flip=flip):
-                out_ = np.stack([v[i] if full is None else full(k) for k, i in enumerate(rows_)])
+            def batch_of(bodies: list[np.ndarray], flip=flip) -> torch.Tensor:
+                """The stacked bodies (a copy) with the flipped triplets' mirrored, on the device."""
+                out_ = np.stack(bodies)
                 out_[flip] = tmpl.reflect(out_[flip])
-                return out_
+                return torch.from_numpy(out_).to(device)
 
-            src = torch.from_numpy(meshes(batch[:, 0])).to(device)
-            ident = torch.from_numpy(meshes(batch[:, 1])).to(device)
-            same = torch.from_numpy(meshes(batch[:, 2])).to(device)
+            src, ident, same = (batch_of([v[i] for i in batch[:, c]]) for c in range(3))
             labelled = torch.from_numpy(batch[:, 3] >= 0).to(device)
-            truth = torch.from_numpy(meshes(np.where(batch[:, 3] >= 0, batch[:, 3], batch[:, 0]))[:, kept]).to(device)
+            truth = batch_of([v[i] for i in np.where(batch[:, 3] >= 0, batch[:, 3], batch[:, 0])])[:, kept]
             base = None
             if priors is not None:
                 # the prior commutes with the mirror (the neutral body is symmetric to 0.4 mm): reflect M_init
-                pairs = [(int(s), int(i)) for s, i in batch[:, :2]]
-                base = torch.from_numpy(meshes(batch[:, 0], lambda k, pairs=pairs: priors.get(*pairs[k]))).to(device)
+                base = batch_of([priors.get(int(s), int(i)) for s, i in batch[:, :2]])
             if cfg.align_truth:
                 onto = (src if base is None else base)[:, kept].cpu().numpy()
                 truth = torch.from_numpy(procrustes_align(truth.cpu().numpy(), onto).astype(np.float32)).to(device)
