@@ -163,7 +163,7 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
         """Fine-tune on the frames idx; returns the tuned copy (through ``yield from``)."""
         target = None
         if to_consensus:
-            refined = combine(*parts) if parts is not None else consensus(model, sources[idx], identity, prior, b)
+            refined = combine(parts) if parts is not None else consensus(model, sources[idx], identity, prior, b)
             target = tensor(refined)
         return (yield from _tuning(model, src_t[idx], ident_t, tensor(b), cfg, target))
 
@@ -174,7 +174,7 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
             tuned = yield from tune(np.array([k]), b, parts)
             out = direct(tuned, k, k + 1, b)
             if refine:  # the tuned copy answers the direct question; the other three stay as they were
-                out = combine(out, parts[1])
+                out = combine(parts, out)
             yield k, out.astype(np.float32)
         return
     net = model
@@ -188,8 +188,8 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
         e = min(s + chunk, len(sources))
         b = bases(range(s, e))
         if refine:
-            d, others = consensus_parts(model, sources[s:e], identity, prior, b, need_direct=net is model)
-            out = combine(d if net is model else direct(net, s, e, b, z), others)
+            parts = consensus_parts(model, sources[s:e], identity, prior, b)
+            out = combine(parts, None if net is model else direct(net, s, e, b, z))
         else:
             out = direct(net, s, e, b, z)
         yield s, out.astype(np.float32)

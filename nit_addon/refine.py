@@ -13,22 +13,40 @@ an identity I, both in the canonical frame (facing -Y, pelvis at the origin):
    (Sumner-Popovic) applies it to I. This is the oracle baseline of the evaluation, with the
    oracle's rest pose replaced by the network's estimate S_I.
 
-The result is ``(direct + mirrored) / 4 + cycle / 2``: equal weight to the network's two direct
-answers and to the geometric route, chosen a priori and not fitted on a test set. Cost: four
-network passes, one factorisation of the source's mesh (for the reverse question's prior) and one
-Poisson solve on the identity's, already factorised.
+The result is ``(1 - w) (direct + mirrored) / 2 + w cycle``. The cycle's weight w is one half,
+chosen a priori, while the two routes agree, and falls off where they disagree:
+w = 1/2 min(1, (GATE_MM / d)^2), with d the mean distance in mm between the network's answer
+(direct and mirrored averaged) and the cycle's after a rigid alignment. The cycle is the route
+that fails first on bodies unlike any in training, since the reverse question makes such a body the
+pose source; there the two disagree by 25 mm and more, against a median of 9 to 13 mm on ordinary
+bodies. GATE_MM was chosen on a validation split that no test set shares (the training identities in
+the held-out poses, meshes that training never reads; see the README). Cost: four network passes,
+one factorisation of the source's mesh (for the reverse question's prior) and one Poisson solve on
+the identity's, already factorised.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import torch
 
+from .geometry import per_vertex_error_mm
 from .model import NIT
 from .prior import RotationPrior
 from .template import load_template
 
-DIRECT_WEIGHT = 0.25  # the direct answer's share; the mirrored one has as much, the cycle the rest
+CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirrored split the rest
+GATE_MM = 12.0  # disagreement (mm) beyond which the cycle's share falls off as (GATE_MM / d)^2
+
+
+class Parts(NamedTuple):
+    """The consensus in parts: ``combine(parts)`` is ``direct_weight * direct + others``."""
+
+    direct: np.ndarray  # (n, V, 3) the network's direct answers
+    others: np.ndarray  # (n, V, 3) the weighted mirrored and cycle answers
+    direct_weight: np.ndarray  # (n,) the direct answer's share, (1 - w) / 2
 
 
 def consensus(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: RotationPrior | None,
@@ -36,49 +54,53 @@ def consensus(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: Rotati
     """Refined results (n, V, 3) float64 for canonical sources (n, V, 3) and one canonical identity
     (V, 3). ``prior`` is the identity's factorised RotationPrior (its solver does the deformation
     transfer), ``bases`` the sources' M_init from it (None for a network that rides on the source)."""
-    return combine(*consensus_parts(net, sources, identity, prior, bases))
+    return combine(consensus_parts(net, sources, identity, prior, bases))
 
 
-def combine(direct: np.ndarray, others: np.ndarray) -> np.ndarray:
-    """The consensus from its parts (``consensus_parts``), the direct answers possibly replaced."""
-    return DIRECT_WEIGHT * direct + others
+def combine(parts: Parts, direct: np.ndarray | None = None) -> np.ndarray:
+    """The consensus from its parts, with ``direct`` (a fine-tuned network's answers) in place of the
+    direct answers where given."""
+    d = parts.direct if direct is None else direct
+    return parts.direct_weight[:, None, None] * d + parts.others
+
+
+def cycle_weight(answer: np.ndarray, cycle: np.ndarray) -> np.ndarray:
+    """The cycle's share (n,) from its disagreement with the network's answer, both (n, V, 3)."""
+    d = per_vertex_error_mm(cycle, answer).mean(-1)
+    return CYCLE_WEIGHT * np.minimum(1.0, (GATE_MM / np.maximum(d, 1e-9)) ** 2)
 
 
 def consensus_parts(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: RotationPrior | None,
-                    bases: np.ndarray | None, need_direct: bool = True):  # fmt: skip
-    """(direct answers, the weighted sum of the other three) of ``consensus``: the consensus is
-    ``combine(direct, others)``. A network fine-tuned for this identity may then replace the
-    direct answers; the other three questions are about other bodies (the mirrored identity, the
+                    bases: np.ndarray | None) -> Parts:  # fmt: skip
+    """``consensus`` in parts (``Parts``), so that a network fine-tuned for this identity may replace
+    the direct answers. The other three questions are about other bodies (the mirrored identity, the
     source), so they stay with ``net``, the network as trained (measured: asked of the fine-tuned copy,
-    the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets). ``need_direct``
-    False skips the direct pass (and returns None for it). Returns (n, V, 3) float64 arrays."""
+    the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets); the gate, too, is
+    measured on ``net``'s answers. Arrays are float64."""
     t = load_template()
     n = len(sources)
     dev = next(net.parameters()).device
     uses_prior = net.config.base == "prior"
     prior = prior or RotationPrior(identity, t)
 
-    def run(src: np.ndarray, ident: np.ndarray, base: np.ndarray | None, mirror_only: bool = False):
-        """N on the given questions and their mirror images, answers mirrored back: (given, mirrored),
-        given None with ``mirror_only``."""
-
-        def questions(x):
-            return None if x is None else (t.reflect(x) if mirror_only else np.concatenate([x, t.reflect(x)]))
+    def run(src: np.ndarray, ident: np.ndarray, base: np.ndarray | None):
+        """N on the given questions and their mirror images: (answers, mirrored answers mirrored back)."""
 
         def tensor(x):
-            return None if x is None else torch.from_numpy(x.astype(np.float32)).to(dev)
+            return None if x is None else torch.from_numpy(np.concatenate([x, t.reflect(x)]).astype(np.float32)).to(dev)
 
         with torch.no_grad():
-            out = net(tensor(questions(src)), tensor(questions(ident)), base=tensor(questions(base))).cpu().numpy()
-        out = out.astype(np.float64)
-        return (None, t.reflect(out)) if mirror_only else (out[:n], t.reflect(out[n:]))
+            out = net(tensor(src), tensor(ident), base=tensor(base)).cpu().numpy().astype(np.float64)
+        return out[:n], t.reflect(out[n:])
 
     idents = np.broadcast_to(identity, sources.shape)
-    direct, mirrored = run(sources, idents, bases if uses_prior else None, mirror_only=not need_direct)
+    direct, mirrored = run(sources, idents, bases if uses_prior else None)
     reverse_bases = None
     if uses_prior:  # M_init of the reverse questions: each source's body in the identity's pose
         reverse_bases = np.stack([RotationPrior(s, t).pose_like(identity) for s in sources])
     s_in_i, s_in_i_m = run(idents, sources, reverse_bases)
     s_in_i = 0.5 * (s_in_i + s_in_i_m)
     cycle = np.stack([prior.deformation_transfer(ref, src) for ref, src in zip(s_in_i, sources, strict=True)])
-    return direct, DIRECT_WEIGHT * mirrored + (1.0 - 2 * DIRECT_WEIGHT) * cycle
+    w = cycle_weight(0.5 * (direct + mirrored), cycle)
+    half = 0.5 * (1.0 - w)
+    return Parts(direct, half[:, None, None] * mirrored + w[:, None, None] * cycle, half)
