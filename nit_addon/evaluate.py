@@ -33,6 +33,7 @@ def delta_loc_variation(ds: Dataset, batch: int = 32) -> dict[str, float]:
 
 
 SETS = ("pose-test", "id-test", "extreme", "dressed")
+VALIDATION = "validation"  # for choosing test-time settings; shares no body with SETS
 
 
 @dataclass
@@ -52,19 +53,19 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
 
     pose-test: held-out identities in held-out poses. id-test: held-out identities in training poses.
     extreme / dressed: the OOD identity as target, the held-out labelled identities as sources, in the
-    held-out poses (``OUT/extreme``, ``OUT/dressed``).
+    held-out poses (``OUT/extreme``, ``OUT/dressed``). validation: the training identities in the
+    held-out poses (meshes that training never reads; no body of the test sets), for choosing
+    test-time settings without looking at a test set.
     """
     meta = ds.meta
     tids, tposes = meta["test_identities"], meta["test_poses"]
     v = ds.vertices
     out: list[Triplet] = []
-    if which in ("pose-test", "id-test"):
-        if which == "pose-test":
-            poses = tposes
-        else:
-            poses = [p for p in range(1, len(meta["poses"])) if p not in tposes]
-        for b in tids:
-            for a in tids:
+    if which in ("pose-test", "id-test", VALIDATION):
+        ids = tids if which != VALIDATION else [i for i in range(meta["labelled_identities"]) if i not in tids]
+        poses = tposes if which != "id-test" else [p for p in range(1, len(meta["poses"])) if p not in tposes]
+        for b in ids:
+            for a in ids:
                 if a == b:
                     continue
                 for p in poses:
@@ -83,7 +84,7 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
                     out.append(Triplet(v[ds.find(a, k)], v[ds.find(a, 0)], sub.vertices[sub.find(b, 0)],
                                        sub.vertices[sub.find(b, j)], (which, b), pose["family"]))  # fmt: skip
     else:
-        raise ValueError(f"unknown evaluation set {which!r}; known: {', '.join(SETS)}")
+        raise ValueError(f"unknown evaluation set {which!r}; known: {', '.join((*SETS, VALIDATION))}")
     if len(out) > max_triplets:
         keep = np.sort(np.random.default_rng(seed).choice(len(out), max_triplets, replace=False))
         out = [out[i] for i in keep]

@@ -15,14 +15,14 @@ an identity I, both in the canonical frame (facing -Y, pelvis at the origin):
 
 The result is ``(1 - w) (direct + mirrored) / 2 + w cycle``. The cycle's weight w is one half,
 chosen a priori, while the two routes agree, and falls off where they disagree:
-w = 1/2 min(1, (GATE_MM / d)^2), with d the mean distance in mm between the network's answer
-(direct and mirrored averaged) and the cycle's after a rigid alignment. The cycle is the route
-that fails first on bodies unlike any in training, since the reverse question makes such a body the
-pose source; there the two disagree by 25 mm and more, against a median of 9 to 13 mm on ordinary
-bodies. GATE_MM was chosen on a validation split that no test set shares (the training identities in
-the held-out poses, meshes that training never reads; see the README). Cost: four network passes,
-one factorisation of the source's mesh (for the reverse question's prior) and one Poisson solve on
-the identity's, already factorised.
+w = 1/2 min(1, GATE_MM / d), with d the mean distance in mm between the network's answer (direct and
+mirrored averaged) and the cycle's after a rigid alignment. The cycle is the route that fails first
+on bodies unlike any in training, since the reverse question makes such a body the pose source;
+there the two disagree by 15 mm in the median and up to 36 mm, against 9 to 13 mm on ordinary
+bodies. GATE_MM and the power were chosen on two validation sets that share no body with any test
+set (``benchmarks/refine_gate.py``; the README has the table). Cost: four network passes, one
+factorisation of the source's mesh (for the reverse question's prior) and one Poisson solve on the
+identity's, already factorised.
 """
 
 from __future__ import annotations
@@ -38,7 +38,8 @@ from .prior import RotationPrior
 from .template import load_template
 
 CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirrored split the rest
-GATE_MM = 12.0  # disagreement (mm) beyond which the cycle's share falls off as (GATE_MM / d)^2
+GATE_MM = 8.0  # disagreement (mm) beyond which the cycle's share falls off as (GATE_MM / d)^GATE_POWER
+GATE_POWER = 1.0  # both chosen on validation sets (benchmarks/refine_gate.py)
 
 
 class Parts(NamedTuple):
@@ -64,10 +65,12 @@ def combine(parts: Parts, direct: np.ndarray | None = None) -> np.ndarray:
     return parts.direct_weight[:, None, None] * d + parts.others
 
 
-def cycle_weight(answer: np.ndarray, cycle: np.ndarray) -> np.ndarray:
-    """The cycle's share (n,) from its disagreement with the network's answer, both (n, V, 3)."""
+def cycle_weight(answer: np.ndarray, cycle: np.ndarray, gate_mm: float = GATE_MM,
+                 power: float = GATE_POWER) -> np.ndarray:  # fmt: skip
+    """The cycle's share (n,) from its disagreement with the network's answer, both (n, V, 3).
+    (``benchmarks/refine_gate.py`` scans gate_mm and power.)"""
     d = per_vertex_error_mm(cycle, answer).mean(-1)
-    return CYCLE_WEIGHT * np.minimum(1.0, (GATE_MM / np.maximum(d, 1e-9)) ** 2)
+    return CYCLE_WEIGHT * np.minimum(1.0, (gate_mm / np.maximum(d, 1e-9)) ** power)
 
 
 def consensus_parts(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: RotationPrior | None,
@@ -77,6 +80,15 @@ def consensus_parts(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: 
     source), so they stay with ``net``, the network as trained (measured: asked of the fine-tuned copy,
     the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets); the gate, too, is
     measured on ``net``'s answers. Arrays are float64."""
+    direct, mirrored, cycle = answers(net, sources, identity, prior, bases)
+    w = cycle_weight(0.5 * (direct + mirrored), cycle)
+    half = 0.5 * (1.0 - w)
+    return Parts(direct, half[:, None, None] * mirrored + w[:, None, None] * cycle, half)
+
+
+def answers(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: RotationPrior | None,
+            bases: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The three routes, ungated: (direct, mirrored, cycle) answers, each (n, V, 3) float64."""
     t = load_template()
     n = len(sources)
     dev = next(net.parameters()).device
@@ -101,6 +113,4 @@ def consensus_parts(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: 
     s_in_i, s_in_i_m = run(idents, sources, reverse_bases)
     s_in_i = 0.5 * (s_in_i + s_in_i_m)
     cycle = np.stack([prior.deformation_transfer(ref, src) for ref, src in zip(s_in_i, sources, strict=True)])
-    w = cycle_weight(0.5 * (direct + mirrored), cycle)
-    half = 0.5 * (1.0 - w)
-    return Parts(direct, half[:, None, None] * mirrored + w[:, None, None] * cycle, half)
+    return direct, mirrored, cycle

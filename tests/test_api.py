@@ -77,7 +77,7 @@ def test_refinement_is_the_consensus_of_its_four_answers(tiny_dataset, tiny_mode
     from nit_addon.api import _canonical
     from nit_addon.geometry import mean_vertex_error_mm
     from nit_addon.prior import deformation_transfer
-    from nit_addon.refine import GATE_MM
+    from nit_addon.refine import GATE_MM, GATE_POWER
     from nit_addon.template import load_template
 
     model, _ = tiny_model
@@ -92,7 +92,7 @@ def test_refinement_is_the_consensus_of_its_four_answers(tiny_dataset, tiny_mode
     direct, mirrored = ff(src, ident), t.reflect(ff(t.reflect(src), t.reflect(ident)))
     src_in_ident = 0.5 * (ff(ident, src) + t.reflect(ff(t.reflect(ident), t.reflect(src))))
     answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
-    w = 0.5 * min(1.0, (GATE_MM / mean_vertex_error_mm(cycle, answer)) ** 2)  # the cycle's share
+    w = 0.5 * min(1.0, (GATE_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)  # the cycle's share
     by_hand = (1 - w) * answer + w * cycle
     refined = transfer(src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True)
     refined = (refined - pelvis) @ back  # back to the canonical frame
@@ -102,21 +102,21 @@ def test_refinement_is_the_consensus_of_its_four_answers(tiny_dataset, tiny_mode
 
 
 def test_the_gate_turns_down_a_cycle_that_disagrees():
-    """The cycle keeps half the weight while it agrees with the network's answer within GATE_MM, a
-    quarter at twice that, and a rigid motion between the two does not count as disagreement."""
+    """The cycle keeps half the weight while it agrees with the network's answer within GATE_MM, less
+    at twice that, and a rigid motion between the two does not count as disagreement."""
     from nit_addon.geometry import mean_vertex_error_mm
-    from nit_addon.refine import CYCLE_WEIGHT, GATE_MM, cycle_weight
+    from nit_addon.refine import CYCLE_WEIGHT, GATE_MM, GATE_POWER, cycle_weight
 
     rng = np.random.default_rng(0)
     answer = rng.normal(size=(1, 500, 3))
     noise = rng.normal(size=(1, 500, 3))
     rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    for target, expect in ((0.5 * GATE_MM, CYCLE_WEIGHT), (2 * GATE_MM, CYCLE_WEIGHT / 4)):
+    for target, expect in ((0.5 * GATE_MM, CYCLE_WEIGHT), (2 * GATE_MM, CYCLE_WEIGHT / 2**GATE_POWER)):
         scale = target / mean_vertex_error_mm(answer + noise, answer)
         cycle = (answer + scale * noise) @ rz.T + 3.0  # turned and moved: only the shape counts
         d = mean_vertex_error_mm(cycle[0], answer[0])
         assert abs(d - target) < 0.05 * target
-        assert cycle_weight(answer, cycle)[0] == pytest.approx(CYCLE_WEIGHT * min(1.0, (GATE_MM / d) ** 2))
+        assert cycle_weight(answer, cycle)[0] == pytest.approx(CYCLE_WEIGHT * min(1.0, (GATE_MM / d) ** GATE_POWER))
         assert cycle_weight(answer, cycle)[0] == pytest.approx(expect, rel=0.15)
 
 

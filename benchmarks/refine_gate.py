@@ -1,0 +1,70 @@
+"""How the refinement's gate was chosen: the three routes of ``refine.answers`` on validation
+triplets, then the consensus error for a grid of gate thresholds and powers, ungated and without the
+cycle. The choice is the lowest mean over the two validation sets that share no body with any test
+set: the training identities of data/extanny in its held-out poses ("validation"), and the extreme
+identities of a separate small ExtAnny, seed 11 ("data/extanny-val:extreme", made by ``make data``).
+Test sets can be added as columns (to look after choosing, not to choose).
+
+    python benchmarks/refine_gate.py [--dataset data/extanny] [--max-triplets 200] [SET | PATH:SET ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+GATES_MM = (8.0, 10.0, 12.0, 15.0, 20.0)
+POWERS = (1.0, 2.0, 4.0)
+
+
+def main() -> None:
+    import numpy as np
+
+    from nit_addon.api import _canonical, _prior_for, load_model
+    from nit_addon.dataset import load_dataset
+    from nit_addon.evaluate import VALIDATION, triplets
+    from nit_addon.geometry import mean_vertex_error_mm
+    from nit_addon.refine import answers, cycle_weight
+
+    p = argparse.ArgumentParser()
+    p.add_argument("sets", nargs="*", default=[VALIDATION, "data/extanny-val:extreme"])
+    p.add_argument("--dataset", default="data/extanny")
+    p.add_argument("--max-triplets", type=int, default=200)
+    a = p.parse_args()
+    model = load_model()
+    columns = {}
+    for name in a.sets:
+        path, which = name.rsplit(":", 1) if ":" in name else (a.dataset, name)
+        routes, truths = [], []
+        for c in triplets(load_dataset(path), which, a.max_triplets):
+            src = _canonical(np.asarray(c.source, dtype=np.float64))[0][None]
+            ident = _canonical(np.asarray(c.identity, dtype=np.float64))[0]
+            prior = _prior_for(ident)
+            routes.append([r[0] for r in answers(model, src, ident, prior, prior.pose_like(src[0])[None])])
+            truths.append(np.asarray(c.truth, dtype=np.float64))
+        direct, mirrored, cycle = (np.stack(r) for r in zip(*routes, strict=True))
+        answer, truth = 0.5 * (direct + mirrored), np.stack(truths)
+
+        def err(w, answer=answer, cycle=cycle, truth=truth):
+            w = np.broadcast_to(w, len(truth))[:, None, None]
+            return float(mean_vertex_error_mm((1 - w) * answer + w * cycle, truth).mean())
+
+        col = {"without the cycle": err(0.0), "ungated (w = 1/2)": err(0.5)}
+        for g in GATES_MM:
+            for pw in POWERS:
+                col[f"gate {g:g} mm, power {pw:g}"] = err(cycle_weight(answer, cycle, g, pw))
+        columns[name] = col
+        print(f"{name}: {len(truth)} triplets", file=sys.stderr, flush=True)
+    chosen_by = [n for n in columns if n == VALIDATION or n.endswith(":extreme") and "extanny-val" in n]
+    print("| consensus | " + " | ".join(columns) + " | mean of the validation sets |")
+    print("|---|" + "---|" * (len(columns) + 1))
+    for row in next(iter(columns.values())):
+        mean = np.mean([columns[n][row] for n in chosen_by]) if chosen_by else float("nan")
+        print(f"| {row} | " + " | ".join(f"{col[row]:.2f}" for col in columns.values()) + f" | {mean:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
