@@ -16,6 +16,23 @@ def test_pose_test_triplets_pair_distinct_held_out_identities(tiny_dataset):
         assert c.family == ds.meta["poses"][tposes[0]]["family"]
 
 
+def test_validation_triplets_share_no_body_with_the_test_sets(tiny_dataset):
+    """Training identities in the held-out poses: none of the test identities, and no mesh that the
+    train split holds (training never reads them)."""
+    ds = tiny_dataset
+    tids, tposes = ds.meta["test_identities"], ds.meta["test_poses"]
+    cases = triplets(ds, "validation")
+    ids = [i for i in range(ds.meta["labelled_identities"]) if i not in tids]
+    assert len(cases) == len(ids) * (len(ids) - 1) * len(tposes) > 0
+    train = ds.vertices[ds.meta["splits"]["train"]]
+    tests = np.concatenate([ds.vertices[[ds.find(i, p) for p in range(len(ds.meta["poses"]))]] for i in tids])
+    for c in cases:
+        for body in (c.source, c.truth):
+            assert not (np.abs(train - body).max(axis=(1, 2)) == 0).any()
+        for body in (c.source, c.identity, c.truth):
+            assert not (np.abs(tests - body).max(axis=(1, 2)) == 0).any()
+
+
 def test_ood_triplets_use_the_ood_identity_as_target(tiny_dataset):
     from nit_addon.dataset import load_dataset
 
