@@ -28,8 +28,9 @@ assets: $(STAMP)
 	$(BIN)/python -m nit_addon.build_assets
 
 # The datasets (the default ExtAnny, whose test sets the README reports, the larger labelled set the
-# last run trains on, and a small one whose extreme identities validate the refinement's gate), and the chain of runs behind the shipped weights, each resumable and
-# deterministic: nit-v1 from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4 (see the README).
+# last run trains on, and a small one whose extreme identities validate the refinement's gate), and
+# the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1 from
+# scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4 (see the README).
 data: $(STAMP)
 	$(BIN)/nit make-dataset data/extanny --seed 0 --overwrite
 	$(BIN)/nit make-dataset data/extanny-train --identities 64 --poses 96 --weak-identities 0 --test-identities 2 \

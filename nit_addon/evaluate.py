@@ -85,6 +85,8 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
                                        sub.vertices[sub.find(b, j)], (which, b), pose["family"]))  # fmt: skip
     else:
         raise ValueError(f"unknown evaluation set {which!r}; known: {', '.join((*SETS, VALIDATION))}")
+    if not out:
+        raise ValueError(f"the {which} set of {ds.path} is empty (too few identities or poses for it)")
     if len(out) > max_triplets:
         keep = np.sort(np.random.default_rng(seed).choice(len(out), max_triplets, replace=False))
         out = [out[i] for i in keep]

@@ -13,13 +13,14 @@ an identity I, both in the canonical frame (facing -Y, pelvis at the origin):
    (Sumner-Popovic) applies it to I. This is the oracle baseline of the evaluation, with the
    oracle's rest pose replaced by the network's estimate S_I.
 
-The result is ``(1 - w) (direct + mirrored) / 2 + w cycle``. The cycle's weight w is one half,
-chosen a priori, while the two routes agree, and falls off where they disagree:
-w = 1/2 min(1, GATE_MM / d), with d the mean distance in mm between the network's answer (direct and
-mirrored averaged) and the cycle's after a rigid alignment. The cycle is the route that fails first
-on bodies unlike any in training, since the reverse question makes such a body the pose source;
-there the two disagree by 15 mm in the median and up to 36 mm, against 9 to 13 mm on ordinary
-bodies. GATE_MM and the power were chosen on two validation sets that share no body with any test
+The result is ``(1 - w) (direct + mirrored) / 2 + w cycle``, with w = 1/2 min(1, (GATE_MM / d) **
+GATE_POWER) and d the mean distance in mm between the network's answer (direct and mirrored
+averaged) and the cycle's after a rigid alignment. One half, the most the cycle gets, was fixed a
+priori; the gate lowers it almost everywhere, and most where the routes disagree most. Ordinary
+bodies disagree by 9 to 13 mm in the median, so the cycle gets 0.3 to 0.45 there. The cycle is the
+route that fails first on bodies unlike any in training, since the reverse question makes such a
+body the pose source. Those bodies disagree by 15 mm in the median and up to 36 mm, which gives 0.27
+down to 0.11. GATE_MM and the power were chosen on two validation sets that share no body with any test
 set (``benchmarks/refine_gate.py``; the README has the table). Cost: four network passes, one
 factorisation of the source's mesh (for the reverse question's prior) and one Poisson solve on the
 identity's, already factorised.
@@ -67,7 +68,7 @@ def combine(parts: Parts, direct: np.ndarray | None = None) -> np.ndarray:
 
 def cycle_weight(answer: np.ndarray, cycle: np.ndarray, gate_mm: float = GATE_MM,
                  power: float = GATE_POWER) -> np.ndarray:  # fmt: skip
-    """The cycle's share (n,) from its disagreement with the network's answer, both (n, V, 3).
+    """The cycle's share (n,) from its disagreement with the network's answer, both batched (n, V, 3).
     (``benchmarks/refine_gate.py`` scans gate_mm and power.)"""
     d = per_vertex_error_mm(cycle, answer).mean(-1)
     return CYCLE_WEIGHT * np.minimum(1.0, (gate_mm / np.maximum(d, 1e-9)) ** power)
@@ -78,7 +79,7 @@ def consensus_parts(net: NIT, sources: np.ndarray, identity: np.ndarray, prior: 
     """``consensus`` in parts (``Parts``), so that a network fine-tuned for this identity may replace
     the direct answers. The other three questions are about other bodies (the mirrored identity, the
     source), so they stay with ``net``, the network as trained (measured: asked of the fine-tuned copy,
-    the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets); the gate, too, is
+    the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets, measured ungated); the gate, too, is
     measured on ``net``'s answers. Arrays are float64."""
     direct, mirrored, cycle = answers(net, sources, identity, prior, bases)
     w = cycle_weight(0.5 * (direct + mirrored), cycle)

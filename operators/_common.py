@@ -114,8 +114,8 @@ def load_network(context=None):
     return _MODELS[key]
 
 
-REFINE_DESCRIPTION = ("Average four answers: the direct one, the mirrored one, and the reverse question through "
-                      "deformation transfer (about 0.2 s more a body; see the README)")
+REFINE_DESCRIPTION = ("Combine four answers, weighted: the direct one, the mirrored one, and the reverse question "
+                      "through deformation transfer (about 0.2 s more a body; see the README)")
 
 
 def default_finetune_steps(context=None) -> int:
