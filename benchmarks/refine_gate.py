@@ -16,6 +16,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+VALIDATION_SETS = ("validation", "data/extanny-val:extreme")  # the gate is chosen on these alone
 GATES_MM = (8.0, 10.0, 12.0, 15.0, 20.0)
 POWERS = (1.0, 2.0, 4.0)
 
@@ -25,12 +26,12 @@ def main() -> None:
 
     from nit_addon.api import _canonical, _prior_for, load_model
     from nit_addon.dataset import load_dataset
-    from nit_addon.evaluate import VALIDATION, triplets
+    from nit_addon.evaluate import triplets
     from nit_addon.geometry import mean_vertex_error_mm
     from nit_addon.refine import answers, cycle_weight
 
     p = argparse.ArgumentParser()
-    p.add_argument("sets", nargs="*", default=[VALIDATION, "data/extanny-val:extreme"])
+    p.add_argument("sets", nargs="*", default=list(VALIDATION_SETS))
     p.add_argument("--dataset", default="data/extanny")
     p.add_argument("--max-triplets", type=int, default=200)
     a = p.parse_args()
@@ -58,7 +59,7 @@ def main() -> None:
                 col[f"gate {g:g} mm, power {pw:g}"] = err(cycle_weight(answer, cycle, g, pw))
         columns[name] = col
         print(f"{name}: {len(truth)} triplets", file=sys.stderr, flush=True)
-    chosen_by = [n for n in columns if n == VALIDATION or n.endswith(":extreme") and "extanny-val" in n]
+    chosen_by = [n for n in columns if n in VALIDATION_SETS]
     print("| consensus | " + " | ".join(columns) + " | mean of the validation sets |")
     print("|---|" + "---|" * (len(columns) + 1))
     for row in next(iter(columns.values())):

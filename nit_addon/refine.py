@@ -33,7 +33,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from .geometry import per_vertex_error_mm
+from .geometry import mean_vertex_error_mm
 from .model import NIT
 from .prior import RotationPrior
 from .template import load_template
@@ -70,7 +70,7 @@ def cycle_weight(answer: np.ndarray, cycle: np.ndarray, gate_mm: float = GATE_MM
                  power: float = GATE_POWER) -> np.ndarray:  # fmt: skip
     """The cycle's share (n,) from its disagreement with the network's answer, both batched (n, V, 3).
     (``benchmarks/refine_gate.py`` scans gate_mm and power.)"""
-    d = per_vertex_error_mm(cycle, answer).mean(-1)
+    d = mean_vertex_error_mm(cycle, answer)
     return CYCLE_WEIGHT * np.minimum(1.0, (gate_mm / np.maximum(d, 1e-9)) ** power)
 
 

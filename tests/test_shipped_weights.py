@@ -30,7 +30,7 @@ def test_shipped_network_beats_copying_the_source_on_unseen_bodies(tiny_dataset)
 
 def test_refinement_beats_the_network_alone_on_unseen_bodies(tiny_dataset):
     """The consensus of four answers against the direct answer, both ways round, every pose. (On these
-    8 cases the gain is 4%, against 15% on the 40 pose-test triplets: in the one random pose the
+    8 cases the gain is 5.1%, against 15% on the 40 pose-test triplets: in the one random pose the
     direct answer is 25 mm off, and the gate, which only sees that the routes disagree, gives the
     better cycle less weight.)"""
     ds = tiny_dataset
@@ -43,4 +43,4 @@ def test_refinement_beats_the_network_alone_on_unseen_bodies(tiny_dataset):
             for refine in errs:
                 out = transfer(src, ident, finetune_steps=0, model=model, refine=refine)
                 errs[refine].append(mean_vertex_error_mm(out, truth))
-    assert np.mean(errs[True]) < 0.97 * np.mean(errs[False])
+    assert np.mean(errs[True]) < 0.95 * np.mean(errs[False])
