@@ -20,6 +20,7 @@ demo: $(STAMP)
 	$(BIN)/nit demo -o demo/nit_walk_sheet.png
 
 test: $(STAMP)
+	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 

@@ -11,8 +11,8 @@ ROOT_PACKAGE = __package__  # "bl_ext.user_default.nit" as an extension, "nit" a
 
 
 def site_folder(create: bool = False) -> str:
-    """The extension's own user folder (4.2+), or a folder under the user scripts for a legacy add-on
-    (Blender 3.4 - 4.1, which has no extension_path_user)."""
+    """The extension's own user folder (4.2+), or a folder under the user scripts for a legacy
+    add-on (Blender 3.4 - 4.1, which has no extension_path_user)."""
     ext_path = getattr(bpy.utils, "extension_path_user", None)
     if ext_path is not None and ROOT_PACKAGE.startswith("bl_ext."):
         return ext_path(ROOT_PACKAGE, path="site", create=create)
@@ -29,10 +29,10 @@ def add_site_to_path() -> None:
 
 
 def keep_triton_out() -> None:
-    """Blender before 4.2 (Debian's 3.4.1 here) crashes when torch loads triton's native library, which
-    PyPI's Linux torch brings along and which torch's optimiser imports on first use (seen: a segfault
-    in triton/knobs.py on the first fine-tune). NIT never uses triton (it is for torch.compile on
-    GPUs), so there its import is made to fail cleanly, before torch is loaded."""
+    """Blender before 4.2 (Debian's 3.4.1 here) crashes when torch loads triton's native library,
+    which PyPI's Linux torch brings along and which torch's optimiser imports on first use (seen: a
+    segfault in triton/knobs.py on the first fine-tune). NIT never uses triton (it is for
+    torch.compile on GPUs), so there its import is made to fail cleanly, before torch is loaded."""
     if bpy.app.version < (4, 2, 0) and "triton" not in sys.modules and "torch" not in sys.modules:
         sys.modules["triton"] = None
 

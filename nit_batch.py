@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Headless NIT: retarget (or transfer) in a .blend and save the result, for batch pipelines.
 
-    blender -b IN.blend -P nit_batch.py -- --pose-object A --identity-object B [--frames S-E] -o OUT.blend
-    python nit_batch.py IN.blend --pose-object A --identity-object B [--frames S-E] -o OUT.blend   (bpy wheel)
+    blender -b IN.blend -P nit_batch.py -- --pose-object A --identity-object B [--frames S-E] -o
+    OUT.blend python nit_batch.py IN.blend --pose-object A --identity-object B [--frames S-E] -o
+    OUT.blend   (bpy wheel)
 
 It calls the add-on's operators: the installed NIT extension when Blender has it enabled, else the
 add-on in this script's folder. With --frames it runs nit.retarget_animation, without it
@@ -21,24 +22,41 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-INSIDE_BLENDER = "bpy" in sys.modules  # run by `blender -P` (bpy is built in), not by `python nit_batch.py`
+INSIDE_BLENDER = (
+    "bpy" in sys.modules
+)  # run by `blender -P` (bpy is built in), not by `python nit_batch.py`
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
     inside_blender = INSIDE_BLENDER
-    p = argparse.ArgumentParser(prog="nit_batch.py", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="Both forms:\n" + __doc__.split("\n\n")[1])  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="nit_batch.py",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Both forms:\n" + __doc__.split("\n\n")[1],
+    )
     if not inside_blender:
-        p.add_argument("blend", help="the .blend to read (with the bpy wheel; in Blender give it before -P)")
+        p.add_argument(
+            "blend", help="the .blend to read (with the bpy wheel; in Blender give it before -P)"
+        )
     p.add_argument("--pose-object", required=True, help="name of the pose source object")
     p.add_argument("--identity-object", required=True, help="name of the identity target object")
-    p.add_argument("--frames", help="S-E: retarget these frames (default: transfer the current frame only)")
-    p.add_argument("--finetune", choices=["identity", "frame", "none"], default="identity",
-                   help="retarget fine-tuning (default: once per identity)")  # fmt: skip
+    p.add_argument(
+        "--frames", help="S-E: retarget these frames (default: transfer the current frame only)"
+    )
+    p.add_argument(
+        "--finetune",
+        choices=["identity", "frame", "none"],
+        default="identity",
+        help="retarget fine-tuning (default: once per identity)",
+    )
     p.add_argument("--finetune-steps", type=int, default=-1, help="-1: the add-on's default (50)")
-    p.add_argument("--refine", action=argparse.BooleanOptionalAction, default=None,
-                   help="refine by consensus (default: on for one transfer, off for a retarget)")
+    p.add_argument(
+        "--refine",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="refine by consensus (default: on for one transfer, off for a retarget)",
+    )
     p.add_argument("--output-mode", choices=["AUTO", "SHAPE_KEYS", "PC2"], default="AUTO")
     p.add_argument("--method", choices=["NETWORK", "PRIOR"], default="NETWORK")
     p.add_argument("-o", "--output", required=True, help="the .blend to write")
@@ -48,25 +66,31 @@ def parse(argv: list[str]) -> argparse.Namespace:
 
 def frames(text: str) -> tuple[int, int]:
     try:
-        start, end = (int(x) for x in text.split("-", 1)) if "-" in text[1:] else (int(text), int(text))
+        start, end = (
+            (int(x) for x in text.split("-", 1)) if "-" in text[1:] else (int(text), int(text))
+        )
     except ValueError:
         raise SystemExit(f"nit_batch: --frames must look like 1-100, got {text!r}") from None
     return start, end
 
 
 def ensure_operators(bpy) -> None:
-    """The NIT operators: Blender's enabled extension, else the add-on that sits beside this script."""
+    """The NIT operators: Blender's enabled extension, else the add-on that sits beside this
+    script."""
     if hasattr(bpy.types, "NIT_OT_transfer_identity"):
         return
     import addon_utils
 
     for mod in addon_utils.modules():  # the extension (4.2+), or the legacy add-on (3.4 - 4.1)
-        if mod.__name__ == "nit" or (mod.__name__.endswith(".nit") and mod.__name__.startswith("bl_ext.")):
+        if mod.__name__ == "nit" or (
+            mod.__name__.endswith(".nit") and mod.__name__.startswith("bl_ext.")
+        ):
             addon_utils.enable(mod.__name__, default_set=True)
             if hasattr(bpy.types, "NIT_OT_transfer_identity"):
                 return
-    spec = importlib.util.spec_from_file_location("nit", os.path.join(HERE, "__init__.py"),
-                                                  submodule_search_locations=[HERE])  # fmt: skip
+    spec = importlib.util.spec_from_file_location(
+        "nit", os.path.join(HERE, "__init__.py"), submodule_search_locations=[HERE]
+    )
     module = importlib.util.module_from_spec(spec)
     sys.modules["nit"] = module
     spec.loader.exec_module(module)
@@ -90,7 +114,9 @@ def main(argv: list[str]) -> int:
 
     span = frames(a.frames) if a.frames else None
     # a PC2 cache is written beside the .blend: save as OUT first so that it lands beside OUT
-    early = span is not None and (a.output_mode == "PC2" or (a.output_mode == "AUTO" and span[1] - span[0] >= 250))
+    early = span is not None and (
+        a.output_mode == "PC2" or (a.output_mode == "AUTO" and span[1] - span[0] >= 250)
+    )
     backup, wrote_out, done = None, False, False
     t0 = time.perf_counter()
     try:
@@ -104,17 +130,30 @@ def main(argv: list[str]) -> int:
             bpy.ops.wm.save_as_mainfile(filepath=out, check_existing=False, relative_remap=True)
             wrote_out = True
         if span is not None:
-            bpy.ops.nit.retarget_animation(pose_object=a.pose_object, identity_object=a.identity_object,
-                                           frame_start=span[0], frame_end=span[1], finetune=a.finetune,
-                                           finetune_steps=a.finetune_steps, output=a.output_mode,
-                                           method=a.method, refine=bool(a.refine))  # fmt: skip
+            bpy.ops.nit.retarget_animation(
+                pose_object=a.pose_object,
+                identity_object=a.identity_object,
+                frame_start=span[0],
+                frame_end=span[1],
+                finetune=a.finetune,
+                finetune_steps=a.finetune_steps,
+                output=a.output_mode,
+                method=a.method,
+                refine=bool(a.refine),
+            )
         else:
-            bpy.ops.nit.transfer_identity(pose_object=a.pose_object, identity_object=a.identity_object,
-                                          finetune_steps=a.finetune_steps, method=a.method,
-                                          refine=a.refine is not False)  # fmt: skip
+            bpy.ops.nit.transfer_identity(
+                pose_object=a.pose_object,
+                identity_object=a.identity_object,
+                finetune_steps=a.finetune_steps,
+                method=a.method,
+                refine=a.refine is not False,
+            )
         result = bpy.context.view_layer.objects.active
         tmp = out + ".tmp.blend"
-        bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, relative_remap=True, copy=True)
+        bpy.ops.wm.save_as_mainfile(
+            filepath=tmp, check_existing=False, relative_remap=True, copy=True
+        )
         os.replace(tmp, out)
         done = True
     except RuntimeError as e:  # an operator's error report, or Blender refusing a file
@@ -131,14 +170,19 @@ def main(argv: list[str]) -> int:
                 os.replace(backup, out)
         elif backup:
             os.remove(backup)
-    print(f"nit_batch: wrote {result.name!r} to {out} in {time.perf_counter() - t0:.1f} s", flush=True)
+    print(
+        f"nit_batch: wrote {result.name!r} to {out} in {time.perf_counter() - t0:.1f} s", flush=True
+    )
     return 0
 
 
 if __name__ == "__main__":
     if INSIDE_BLENDER and "--" not in sys.argv:
-        print("nit_batch: inside Blender give the options after --, as in "
-              "blender -b IN.blend -P nit_batch.py -- --pose-object A ...", file=sys.stderr)  # fmt: skip
+        print(
+            "nit_batch: inside Blender give the options after --, as in "
+            "blender -b IN.blend -P nit_batch.py -- --pose-object A ...",
+            file=sys.stderr,
+        )
         code = 2
     else:
         code = main(sys.argv[sys.argv.index("--") + 1 :] if INSIDE_BLENDER else sys.argv[1:])

@@ -1,13 +1,13 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The README's main job: a Blender scene from the bundled sample characters, retargeted with NIT.
 
-    python nit_demo.py [-o demo/nit_demo.blend] [--png demo/nit_demo.png] [--samples 16]   (bpy wheel)
-    blender -b -P nit_demo.py -- [same options]
+    python nit_demo.py [-o demo/nit_demo.blend] [--png demo/nit_demo.png] [--samples 16]   (bpy
+    wheel) blender -b -P nit_demo.py -- [same options]
 
-Ada walks (a 24-frame shape-key animation); Bruno and Chloe stand at rest. NIT retargets the walk onto
-Bruno (nit.retarget_animation, one fine-tune for the identity) and morphs Bruno into Chloe in Ada's
-pose (nit.morph_identity, its slider keyed from 0 to 1 over the walk). The scene is saved as a .blend
-and frame 12 is rendered with Cycles on the CPU.
+Ada walks (a 24-frame shape-key animation); Bruno and Chloe stand at rest. NIT retargets the walk
+onto Bruno (nit.retarget_animation, one fine-tune for the identity) and morphs Bruno into Chloe in
+Ada's pose (nit.morph_identity, its slider keyed from 0 to 1 over the walk). The scene is saved as a
+.blend and frame 12 is rendered with Cycles on the CPU.
 """
 
 from __future__ import annotations
@@ -20,8 +20,12 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-COLOURS = {"source": (0.35, 0.45, 0.65, 1), "identity": (0.75, 0.62, 0.5, 1), "result": (0.85, 0.45, 0.2, 1),
-           "morph": (0.55, 0.7, 0.35, 1)}  # fmt: skip
+COLOURS = {
+    "source": (0.35, 0.45, 0.65, 1),
+    "identity": (0.75, 0.62, 0.5, 1),
+    "result": (0.85, 0.45, 0.2, 1),
+    "morph": (0.55, 0.7, 0.35, 1),
+}
 
 
 def material(bpy, name: str, rgba):
@@ -67,12 +71,20 @@ def build_scene(bpy, nit_pkg: str, finetune: str = "identity") -> dict:
     objs = {}
     for name, x in xs.items():
         verts = walk[0] if name == walker else s["rest"][name]
-        lift = 0.0 if name == walker else floor_z - float(verts[:, 2].min())  # rest bodies stand on the floor
+        lift = (
+            0.0 if name == walker else floor_z - float(verts[:, 2].min())
+        )  # rest bodies stand on the floor
         obj = scene_kit.body_object(name, verts, t.faces, location=(x, 0.0, lift))
-        obj.data.materials.append(material(bpy, name, COLOURS["source" if name == walker else "identity"]))
+        obj.data.materials.append(
+            material(bpy, name, COLOURS["source" if name == walker else "identity"])
+        )
         objs[name] = obj
     scene_kit.animate_with_shape_keys(objs[walker], walk, start=1)
-    scene.nit.pose_object, scene.nit.identity_object, scene.nit.identity_b = objs[walker], objs["Bruno"], objs["Chloe"]
+    scene.nit.pose_object, scene.nit.identity_object, scene.nit.identity_b = (
+        objs[walker],
+        objs["Bruno"],
+        objs["Chloe"],
+    )
 
     timings = {}
     t0 = time.perf_counter()
@@ -93,8 +105,13 @@ def build_scene(bpy, nit_pkg: str, finetune: str = "identity") -> dict:
         morph.keyframe_insert('["nit_morph"]', frame=f)
 
     top = float(max(walk[:, :, 2].max(), *(r[:, 2].max() for r in s["rest"].values()))) + 0.12
-    for text, x in (("Chloe", -2.6), ("Bruno", -1.3), (f"{walker}: pose source", 0.0), ("NIT: Bruno in the walk", 1.3),
-                    ("morph: Bruno to Chloe", 2.6)):  # fmt: skip
+    for text, x in (
+        ("Chloe", -2.6),
+        ("Bruno", -1.3),
+        (f"{walker}: pose source", 0.0),
+        ("NIT: Bruno in the walk", 1.3),
+        ("morph: Bruno to Chloe", 2.6),
+    ):
         label(bpy, text, x, top)
     bpy.ops.mesh.primitive_plane_add(size=12, location=(0.0, 1.0, floor_z))
     bpy.context.active_object.data.materials.append(material(bpy, "floor", (0.8, 0.8, 0.8, 1)))
@@ -145,7 +162,9 @@ def main(argv: list[str]) -> int:
     t0 = time.perf_counter()
     try:
         timings = build_scene(bpy, nit_pkg)
-    except Exception as e:  # an operator's report (RuntimeError) or anything else: one line, status 1
+    except (
+        Exception
+    ) as e:  # an operator's report (RuntimeError) or anything else: one line, status 1
         print(f"nit_demo: {str(e).strip()}", file=sys.stderr)
         return 1
     out = os.path.abspath(a.output)
@@ -153,12 +172,18 @@ def main(argv: list[str]) -> int:
     tmp = out + ".tmp.blend"
     bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, copy=True)
     os.replace(tmp, out)
-    print(f"nit_demo: wrote {out} in {time.perf_counter() - t0:.1f} s "
-          f"({', '.join(f'{k} {v:.1f}' for k, v in timings.items())})", flush=True)  # fmt: skip
+    print(
+        f"nit_demo: wrote {out} in {time.perf_counter() - t0:.1f} s "
+        f"({', '.join(f'{k} {v:.1f}' for k, v in timings.items())})",
+        flush=True,
+    )
     if a.samples > 0:
         t0 = time.perf_counter()
         render(bpy, os.path.abspath(a.png), a.samples)
-        print(f"nit_demo: rendered {os.path.abspath(a.png)} in {time.perf_counter() - t0:.1f} s", flush=True)
+        print(
+            f"nit_demo: rendered {os.path.abspath(a.png)} in {time.perf_counter() - t0:.1f} s",
+            flush=True,
+        )
     return 0
 
 

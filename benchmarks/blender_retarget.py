@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Retarget N frames in background Blender (the bpy wheel, or `blender -b -P`), as `nit bench --blender`
-runs it: seconds split into evaluation, network and writing, and peak memory. Prints one JSON line."""
+"""Retarget N frames in background Blender (the bpy wheel, or `blender -b -P`), as `nit bench
+--blender` runs it: seconds split into evaluation, network and writing, and peak memory. Prints one
+JSON line."""
 
 from __future__ import annotations
 
@@ -39,12 +40,17 @@ def main(frames: int = 100, finetune: str = "identity") -> dict:
         kit.body_object("Bruno", s["rest"]["Bruno"], t.faces)
         rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         t0 = time.perf_counter()
-        bpy.ops.nit.retarget_animation(pose_object="Walker", identity_object="Bruno", finetune=finetune, output=output)
+        bpy.ops.nit.retarget_animation(
+            pose_object="Walker", identity_object="Bruno", finetune=finetune, output=output
+        )
         total = time.perf_counter() - t0
         secs = dict(bpy.data.objects["Bruno in Walker"]["nit_seconds"])
-        out[output] = {"total (s)": round(total, 2), **{f"{k} (s)": round(v, 2) for k, v in secs.items()},
-                       "peak RSS before (MB)": round(rss0), "peak RSS after (MB)": round(
-                           resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)}  # fmt: skip
+        out[output] = {
+            "total (s)": round(total, 2),
+            **{f"{k} (s)": round(v, 2) for k, v in secs.items()},
+            "peak RSS before (MB)": round(rss0),
+            "peak RSS after (MB)": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+        }
     return out
 
 

@@ -24,19 +24,36 @@ def main() -> None:
     if reference not in REFERENCES:
         raise SystemExit(f"reference must be one of {', '.join(REFERENCES)}")
     weights = sys.argv[2] if len(sys.argv) > 2 and sys.argv[2].endswith(".safetensors") else None
-    sets = [a for a in sys.argv[2:] if not a.endswith(".safetensors")] or ["pose-test", "id-test", "extreme", "dressed"]
+    sets = [a for a in sys.argv[2:] if not a.endswith(".safetensors")] or [
+        "pose-test",
+        "id-test",
+        "extreme",
+        "dressed",
+    ]
     model, ds = load_model(weights), load_dataset("data/extanny")
 
     def tuned(ident):
-        return lambda src, _: transfer(src, ident, finetune_steps=50, model=model, refine=False, _reference=reference)
+        return lambda src, _: transfer(
+            src, ident, finetune_steps=50, model=model, refine=False, _reference=reference
+        )
 
     methods = {"fine-tuned": tuned}
     out = {}
     for name in sets:
         res = evaluate(triplets(ds, name, 40), methods)
-        out[name] = {m: {k: r[k] for k in ("mean_mm", "median_mm", "pmd_e4", "per_family_mm")} for m, r in res.items()}
+        out[name] = {
+            m: {k: r[k] for k in ("mean_mm", "median_mm", "pmd_e4", "per_family_mm")}
+            for m, r in res.items()
+        }
         for m, r in res.items():
-            print(name, m, round(r["mean_mm"], 2), round(r["median_mm"], 2), round(r["pmd_e4"], 2), flush=True)
+            print(
+                name,
+                m,
+                round(r["mean_mm"], 2),
+                round(r["median_mm"], 2),
+                round(r["pmd_e4"], 2),
+                flush=True,
+            )
     with open(f"docs/eval_ft_{reference}.json", "w") as f:
         json.dump(out, f, indent=1)
 

@@ -5,7 +5,8 @@ set: the training identities of data/extanny in its held-out poses ("validation"
 identities of a separate small ExtAnny, seed 11 ("data/extanny-val:extreme", made by ``make data``).
 Test sets can be added as columns (to look after choosing, not to choose).
 
-    python benchmarks/refine_gate.py [--dataset data/extanny] [--max-triplets 200] [SET | PATH:SET ...]
+    python benchmarks/refine_gate.py [--dataset data/extanny] [--max-triplets 200] [SET | PATH:SET
+    ...]
 """
 
 from __future__ import annotations
@@ -44,7 +45,9 @@ def main() -> None:
             src = _canonical(np.asarray(c.source, dtype=np.float64))[0][None]
             ident = _canonical(np.asarray(c.identity, dtype=np.float64))[0]
             prior = _prior_for(ident)
-            routes.append([r[0] for r in answers(model, src, ident, prior, prior.pose_like(src[0])[None])])
+            routes.append(
+                [r[0] for r in answers(model, src, ident, prior, prior.pose_like(src[0])[None])]
+            )
             truths.append(np.asarray(c.truth, dtype=np.float64))
         direct, mirrored, cycle = (np.stack(r) for r in zip(*routes, strict=True))
         answer, truth = 0.5 * (direct + mirrored), np.stack(truths)
@@ -64,7 +67,11 @@ def main() -> None:
     print("|---|" + "---|" * (len(columns) + 1))
     for row in next(iter(columns.values())):
         mean = np.mean([columns[n][row] for n in chosen_by]) if chosen_by else float("nan")
-        print(f"| {row} | " + " | ".join(f"{col[row]:.2f}" for col in columns.values()) + f" | {mean:.2f} |")
+        print(
+            f"| {row} | "
+            + " | ".join(f"{col[row]:.2f}" for col in columns.values())
+            + f" | {mean:.2f} |"
+        )
 
 
 if __name__ == "__main__":

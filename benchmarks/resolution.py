@@ -31,15 +31,21 @@ def main() -> None:
         return lambda src, _rest: transfer(src, ident, finetune_steps=0, model=model, refine=False)
 
     def paper(ident):
-        return lambda src, _rest: up(transfer(src, ident, finetune_steps=0, model=model, refine=False)[up.kept], ident)
+        return lambda src, _rest: up(
+            transfer(src, ident, finetune_steps=0, model=model, refine=False)[up.kept], ident
+        )
 
-    methods = {"barycentric offsets on the full-resolution prior (shipped)": ours,
-               "paper: level-1 vertices + identity's local Laplacian coordinates": paper}  # fmt: skip
-    by_set = {s: evaluate(triplets(ds, s, a.max_triplets), methods) for s in ("pose-test", "id-test")}
+    methods = {
+        "barycentric offsets on the full-resolution prior (shipped)": ours,
+        "paper: level-1 vertices + identity's local Laplacian coordinates": paper,
+    }
+    by_set = {
+        s: evaluate(triplets(ds, s, a.max_triplets), methods) for s in ("pose-test", "id-test")
+    }
     print(markdown_table(by_set))
     # the ceiling of any level-1 prediction: the true residual over the prior at the 2,297 level-1
-    # vertices, carried up by the shipped barycentric up-sampling. What a full-resolution last decoder
-    # stage could gain over it is bounded by this figure.
+    # vertices, carried up by the shipped barycentric up-sampling. What a full-resolution last
+    # decoder stage could gain over it is bounded by this figure.
     import numpy as np
 
     from nit_addon.geometry import per_vertex_error_mm
@@ -56,10 +62,14 @@ def main() -> None:
             base = prior.pose_like(c.source)
             errs.append(per_vertex_error_mm(base + upm @ (c.truth - base)[kept], c.truth).mean())
         ceiling[s] = float(np.mean(errs))
-        print(f"{s}: ideal level-1 offsets on the prior, barycentric up-sampling: {ceiling[s]:.2f} mm")
+        print(
+            f"{s}: ideal level-1 offsets on the prior, barycentric up-sampling: {ceiling[s]:.2f} mm"
+        )
     if a.json:
-        slim = {s: {m: {k: v for k, v in r.items() if k != "per_vertex_mm"} for m, r in res.items()}
-                for s, res in by_set.items()}  # fmt: skip
+        slim = {
+            s: {m: {k: v for k, v in r.items() if k != "per_vertex_mm"} for m, r in res.items()}
+            for s, res in by_set.items()
+        }
         slim["ideal level-1 offsets (mean mm)"] = ceiling
         with open(a.json, "w") as f:
             json.dump(slim, f, indent=1)

@@ -1,8 +1,8 @@
 """NIT core: neural identity transfer between human meshes on the anny/MakeHuman template.
 
 torch + numpy + scipy only (no bpy, no anny at run time). The rotation prior, the template and mesh
-I/O need numpy alone: torch is imported on first use of the network, so that ``import nit_addon`` and
-``prior_transfer`` work where torch is not installed. The public surface, (13718, 3) float32
+I/O need numpy alone: torch is imported on first use of the network, so that ``import nit_addon``
+and ``prior_transfer`` work where torch is not installed. The public surface, (13718, 3) float32
 arrays in metres in the template's vertex order:
 
 - ``load_model(path=None)``: the network, the shipped weights by default.
@@ -18,8 +18,13 @@ arrays in metres in the template's vertex order:
 from .prior import prior_transfer
 from .template import load_template
 
-_LAZY = {"load_model": "api", "transfer": "api", "transfer_sequence": "api", "read_template_mesh": "mesh_io",
-         "write_mesh": "mesh_io"}  # fmt: skip
+_LAZY = {
+    "load_model": "api",
+    "transfer": "api",
+    "transfer_sequence": "api",
+    "read_template_mesh": "mesh_io",
+    "write_mesh": "mesh_io",
+}
 
 
 def __getattr__(name: str):
@@ -32,6 +37,14 @@ def __getattr__(name: str):
         return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-__all__ = ["load_model", "load_template", "prior_transfer", "read_template_mesh", "transfer",
-           "transfer_sequence", "write_mesh"]  # fmt: skip
+
+__all__ = [
+    "load_model",
+    "load_template",
+    "prior_transfer",
+    "read_template_mesh",
+    "transfer",
+    "transfer_sequence",
+    "write_mesh",
+]
 __version__ = "0.1.0"

@@ -28,8 +28,8 @@ class WeightsError(ValueError):
 
 
 def save_model(model: NIT, path: str | Path, card: dict | None = None) -> Path:
-    """Write weights as safetensors (never pickled code), with the model config and an optional model
-    card in the metadata; atomically."""
+    """Write weights as safetensors (never pickled code), with the model config and an optional
+    model card in the metadata; atomically."""
     from safetensors.torch import save_file
 
     path = Path(path)
@@ -38,7 +38,9 @@ def save_model(model: NIT, path: str | Path, card: dict | None = None) -> Path:
         meta["card"] = json.dumps(card)
     tmp = path.with_name(f".{path.name}.tmp")
     try:
-        save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp), metadata=meta)
+        save_file(
+            {k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp), metadata=meta
+        )
         tmp.replace(path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -60,7 +62,9 @@ def load_model(path: str | Path | None = None) -> NIT:
     except (SafetensorError, OSError, ValueError) as e:
         raise WeightsError(f"{path} is not a readable safetensors weights file ({e})") from e
     if meta.get("format") != "nit-weights 1" or "config" not in meta:
-        raise WeightsError(f"{path} is a safetensors file but not NIT weights (no 'nit-weights 1' metadata)")
+        raise WeightsError(
+            f"{path} is a safetensors file but not NIT weights (no 'nit-weights 1' metadata)"
+        )
     try:
         cfg = json.loads(meta["config"])
         cfg["channels"] = tuple(cfg["channels"])
@@ -97,8 +101,9 @@ def _rot_z(angle: float) -> np.ndarray:
 
 
 def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
-    """(yaw about Z in radians, pelvis joint) of a body: where its pelvis faces, from the mean rotation
-    of the hip and belly triangles against the neutral body. Pitch and roll do not disturb it."""
+    """(yaw about Z in radians, pelvis joint) of a body: where its pelvis faces, from the mean
+    rotation of the hip and belly triangles against the neutral body. Pitch and roll do not disturb
+    it."""
     t = load_template()
     names = t.part_names
     parts = [names.index(p) for p in ("hips", "belly")]
@@ -110,7 +115,8 @@ def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
 
 
 def _canonical(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(body turned to face -Y with its pelvis at the origin, rotation back, pelvis) for one body."""
+    """(body turned to face -Y with its pelvis at the origin, rotation back, pelvis) for one
+    body."""
     yaw, pelvis = facing(verts)
     back = _rot_z(yaw)  # canonical -> world, as column vectors
     return (verts - pelvis) @ back, back, pelvis  # row vectors: x @ back == back.T @ x
@@ -133,14 +139,26 @@ def _prior_for(identity: np.ndarray) -> RotationPrior:
     return _PRIORS[key]
 
 
-def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str, steps: int, chunk: int = 16,
-                refine: bool = False, reference: str | None = None):  # fmt: skip
-    """Core batch transfer in the canonical frame, as a generator of (first frame, (n, V, 3) results).
-    sources (T, V, 3), identity (V, 3) canonical. The fine-tune for mode "identity" runs before the
-    first chunk; mode "frame" yields frame by frame. Between fine-tune steps it yields
+def _run_chunks(
+    model: NIT,
+    sources: np.ndarray,
+    identity: np.ndarray,
+    mode: str,
+    steps: int,
+    chunk: int = 16,
+    refine: bool = False,
+    reference: str | None = None,
+):
+    """Core batch transfer in the canonical frame, as a generator of (first frame, (n, V, 3)
+    results). sources (T, V, 3), identity (V, 3) canonical. The fine-tune for mode "identity" runs
+    before the first chunk; mode "frame" yields frame by frame. Between fine-tune steps it yields
     (None, (steps done, steps)) so that a caller can show progress or stop. ``refine`` replaces each
     network answer by the consensus of ``refine.consensus`` (four network passes and a solve)."""
-    cfg = FinetuneConfig(steps=steps) if reference is None else FinetuneConfig(steps=steps, reference=reference)
+    cfg = (
+        FinetuneConfig(steps=steps)
+        if reference is None
+        else FinetuneConfig(steps=steps, reference=reference)
+    )
     to_consensus = steps > 0 and mode != "none" and cfg.reference == "consensus"
     uses_prior = model.config.base == "prior"
     prior = _prior_for(identity) if uses_prior or refine or to_consensus else None
@@ -157,29 +175,47 @@ def _run_chunks(model: NIT, sources: np.ndarray, identity: np.ndarray, mode: str
     def direct(net: NIT, s: int, e: int, b: np.ndarray | None, z=None) -> np.ndarray:
         with torch.no_grad():
             zz = None if z is None else z.expand(e - s, -1)
-            return net(src_t[s:e], ident_t[None].expand(e - s, -1, -1), base=tensor(b), z=zz).cpu().numpy()
+            return (
+                net(src_t[s:e], ident_t[None].expand(e - s, -1, -1), base=tensor(b), z=zz)
+                .cpu()
+                .numpy()
+            )
 
     def tune(idx: np.ndarray, b: np.ndarray | None, parts=None):
         """Fine-tune on the frames idx; returns the tuned copy (through ``yield from``)."""
         target = None
         if to_consensus:
-            refined = combine(parts) if parts is not None else consensus(model, sources[idx], identity, prior, b)
+            refined = (
+                combine(parts)
+                if parts is not None
+                else consensus(model, sources[idx], identity, prior, b)
+            )
             target = tensor(refined)
         return (yield from _tuning(model, src_t[idx], ident_t, tensor(b), cfg, target))
 
     if mode == "frame" and steps > 0:
         for k in range(len(sources)):
             b = bases([k])
-            parts = consensus_parts(model, sources[k : k + 1], identity, prior, b) if refine or to_consensus else None
+            parts = (
+                consensus_parts(model, sources[k : k + 1], identity, prior, b)
+                if refine or to_consensus
+                else None
+            )
             tuned = yield from tune(np.array([k]), b, parts)
             out = direct(tuned, k, k + 1, b)
-            if refine:  # the tuned copy answers the direct question; the other three stay as they were
+            if (
+                refine
+            ):  # the tuned copy answers the direct question; the other three stay as they were
                 out = combine(parts, out)
             yield k, out.astype(np.float32)
         return
     net = model
     if mode == "identity" and steps > 0:
-        keys = np.unique(np.linspace(0, len(sources) - 1, min(KEYFRAMES_FOR_IDENTITY_FINETUNE, len(sources))).round())
+        keys = np.unique(
+            np.linspace(
+                0, len(sources) - 1, min(KEYFRAMES_FOR_IDENTITY_FINETUNE, len(sources))
+            ).round()
+        )
         keys = keys.astype(np.int64)
         net = yield from tune(keys, bases(keys))
     with torch.no_grad():
@@ -206,8 +242,15 @@ def _tuning(model, sources, identity, bases, cfg, consensus=None):
         yield None, (done, cfg.steps)
 
 
-def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | None = None,
-             refine: bool = DEFAULT_REFINE, _reference: str | None = None) -> np.ndarray:  # fmt: skip
+def transfer(
+    pose,
+    identity,
+    *,
+    finetune_steps: int | None = None,
+    model: NIT | None = None,
+    refine: bool = DEFAULT_REFINE,
+    _reference: str | None = None,
+) -> np.ndarray:
     """The identity target's body in the pose source's pose.
 
     pose, identity: (13718, 3) arrays in metres on the template (the identity in any pose). The
@@ -219,33 +262,66 @@ def transfer(pose, identity, *, finetune_steps: int | None = None, model: NIT | 
     steps = DEFAULT_FINETUNE_STEPS if finetune_steps is None else int(finetune_steps)
     if steps < 0:
         raise ValueError(f"finetune_steps must be 0 or more, got {steps}")
-    return transfer_sequence(np.asarray(pose)[None] if np.ndim(pose) == 2 else pose, identity,
-                             finetune="frame" if steps else "none", model=model, refine=refine,
-                             _steps=steps, _reference=_reference)[0]  # fmt: skip
+    return transfer_sequence(
+        np.asarray(pose)[None] if np.ndim(pose) == 2 else pose,
+        identity,
+        finetune="frame" if steps else "none",
+        model=model,
+        refine=refine,
+        _steps=steps,
+        _reference=_reference,
+    )[0]
 
 
-def transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT | None = None,
-                      refine: bool = False, _steps: int = DEFAULT_FINETUNE_STEPS,
-                      _reference: str | None = None) -> np.ndarray:  # fmt: skip
-    """Every frame of a pose sequence (T, 13718, 3) with one identity; returns (T, 13718, 3) float32.
+def transfer_sequence(
+    poses,
+    identity,
+    *,
+    finetune: str = "identity",
+    model: NIT | None = None,
+    refine: bool = False,
+    _steps: int = DEFAULT_FINETUNE_STEPS,
+    _reference: str | None = None,
+) -> np.ndarray:
+    """Every frame of a pose sequence (T, 13718, 3) with one identity; returns (T, 13718, 3)
+    float32.
 
     finetune: "identity" fine-tunes once for the identity on up to 4 frames of the clip, then runs
     every frame feed-forward (batched); "frame" fine-tunes for every frame (the paper); "none" is
     feed-forward only. refine: each frame by consensus (``nit_addon.refine``), about 0.2 s a frame
     more; off by default for sequences, which then stay within 30 ms a frame.
     """
-    chunks = [c for start, c in iter_transfer_sequence(poses, identity, finetune=finetune, model=model, refine=refine,
-                                                       _steps=_steps, _reference=_reference)
-              if start is not None]  # fmt: skip
+    chunks = [
+        c
+        for start, c in iter_transfer_sequence(
+            poses,
+            identity,
+            finetune=finetune,
+            model=model,
+            refine=refine,
+            _steps=_steps,
+            _reference=_reference,
+        )
+        if start is not None
+    ]
     return np.concatenate(chunks)
 
 
-def iter_transfer_sequence(poses, identity, *, finetune: str = "identity", model: NIT | None = None,
-                           chunk: int = 16, refine: bool = False, _steps: int = DEFAULT_FINETUNE_STEPS,
-                           _reference: str | None = None):  # fmt: skip
-    """``transfer_sequence`` as a generator of (first frame index, (n, 13718, 3) float32 results), so that
-    a caller (the Blender operator) can show progress and stop between chunks; during fine-tuning it
-    yields (None, (steps done, steps)) after every step. Every input is checked before any work."""
+def iter_transfer_sequence(
+    poses,
+    identity,
+    *,
+    finetune: str = "identity",
+    model: NIT | None = None,
+    chunk: int = 16,
+    refine: bool = False,
+    _steps: int = DEFAULT_FINETUNE_STEPS,
+    _reference: str | None = None,
+):
+    """``transfer_sequence`` as a generator of (first frame index, (n, 13718, 3) float32 results),
+    so that a caller (the Blender operator) can show progress and stop between chunks; during
+    fine-tuning it yields (None, (steps done, steps)) after every step. Every input is checked
+    before any work."""
     if finetune not in FINETUNE_MODES:
         raise ValueError(f"finetune must be one of {', '.join(FINETUNE_MODES)}, got {finetune!r}")
     arr = np.asarray(poses)
@@ -256,12 +332,19 @@ def iter_transfer_sequence(poses, identity, *, finetune: str = "identity", model
     model = model or _default_model()
     ident_c, _, _ = _canonical(ident.astype(np.float64))
     canon, backs, pelvises = zip(*(_canonical(f) for f in frames.astype(np.float64)), strict=True)
-    for start, out_c in _run_chunks(model, np.stack(canon), ident_c, finetune, _steps, chunk, refine, _reference):
+    for start, out_c in _run_chunks(
+        model, np.stack(canon), ident_c, finetune, _steps, chunk, refine, _reference
+    ):
         if start is None:
             yield None, out_c
             continue
         idx = range(start, start + len(out_c))
-        out = np.stack([o @ backs[k].T + pelvises[k] for o, k in zip(out_c.astype(np.float64), idx, strict=True)])
+        out = np.stack(
+            [
+                o @ backs[k].T + pelvises[k]
+                for o, k in zip(out_c.astype(np.float64), idx, strict=True)
+            ]
+        )
         yield start, out.astype(np.float32)
 
 
@@ -278,7 +361,10 @@ def morph(pose, identity_a, identity_b, weights, *, model: NIT | None = None) ->
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("weights: expected one or more finite interpolation weights")
     src = as_body(pose, "pose source").astype(np.float64)
-    ids = [as_body(x, f"identity {n}").astype(np.float64) for x, n in ((identity_a, "A"), (identity_b, "B"))]
+    ids = [
+        as_body(x, f"identity {n}").astype(np.float64)
+        for x, n in ((identity_a, "A"), (identity_b, "B"))
+    ]
     model = model or _default_model()
     src_c, back, pelvis = _canonical(src)
     ids_c = [_canonical(x)[0] for x in ids]

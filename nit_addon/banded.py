@@ -1,9 +1,9 @@
 """A sparse symmetric positive-definite solver in numpy alone, for the rotation prior where neither
 scipy nor torch is installed (Blender ships numpy only).
 
-The matrix is reordered by reverse Cuthill-McKee, which narrows a 13,718-vertex body mesh's Laplacian
-to a band of about 290, and factorised as a band Cholesky in blocks: every block is a few dense
-BLAS calls, so the Python loop runs over 13,718 / 64 blocks, not over rows.
+The matrix is reordered by reverse Cuthill-McKee, which narrows a 13,718-vertex body mesh's
+Laplacian to a band of about 290, and factorised as a band Cholesky in blocks: every block is a few
+dense BLAS calls, so the Python loop runs over 13,718 / 64 blocks, not over rows.
 """
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ import numpy as np
 
 def rcm_order(n: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """Reverse Cuthill-McKee order of the graph with edges (rows[k], cols[k]) (either direction
-    suffices). Each connected piece starts from a pseudo-peripheral vertex. Returns a permutation."""
+    suffices). Each connected piece starts from a pseudo-peripheral vertex. Returns a
+    permutation."""
     r = np.concatenate([rows, cols]).astype(np.int64)
     c = np.concatenate([cols, rows]).astype(np.int64)
     keep = r != c
@@ -51,10 +52,13 @@ def rcm_order(n: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
 
 class BandedCholesky:
     """A = L Lᵀ for an (n, n) symmetric positive-definite matrix given as COO triplets of all its
-    entries, both triangles (duplicates are summed; only the lower triangle after reordering is read).
-    Factorising the body mesh's Laplacian takes ~0.1 s and 11 MB; a solve ~5 ms per right-hand side."""
+    entries, both triangles (duplicates are summed; only the lower triangle after reordering is
+    read). Factorising the body mesh's Laplacian takes ~0.1 s and 11 MB; a solve ~5 ms per
+    right-hand side."""
 
-    def __init__(self, n: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, block: int = 64):
+    def __init__(
+        self, n: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, block: int = 64
+    ):
         self.n = n
         self.perm = rcm_order(n, rows, cols)
         inv = np.empty(n, dtype=np.int64)
@@ -66,7 +70,9 @@ class BandedCholesky:
         self.band = b
         ab = np.zeros((n, b + 1))  # ab[i, d] = A[i, i - d]
         np.add.at(ab, (r, r - c), v)
-        self.blocks: list[tuple[int, int, np.ndarray, np.ndarray]] = []  # (start, size, L_kk⁻¹, L_pk)
+        self.blocks: list[
+            tuple[int, int, np.ndarray, np.ndarray]
+        ] = []  # (start, size, L_kk⁻¹, L_pk)
         m = block + b
         window = self._dense(ab, 0, min(m, n))
         s = 0

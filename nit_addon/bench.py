@@ -1,4 +1,5 @@
-"""`nit bench`: speed and memory figures on this machine (benchmarks print figures; tests never time)."""
+"""`nit bench`: speed and memory figures on this machine (benchmarks print figures; tests never
+time)."""
 
 from __future__ import annotations
 
@@ -38,17 +39,20 @@ def bench_prior(repeats: int = 20) -> dict:
         prior = RotationPrior(identity, backend=backend)
         prior.pose_like(source)  # warm-up
         out |= {
-            f"prior factorise an identity{label} (ms)": _median_ms(lambda b=backend: RotationPrior(identity, backend=b),
-                                                                  max(3, repeats // 4)),
-            f"prior one frame once factorised{label} (ms)": _median_ms(lambda p=prior: p.pose_like(source), repeats),
-        }  # fmt: skip
+            f"prior factorise an identity{label} (ms)": _median_ms(
+                lambda b=backend: RotationPrior(identity, backend=b), max(3, repeats // 4)
+            ),
+            f"prior one frame once factorised{label} (ms)": _median_ms(
+                lambda p=prior: p.pose_like(source), repeats
+            ),
+        }
     return out
 
 
 def bench_network(weights=None, repeats: int = 10) -> dict:
     """The transfer API on 13,718-vertex bodies: feed-forward, refined, fine-tuned, and the default
-    (fine-tuned and refined), with the identity already factorised; and a 100-frame sequence with one
-    identity fine-tune."""
+    (fine-tuned and refined), with the identity already factorised; and a 100-frame sequence with
+    one identity fine-tune."""
     from .api import WEIGHTS_PATH, load_model, transfer, transfer_sequence
     from .model import NIT
     from .samples import load_samples
@@ -64,7 +68,10 @@ def bench_network(weights=None, repeats: int = 10) -> dict:
     # beyond the fine-tune every frame runs feed-forward in batches: time exactly that part, as the
     # median over runs of the 100 frames with no fine-tune (subtracting a separately timed fine-tune
     # from the total swung by +-10 ms a frame between runs here)
-    per_frame = _median_ms(lambda: transfer_sequence(seq, ident, finetune="none", model=model), 3) / len(seq)
+    per_frame = _median_ms(
+        lambda: transfer_sequence(seq, ident, finetune="none", model=model), 3
+    ) / len(seq)
+
     def one(steps, refine):
         return lambda: transfer(walk[3], ident, finetune_steps=steps, model=model, refine=refine)
 
@@ -90,14 +97,18 @@ def bench_blender(frames: int = 100) -> dict:
 
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "blender_retarget.py"
     if not script.is_file():
-        raise FileNotFoundError(f"{script} is not here: `nit bench --blender` runs from a source checkout")
+        raise FileNotFoundError(
+            f"{script} is not here: `nit bench --blender` runs from a source checkout"
+        )
     r = subprocess.run([sys.executable, str(script), str(frames)], capture_output=True, text=True)
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("NIT-BENCH ")]
     if r.returncode or not line:
-        raise RuntimeError(f"the Blender benchmark failed (exit {r.returncode}): {r.stderr[-2000:]}")
+        raise RuntimeError(
+            f"the Blender benchmark failed (exit {r.returncode}): {r.stderr[-2000:]}"
+        )
     out = json.loads(line[-1][len("NIT-BENCH ") :])
-    flat = {f"blender: {frames} frames, {out['finetune']} fine-tune"
-            : "background mode, one retarget_animation call"}  # fmt: skip
+    title = f"blender: {frames} frames, {out['finetune']} fine-tune"
+    flat = {title: "background mode, one retarget_animation call"}
     for mode in ("SHAPE_KEYS", "PC2"):
         for k, v in out[mode].items():
             flat[f"blender {mode.lower()}: {k}"] = float(v)

@@ -20,23 +20,37 @@ import numpy as np
 from . import hierarchy
 from .geometry import connected_components
 
-# Level sizes: level 1 is the paper's working resolution (section 3.4 decimates FAUST's 6,890 vertices
-# to 2,297), so the losses cost what they cost in the paper; below it each level divides by 4 as in
-# CoMA and SpiralNet++. 36 vertices is the smallest level that still gives every one of the 4
-# connected pieces (body, mouth, two eyes) a closed shape.
+# Level sizes: level 1 is the paper's working resolution (section 3.4 decimates FAUST's 6,890
+# vertices to 2,297), so the losses cost what they cost in the paper; below it each level divides by
+# 4 as in CoMA and SpiralNet++. 36 vertices is the smallest level that still gives every one of the
+# 4 connected pieces (body, mouth, two eyes) a closed shape.
 LEVEL_SIZES = (13718, 2297, 575, 144, 36)
 SPIRAL_LENGTH = 9  # SpiralNet++ default: the vertex, its 1-ring and the start of its 2-ring
 
 # Dominant skinning bone -> body part. Finger, toe and eye bones fold into hands, feet and head.
 PART_OF_BONE_PREFIX = [
-    ("head", "head"), ("eye", "head"), ("neck", "neck"),
-    ("spine01", "chest"), ("spine02", "chest"), ("spine03", "belly"), ("spine04", "belly"),
-    ("spine05", "hips"), ("root", "hips"), ("pelvis", "hips"),
-    ("clavicle", "chest"), ("shoulder01", "chest"),  # alone they dominate only 16 vertices a side
-    ("upperarm", "upperarm"), ("lowerarm", "forearm"),
-    ("wrist", "hand"), ("finger", "hand"), ("metacarpal", "hand"),
-    ("upperleg", "thigh"), ("lowerleg", "shin"), ("foot", "foot"), ("toe", "foot"),
-]  # fmt: skip
+    ("head", "head"),
+    ("eye", "head"),
+    ("neck", "neck"),
+    ("spine01", "chest"),
+    ("spine02", "chest"),
+    ("spine03", "belly"),
+    ("spine04", "belly"),
+    ("spine05", "hips"),
+    ("root", "hips"),
+    ("pelvis", "hips"),
+    ("clavicle", "chest"),
+    ("shoulder01", "chest"),  # alone they dominate only 16 vertices a side
+    ("upperarm", "upperarm"),
+    ("lowerarm", "forearm"),
+    ("wrist", "hand"),
+    ("finger", "hand"),
+    ("metacarpal", "hand"),
+    ("upperleg", "thigh"),
+    ("lowerleg", "shin"),
+    ("foot", "foot"),
+    ("toe", "foot"),
+]
 
 
 MIDLINE_PARTS = ("head", "neck", "chest", "belly", "hips")
@@ -60,11 +74,16 @@ def fit_pelvis_regressor(model, part_labels, part_names, n_bodies: int = 384, se
     rng = np.random.default_rng(seed)
     body = synth.BodyModel()
     ids = [synth.sample_identity(rng, body.lc_labels) for _ in range(n_bodies)]
-    pose_list = [P.random_pose(rng) if k % 2 else P.family_pose(P.FAMILIES[k % len(P.FAMILIES)], rng)
-                 for k in range(n_bodies)]  # fmt: skip
-    verts = body.generate(ids, pose_list).astype(np.float64)  # pelvis at the origin: the target is 0
-    support = np.flatnonzero(np.isin(part_labels, [part_names.index(p) for p in ("hips", "belly", "thigh.L",
-                                                                                  "thigh.R")]))  # fmt: skip
+    pose_list = [
+        P.random_pose(rng) if k % 2 else P.family_pose(P.FAMILIES[k % len(P.FAMILIES)], rng)
+        for k in range(n_bodies)
+    ]
+    verts = body.generate(ids, pose_list).astype(
+        np.float64
+    )  # pelvis at the origin: the target is 0
+    support = np.flatnonzero(
+        np.isin(part_labels, [part_names.index(p) for p in ("hips", "belly", "thigh.L", "thigh.R")])
+    )
     x = verts[:, support, :].transpose(0, 2, 1).reshape(-1, len(support))  # rows: (body, axis)
     lam = 1e-6 * np.trace(x.T @ x) / len(support)
     # minimise |X w|² + lam |w - uniform|² subject to sum(w) = 1 (KKT system)
@@ -77,10 +96,16 @@ def fit_pelvis_regressor(model, part_labels, part_names, n_bodies: int = 384, se
     w = np.zeros(len(part_labels))
     w[support] = w_s
     resid = np.linalg.norm((verts * w[None, :, None]).sum(1), axis=1) * 1000
-    hips_resid = np.linalg.norm(verts[:, part_labels == part_names.index("hips")].mean(1), axis=1) * 1000
-    fit = {"bodies": n_bodies, "support_vertices": int(n), "residual_mm_mean": round(float(resid.mean()), 2),
-           "residual_mm_max": round(float(resid.max()), 2),
-           "hips_centroid_offset_mm_mean": round(float(hips_resid.mean()), 2)}  # fmt: skip
+    hips_resid = (
+        np.linalg.norm(verts[:, part_labels == part_names.index("hips")].mean(1), axis=1) * 1000
+    )
+    fit = {
+        "bodies": n_bodies,
+        "support_vertices": int(n),
+        "residual_mm_mean": round(float(resid.mean()), 2),
+        "residual_mm_max": round(float(resid.max()), 2),
+        "hips_centroid_offset_mm_mean": round(float(hips_resid.mean()), 2),
+    }
     return w.astype(np.float32), fit
 
 
@@ -115,7 +140,9 @@ def build(out: Path) -> dict:
         "mirror": mirror_map(neutral, faces).astype(np.int32),
     }
     level_verts, level_faces, level_comp = neutral, faces, comp
-    arrays["spirals_0"] = hierarchy.spiral_indices(level_verts, level_faces, SPIRAL_LENGTH).astype(np.int32)
+    arrays["spirals_0"] = hierarchy.spiral_indices(level_verts, level_faces, SPIRAL_LENGTH).astype(
+        np.int32
+    )
     levels = [{"vertices": n, "faces": len(faces)}]
     for lvl, size in enumerate(LEVEL_SIZES[1:], start=1):
         kept, cfaces = hierarchy.qem_decimate(level_verts, level_faces, size)
@@ -123,17 +150,22 @@ def build(out: Path) -> dict:
         coarse = level_verts[kept]
         arrays[f"kept_{lvl}"] = kept.astype(np.int32)
         arrays[f"faces_{lvl}"] = cfaces.astype(np.int32)
-        arrays[f"spirals_{lvl}"] = hierarchy.spiral_indices(coarse, cfaces, SPIRAL_LENGTH).astype(np.int32)
+        arrays[f"spirals_{lvl}"] = hierarchy.spiral_indices(coarse, cfaces, SPIRAL_LENGTH).astype(
+            np.int32
+        )
         arrays[f"up_{lvl}_rows"] = up.row.astype(np.int32)
         arrays[f"up_{lvl}_cols"] = up.col.astype(np.int32)
         arrays[f"up_{lvl}_vals"] = up.data.astype(np.float32)
         upsample_err = np.linalg.norm(up.tocsr() @ coarse - level_verts, axis=1) * 1000
-        levels.append({
-            "vertices": len(kept), "faces": len(cfaces),
-            "pieces": np.bincount(level_comp[kept]).tolist(),
-            "upsample_error_mm_mean": round(float(upsample_err.mean()), 3),
-            "upsample_error_mm_max": round(float(upsample_err.max()), 3),
-        })  # fmt: skip
+        levels.append(
+            {
+                "vertices": len(kept),
+                "faces": len(cfaces),
+                "pieces": np.bincount(level_comp[kept]).tolist(),
+                "upsample_error_mm_mean": round(float(upsample_err.mean()), 3),
+                "upsample_error_mm_max": round(float(upsample_err.max()), 3),
+            }
+        )
         level_verts, level_faces, level_comp = coarse, cfaces, level_comp[kept]
 
     meta = {
@@ -155,7 +187,9 @@ def build(out: Path) -> dict:
     from .template import load_template
 
     load_template.cache_clear()
-    arrays["pelvis_weights"], meta["pelvis_regressor"] = fit_pelvis_regressor(model, part_labels, part_names)
+    arrays["pelvis_weights"], meta["pelvis_regressor"] = fit_pelvis_regressor(
+        model, part_labels, part_names
+    )
     meta["build_seconds"] = round(time.time() - t0, 1)
     _save(out, arrays, meta)
     load_template.cache_clear()
@@ -163,10 +197,10 @@ def build(out: Path) -> dict:
 
 
 def mirror_map(neutral: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """The left-right vertex permutation of the template: vertex i's mirror image (x -> -x) is vertex
-    [i]. Nearest neighbours on the neutral body (MakeHuman's mesh is symmetric to 0.4 mm), with the
-    few ties of its slightly asymmetric vertices settled by an optimal assignment. Checked: an
-    involution that maps every triangle onto a triangle."""
+    """The left-right vertex permutation of the template: vertex i's mirror image (x -> -x) is
+    vertex [i]. Nearest neighbours on the neutral body (MakeHuman's mesh is symmetric to 0.4 mm),
+    with the few ties of its slightly asymmetric vertices settled by an optimal assignment. Checked:
+    an involution that maps every triangle onto a triangle."""
     from scipy.optimize import linear_sum_assignment
     from scipy.spatial import cKDTree
 
@@ -176,7 +210,9 @@ def mirror_map(neutral: np.ndarray, faces: np.ndarray) -> np.ndarray:
     hit, count = np.unique(perm, return_counts=True)
     clash = np.flatnonzero(np.isin(perm, hit[count > 1]))
     free = np.concatenate([hit[count > 1], np.setdiff1d(np.arange(len(v)), hit)])
-    rows, cols = linear_sum_assignment(np.linalg.norm(flipped[clash][:, None] - v[free][None], axis=-1))
+    rows, cols = linear_sum_assignment(
+        np.linalg.norm(flipped[clash][:, None] - v[free][None], axis=-1)
+    )
     perm[clash[rows]] = free[cols]
     if not (perm[perm] == np.arange(len(v))).all():
         raise RuntimeError("the template's mirror map is not an involution")
@@ -191,7 +227,9 @@ def add_mirror(path: Path) -> None:
     with np.load(path) as z:
         arrays = {k: z[k] for k in z.files}
     meta = json.loads(arrays.pop("meta_json").tobytes().decode())
-    arrays["mirror"] = mirror_map(arrays["neutral_vertices"], arrays["faces"].astype(np.int64)).astype(np.int32)
+    arrays["mirror"] = mirror_map(
+        arrays["neutral_vertices"], arrays["faces"].astype(np.int64)
+    ).astype(np.int32)
     _save(path, arrays, meta)
 
 
@@ -203,7 +241,9 @@ def _save(out: Path, arrays: dict, meta: dict) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "assets" / "template.npz")
     meta = build(ap.parse_args().out)
     print(json.dumps(meta, indent=1))

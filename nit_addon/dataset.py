@@ -2,11 +2,10 @@
 ``nit make-dataset`` and read by training and evaluation.
 
 Layout of a dataset folder (and of its ``extreme/`` and ``dressed/`` out-of-distribution subsets):
-    vertices.npy  (N, 13718, 3) float32, metres, pelvis at the origin
-    identity.npy  (N,) int32 identity label
-    pose.npy      (N,) int32 pose label, -1 where unknown (the weak part); labelled meshes come first
-    faces.npy     (27420, 3) int32
-    meta.json     generator, seed, every identity's and pose's anny parameters, per-mesh labels, splits
+    vertices.npy  (N, 13718, 3) float32, metres, pelvis at the origin identity.npy  (N,) int32
+    identity label pose.npy      (N,) int32 pose label, -1 where unknown (the weak part); labelled
+    meshes come first faces.npy     (27420, 3) int32 meta.json     generator, seed, every identity's
+    and pose's anny parameters, per-mesh labels, splits
 """
 
 from __future__ import annotations
@@ -52,8 +51,11 @@ class Dataset:
 
 def load_dataset(path: str | Path) -> Dataset:
     path = Path(path)
-    missing = [f for f in ("vertices.npy", "identity.npy", "pose.npy", "faces.npy", "meta.json")
-               if not (path / f).is_file()]  # fmt: skip
+    missing = [
+        f
+        for f in ("vertices.npy", "identity.npy", "pose.npy", "faces.npy", "meta.json")
+        if not (path / f).is_file()
+    ]
     if missing:
         raise FileNotFoundError(f"{path} is not an ExtAnny dataset: missing {', '.join(missing)}")
     return Dataset(
@@ -71,7 +73,8 @@ def _round_pose(p: dict[str, float]) -> dict[str, float]:
 
 
 def _labelled_poses(rng: np.random.Generator, n: int) -> list[tuple[str, dict]]:
-    """Pose 0 is the reference A-pose; the rest cycle through the families, every third one random."""
+    """Pose 0 is the reference A-pose; the rest cycle through the families, every third one
+    random."""
     out = [("rest", dict(REST_POSE))]
     fam_i = 0
     for k in range(1, n):
@@ -160,8 +163,9 @@ def make_dataset(
     overwrite: bool = False,
     progress: bool = True,
 ) -> Path:
-    """Generate ExtAnny into the folder ``out``, atomically: it is built beside ``out`` under a hidden
-    temporary name and renamed into place only once complete, so a failure or Ctrl-C leaves nothing.
+    """Generate ExtAnny into the folder ``out``, atomically: it is built beside ``out`` under a
+    hidden temporary name and renamed into place only once complete, so a failure or Ctrl-C leaves
+    nothing.
 
     The same arguments give byte-identical files. Returns ``out``.
     """
@@ -169,16 +173,31 @@ def make_dataset(
 
     out = Path(out)
     if identities < 2 or poses < 2:
-        raise ValueError("the labelled part needs at least 2 identities and 2 poses (one test, one train)")
-    if min(weak_identities, weak_poses_per_identity, extreme_identities, dressed_identities, motion_frames) < 0:
+        raise ValueError(
+            "the labelled part needs at least 2 identities and 2 poses (one test, one train)"
+        )
+    if (
+        min(
+            weak_identities,
+            weak_poses_per_identity,
+            extreme_identities,
+            dressed_identities,
+            motion_frames,
+        )
+        < 0
+    ):
         raise ValueError("counts must not be negative")
     if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} already exists; pass overwrite=True (--overwrite) to replace it")
+        raise FileExistsError(
+            f"{out} already exists; pass overwrite=True (--overwrite) to replace it"
+        )
     n_ti = test_identities if test_identities is not None else max(1, round(identities * 4 / 21))
     n_tp = test_poses if test_poses is not None else max(1, round(poses * 4 / 27))
     if not (0 < n_ti < identities and 0 < n_tp < poses - 1):
-        raise ValueError(f"need 0 < test identities ({n_ti}) < identities ({identities}) and "
-                         f"0 < test poses ({n_tp}) < poses - 1 ({poses - 1}; pose 0 is the rest pose)")  # fmt: skip
+        raise ValueError(
+            f"need 0 < test identities ({n_ti}) < identities ({identities}) and "
+            f"0 < test poses ({n_tp}) < poses - 1 ({poses - 1}; pose 0 is the rest pose)"
+        )
 
     rng = np.random.default_rng(seed)
     body = synth.BodyModel()
@@ -199,7 +218,9 @@ def make_dataset(
         lab_pose = np.tile(np.arange(poses), identities)
 
         weak_ids = [synth.sample_identity(rng, labels) for _ in range(weak_identities)]
-        weak_poses = [[synth.sample_pose(rng) for _ in range(weak_poses_per_identity)] for _ in weak_ids]
+        weak_poses = [
+            [synth.sample_pose(rng) for _ in range(weak_poses_per_identity)] for _ in weak_ids
+        ]
         weak_poses = [[(f, _round_pose(p)) for f, p in row] for row in weak_poses]
         flat_ids = [i for i, row in zip(weak_ids, weak_poses, strict=True) for _ in row]
         flat_poses = [fp for row in weak_poses for fp in row]
@@ -212,7 +233,9 @@ def make_dataset(
             stats["rejected_weak_poses"] += len(bad)
             for k in bad:
                 flat_poses[k] = _resample(rng, flat_poses[k][0], attempt)
-            weak_verts[bad] = body.generate([flat_ids[k] for k in bad], [flat_poses[k][1] for k in bad])
+            weak_verts[bad] = body.generate(
+                [flat_ids[k] for k in bad], [flat_poses[k][1] for k in bad]
+            )
             bad = bad[check.depth(weak_verts[bad]) > MAX_PENETRATION_M]
         _still_bad(len(bad), "weak meshes")
 
@@ -223,27 +246,40 @@ def make_dataset(
         is_tpose = np.isin(lab_pose, test_pose)
         n_lab = len(lab_verts)
         splits = {
-            "train": np.concatenate([np.flatnonzero(~is_tid & ~is_tpose), n_lab + np.arange(len(weak_verts))]),
+            "train": np.concatenate(
+                [np.flatnonzero(~is_tid & ~is_tpose), n_lab + np.arange(len(weak_verts))]
+            ),
             "pose_test": np.flatnonzero(is_tid & is_tpose),
             "id_test": np.flatnonzero(is_tid & ~is_tpose),
-            "unused": np.flatnonzero(~is_tid & is_tpose),  # seen identities in unseen poses: never trained on
+            "unused": np.flatnonzero(
+                ~is_tid & is_tpose
+            ),  # seen identities in unseen poses: never trained on
         }
         ood_poses = [lab_poses[0]] + [lab_poses[k] for k in test_pose]
         meta = {
             "generator": GENERATOR,
             "anny_version": body.anny_version,
             "seed": seed,
-            "arguments": {"identities": identities, "poses": poses, "weak_identities": weak_identities,
-                          "weak_poses_per_identity": weak_poses_per_identity, "test_identities": n_ti,
-                          "test_poses": n_tp, "extreme_identities": extreme_identities,
-                          "dressed_identities": dressed_identities, "motion_frames": motion_frames},  # fmt: skip
+            "arguments": {
+                "identities": identities,
+                "poses": poses,
+                "weak_identities": weak_identities,
+                "weak_poses_per_identity": weak_poses_per_identity,
+                "test_identities": n_ti,
+                "test_poses": n_tp,
+                "extreme_identities": extreme_identities,
+                "dressed_identities": dressed_identities,
+                "motion_frames": motion_frames,
+            },
             "units": "metres; Z up, facing -Y, pelvis (root bone head) at the origin",
             "pose_dofs": "anatomical joint angles in degrees, see nit_addon/poses.py",
             "identities": [i.to_json() for i in lab_ids + weak_ids],
             "labelled_identities": identities,
             "poses": [{"family": f, "dofs": p} for f, p in lab_poses],
-            "weak_poses": [{"identity": identities + n // weak_poses_per_identity, "family": f, "dofs": p}
-                           for n, (f, p) in enumerate(flat_poses)],  # fmt: skip
+            "weak_poses": [
+                {"identity": identities + n // weak_poses_per_identity, "family": f, "dofs": p}
+                for n, (f, p) in enumerate(flat_poses)
+            ],
             "splits": {k: v.tolist() for k, v in splits.items()},
             "test_identities": test_id.tolist(),
             "test_poses": test_pose.tolist(),
@@ -251,8 +287,14 @@ def make_dataset(
             "max_penetration_m": MAX_PENETRATION_M,
         }
         weak_identity = np.repeat(identities + np.arange(weak_identities), weak_poses_per_identity)
-        _write_set(tmp, np.concatenate([lab_verts, weak_verts]), np.concatenate([lab_identity, weak_identity]),
-                   np.concatenate([lab_pose, -np.ones(len(weak_verts))]), faces, meta)  # fmt: skip
+        _write_set(
+            tmp,
+            np.concatenate([lab_verts, weak_verts]),
+            np.concatenate([lab_identity, weak_identity]),
+            np.concatenate([lab_pose, -np.ones(len(weak_verts))]),
+            faces,
+            meta,
+        )
 
         for name, n_ids in (("extreme", extreme_identities), ("dressed", dressed_identities)):
             if not n_ids:
@@ -262,41 +304,83 @@ def make_dataset(
             else:
                 ids = [synth.sample_identity(rng, labels, extreme_rate=0.0) for _ in range(n_ids)]
                 for k, ident in enumerate(ids):
-                    extra = synth.GARMENTS[(k + 1 + rng.integers(len(synth.GARMENTS) - 1)) % len(synth.GARMENTS)]
+                    extra = synth.GARMENTS[
+                        (k + 1 + rng.integers(len(synth.GARMENTS) - 1)) % len(synth.GARMENTS)
+                    ]
                     ident.garments = tuple(sorted({synth.GARMENTS[k % len(synth.GARMENTS)], extra}))
                     ident.kind = "dressed"
-            v = body.generate([i for i in ids for _ in ood_poses], [p for _ in ids for _, p in ood_poses])
+            v = body.generate(
+                [i for i in ids for _ in ood_poses], [p for _ in ids for _, p in ood_poses]
+            )
             bar.update(len(v))
             sub_meta = {
-                "generator": GENERATOR, "anny_version": body.anny_version, "seed": seed, "set": name,
+                "generator": GENERATOR,
+                "anny_version": body.anny_version,
+                "seed": seed,
+                "set": name,
                 "identities": [i.to_json() for i in ids],
-                "poses": [{"family": f, "dofs": p, "parent_pose": int(k)}
-                          for (f, p), k in zip(ood_poses, [0, *test_pose.tolist()], strict=True)],
+                "poses": [
+                    {"family": f, "dofs": p, "parent_pose": int(k)}
+                    for (f, p), k in zip(ood_poses, [0, *test_pose.tolist()], strict=True)
+                ],
                 "note": "pose 0 is the rest pose; the others are the parent dataset's test poses",
                 "splits": {"test": list(range(len(v)))},
-            }  # fmt: skip
-            _write_set(tmp / name, v, np.repeat(np.arange(n_ids), len(ood_poses)),
-                       np.tile(np.arange(len(ood_poses)), n_ids), faces, sub_meta)  # fmt: skip
+            }
+            _write_set(
+                tmp / name,
+                v,
+                np.repeat(np.arange(n_ids), len(ood_poses)),
+                np.tile(np.arange(len(ood_poses)), n_ids),
+                faces,
+                sub_meta,
+            )
         if motion_frames:
-            # the held-out labelled identities through a walk and a run cycle: exact ground truth for
-            # every frame, for accuracy and temporal jitter of animation retargeting
-            seqs = [(fam, [_round_pose(P.family_pose(fam, rng, strength=0.8, phase=2 * np.pi * k / motion_frames))
-                           for k in range(motion_frames)]) for fam in ("walk", "run")]  # fmt: skip
+            # the held-out labelled identities through a walk and a run cycle: exact ground truth
+            # for every frame, for accuracy and temporal jitter of animation retargeting
+            seqs = [
+                (
+                    fam,
+                    [
+                        _round_pose(
+                            P.family_pose(
+                                fam, rng, strength=0.8, phase=2 * np.pi * k / motion_frames
+                            )
+                        )
+                        for k in range(motion_frames)
+                    ],
+                )
+                for fam in ("walk", "run")
+            ]
             frames = [("rest", dict(REST_POSE))] + [(fam, p) for fam, ps in seqs for p in ps]
             ids = [lab_ids[i] for i in test_id]
             v = body.generate([i for i in ids for _ in frames], [p for _ in ids for _, p in frames])
             bar.update(len(v))
             sub_meta = {
-                "generator": GENERATOR, "anny_version": body.anny_version, "seed": seed, "set": "motion",
-                "identities": [i.to_json() for i in ids], "parent_identities": test_id.tolist(),
+                "generator": GENERATOR,
+                "anny_version": body.anny_version,
+                "seed": seed,
+                "set": "motion",
+                "identities": [i.to_json() for i in ids],
+                "parent_identities": test_id.tolist(),
                 "poses": [{"family": f, "dofs": p} for f, p in frames],
-                "sequences": [{"family": fam, "poses": list(range(1 + n * motion_frames, 1 + (n + 1) * motion_frames))}
-                              for n, (fam, _) in enumerate(seqs)],
+                "sequences": [
+                    {
+                        "family": fam,
+                        "poses": list(range(1 + n * motion_frames, 1 + (n + 1) * motion_frames)),
+                    }
+                    for n, (fam, _) in enumerate(seqs)
+                ],
                 "note": "pose 0 is the rest pose; each sequence is one gait cycle",
                 "splits": {"test": list(range(len(v)))},
-            }  # fmt: skip
-            _write_set(tmp / "motion", v, np.repeat(np.arange(len(ids)), len(frames)),
-                       np.tile(np.arange(len(frames)), len(ids)), faces, sub_meta)  # fmt: skip
+            }
+            _write_set(
+                tmp / "motion",
+                v,
+                np.repeat(np.arange(len(ids)), len(frames)),
+                np.tile(np.arange(len(frames)), len(ids)),
+                faces,
+                sub_meta,
+            )
         bar.close()
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"

@@ -22,13 +22,18 @@ def run_demo(out_png: str | Path, weights=None, n_show: int = 6) -> Path:
     model = load_model(weights)
     walk = s["walk"]
     targets = [n for n in s["rest"] if n != s["meta"]["walker"]]
-    results = {n: transfer_sequence(walk, s["rest"][n], finetune="identity", model=model) for n in targets}
+    results = {
+        n: transfer_sequence(walk, s["rest"][n], finetune="identity", model=model) for n in targets
+    }
     faces = load_template().faces
     show = np.linspace(0, len(walk) - 1, n_show).round().astype(int)
-    rows = [(f"{s['meta']['walker']} (pose source)", walk)] + [(f"{n} (identity) in the walk", results[n])
-                                                                for n in targets]  # fmt: skip
+    rows = [(f"{s['meta']['walker']} (pose source)", walk)] + [
+        (f"{n} (identity) in the walk", results[n]) for n in targets
+    ]
     ext = fit_extent(np.concatenate([walk[show], *[r[show] for _, r in rows[1:]]]), "side")
-    fig, axes = plt.subplots(len(rows), n_show + 1, figsize=(1.6 * (n_show + 1), 2.6 * len(rows)), dpi=100)
+    fig, axes = plt.subplots(
+        len(rows), n_show + 1, figsize=(1.6 * (n_show + 1), 2.6 * len(rows)), dpi=100
+    )
     for r, (label, verts) in enumerate(rows):
         name = label.split(" ")[0]
         rest = s["rest"][name]
@@ -37,7 +42,9 @@ def run_demo(out_png: str | Path, weights=None, n_show: int = 6) -> Path:
         for c, f in enumerate(show):
             axes[r, c + 1].imshow(render(verts[f], faces, view="side", extent=ext))
             axes[r, c + 1].set_title(f"frame {f}" if r == 0 else "", fontsize=7)
-        axes[r, 1].text(-0.1, 1.12, label, transform=axes[r, 1].transAxes, fontsize=8, weight="bold")
+        axes[r, 1].text(
+            -0.1, 1.12, label, transform=axes[r, 1].transAxes, fontsize=8, weight="bold"
+        )
         for ax in axes[r]:
             ax.axis("off")
     fig.tight_layout()

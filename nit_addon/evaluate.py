@@ -20,7 +20,9 @@ def delta_loc_variation(ds: Dataset, batch: int = 32) -> dict[str, float]:
     d = np.empty((len(lab), ds.vertices.shape[1], 3), dtype=np.float64)
     for s in range(0, len(lab), batch):
         idx = lab[s : s + batch]
-        d[s : s + len(idx)] = ll(torch.from_numpy(np.asarray(ds.vertices[idx], dtype=np.float64))).numpy()
+        d[s : s + len(idx)] = ll(
+            torch.from_numpy(np.asarray(ds.vertices[idx], dtype=np.float64))
+        ).numpy()
     ids, poses = ds.identity[lab], ds.pose[lab]
 
     def spread(groups: np.ndarray) -> float:
@@ -28,8 +30,11 @@ def delta_loc_variation(ds: Dataset, batch: int = 32) -> dict[str, float]:
         return float(np.sqrt(np.mean([np.mean(np.sum(x**2, axis=-1)) for x in dev])) * 1000)
 
     across_poses, across_ids = spread(ids), spread(poses)
-    return {"across_poses_of_one_identity_mm": across_poses, "across_identities_in_one_pose_mm": across_ids,
-            "ratio_identity_over_pose": across_ids / across_poses}  # fmt: skip
+    return {
+        "across_poses_of_one_identity_mm": across_poses,
+        "across_identities_in_one_pose_mm": across_ids,
+        "ratio_identity_over_pose": across_ids / across_poses,
+    }
 
 
 SETS = ("pose-test", "id-test", "extreme", "dressed")
@@ -38,10 +43,13 @@ VALIDATION = "validation"  # for choosing test-time settings; shares no body wit
 
 @dataclass
 class Triplet:
-    """One evaluation case: source in a pose, identity target in its rest pose, and the ground truth."""
+    """One evaluation case: source in a pose, identity target in its rest pose, and the ground
+    truth."""
 
     source: np.ndarray  # (V, 3)
-    source_rest: np.ndarray  # (V, 3) the source identity's rest pose: only the oracle may look at it
+    source_rest: (
+        np.ndarray
+    )  # (V, 3) the source identity's rest pose: only the oracle may look at it
     identity: np.ndarray  # (V, 3) the identity target in the rest pose
     truth: np.ndarray  # (V, 3) the identity in the source's pose
     identity_key: tuple  # caches per-identity work (a factorisation, a fine-tune)
@@ -51,26 +59,42 @@ class Triplet:
 def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) -> list[Triplet]:
     """All (source identity a, target identity b, pose p) cases of a set, a != b.
 
-    pose-test: held-out identities in held-out poses. id-test: held-out identities in training poses.
-    extreme / dressed: the OOD identity as target, the held-out labelled identities as sources, in the
-    held-out poses (``OUT/extreme``, ``OUT/dressed``). validation: the training identities in the
-    held-out poses (meshes that training never reads; no body of the test sets), for choosing
-    test-time settings without looking at a test set.
+    pose-test: held-out identities in held-out poses. id-test: held-out identities in training
+    poses. extreme / dressed: the OOD identity as target, the held-out labelled identities as
+    sources, in the held-out poses (``OUT/extreme``, ``OUT/dressed``). validation: the training
+    identities in the held-out poses (meshes that training never reads; no body of the test sets),
+    for choosing test-time settings without looking at a test set.
     """
     meta = ds.meta
     tids, tposes = meta["test_identities"], meta["test_poses"]
     v = ds.vertices
     out: list[Triplet] = []
     if which in ("pose-test", "id-test", VALIDATION):
-        ids = tids if which != VALIDATION else [i for i in range(meta["labelled_identities"]) if i not in tids]
-        poses = tposes if which != "id-test" else [p for p in range(1, len(meta["poses"])) if p not in tposes]
+        ids = (
+            tids
+            if which != VALIDATION
+            else [i for i in range(meta["labelled_identities"]) if i not in tids]
+        )
+        poses = (
+            tposes
+            if which != "id-test"
+            else [p for p in range(1, len(meta["poses"])) if p not in tposes]
+        )
         for b in ids:
             for a in ids:
                 if a == b:
                     continue
                 for p in poses:
-                    out.append(Triplet(v[ds.find(a, p)], v[ds.find(a, 0)], v[ds.find(b, 0)], v[ds.find(b, p)],
-                                       ("main", b), meta["poses"][p]["family"]))  # fmt: skip
+                    out.append(
+                        Triplet(
+                            v[ds.find(a, p)],
+                            v[ds.find(a, 0)],
+                            v[ds.find(b, 0)],
+                            v[ds.find(b, p)],
+                            ("main", b),
+                            meta["poses"][p]["family"],
+                        )
+                    )
     elif which in ("extreme", "dressed"):
         from .dataset import load_dataset
 
@@ -81,12 +105,24 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
                     continue
                 for a in tids:
                     k = pose["parent_pose"]
-                    out.append(Triplet(v[ds.find(a, k)], v[ds.find(a, 0)], sub.vertices[sub.find(b, 0)],
-                                       sub.vertices[sub.find(b, j)], (which, b), pose["family"]))  # fmt: skip
+                    out.append(
+                        Triplet(
+                            v[ds.find(a, k)],
+                            v[ds.find(a, 0)],
+                            sub.vertices[sub.find(b, 0)],
+                            sub.vertices[sub.find(b, j)],
+                            (which, b),
+                            pose["family"],
+                        )
+                    )
     else:
-        raise ValueError(f"unknown evaluation set {which!r}; known: {', '.join((*SETS, VALIDATION))}")
+        raise ValueError(
+            f"unknown evaluation set {which!r}; known: {', '.join((*SETS, VALIDATION))}"
+        )
     if not out:
-        raise ValueError(f"the {which} set of {ds.path} is empty (too few identities or poses for it)")
+        raise ValueError(
+            f"the {which} set of {ds.path} is empty (too few identities or poses for it)"
+        )
     if len(out) > max_triplets:
         keep = np.sort(np.random.default_rng(seed).choice(len(out), max_triplets, replace=False))
         out = [out[i] for i in keep]
@@ -98,8 +134,10 @@ def baseline_methods() -> dict:
     from .prior import RotationPrior, deformation_transfer
 
     return {
-        "copy source": lambda ident: (lambda src, src_rest: src),
-        "oracle deformation transfer": lambda ident: (lambda src, src_rest: deformation_transfer(src_rest, src, ident)),
+        "copy source": lambda ident: lambda src, src_rest: src,
+        "oracle deformation transfer": lambda ident: (
+            lambda src, src_rest: deformation_transfer(src_rest, src, ident)
+        ),
         "rotation prior": lambda ident: _bind(RotationPrior(ident)),
     }
 
@@ -110,16 +148,23 @@ def _bind(prior):
 
 def network_methods(model, finetune_steps: int = 50) -> dict:
     """The network feed-forward and fine-tuned, each alone and refined by consensus (``refine``), as
-    evaluation methods (same factory shape as above). transfer()'s default is fine-tuned + refined."""
+    evaluation methods (same factory shape as above). transfer()'s default is fine-tuned +
+    refined."""
     from .api import transfer
 
     def make(steps, refine):
-        return lambda ident: (lambda src, src_rest: transfer(src, ident, finetune_steps=steps, model=model,
-                                                             refine=refine))  # fmt: skip
+        return lambda ident: (
+            lambda src, src_rest: transfer(
+                src, ident, finetune_steps=steps, model=model, refine=refine
+            )
+        )
 
-    return {"NIT feed-forward": make(0, False), f"NIT fine-tuned ({finetune_steps} steps)": make(finetune_steps, False),
-            "NIT refined": make(0, True),
-            f"NIT fine-tuned ({finetune_steps} steps) + refined": make(finetune_steps, True)}  # fmt: skip
+    return {
+        "NIT feed-forward": make(0, False),
+        f"NIT fine-tuned ({finetune_steps} steps)": make(finetune_steps, False),
+        "NIT refined": make(0, True),
+        f"NIT fine-tuned ({finetune_steps} steps) + refined": make(finetune_steps, True),
+    }
 
 
 def evaluate(cases: list[Triplet], methods: dict) -> dict:
@@ -133,7 +178,9 @@ def evaluate(cases: list[Triplet], methods: dict) -> dict:
         for c in cases:
             if c.identity_key not in cache:
                 cache = {c.identity_key: factory(np.asarray(c.identity, dtype=np.float64))}
-            out = cache[c.identity_key](np.asarray(c.source, dtype=np.float64), np.asarray(c.source_rest))
+            out = cache[c.identity_key](
+                np.asarray(c.source, dtype=np.float64), np.asarray(c.source_rest)
+            )
             err = per_vertex_error_mm(out, np.asarray(c.truth))
             per_case.append(err.mean())
             per_vertex.append(err.astype(np.float32))
@@ -141,11 +188,13 @@ def evaluate(cases: list[Triplet], methods: dict) -> dict:
         fam = np.array([c.family for c in cases])
         pc = np.array(per_case)
         results[name] = {
-            "mean_mm": float(pc.mean()), "median_mm": float(np.median(np.concatenate(per_vertex))),
-            "pmd_e4": float(np.mean(pmds)), "triplets": len(cases),
+            "mean_mm": float(pc.mean()),
+            "median_mm": float(np.median(np.concatenate(per_vertex))),
+            "pmd_e4": float(np.mean(pmds)),
+            "triplets": len(cases),
             "per_family_mm": {f: float(pc[fam == f].mean()) for f in sorted(set(fam.tolist()))},
             "per_vertex_mm": np.concatenate(per_vertex),
-        }  # fmt: skip
+        }
     return results
 
 
@@ -174,11 +223,15 @@ def cumulative_plot(results: dict, path, title: str = "") -> None:
 
 def markdown_table(results_by_set: dict[str, dict]) -> str:
     methods = list(next(iter(results_by_set.values())))
-    head = "| method | " + " | ".join(f"{s} mean / median mm (PMD×1e4)" for s in results_by_set) + " |"
+    head = (
+        "| method | " + " | ".join(f"{s} mean / median mm (PMD×1e4)" for s in results_by_set) + " |"
+    )
     rows = [head, "|---|" + "---|" * len(results_by_set)]
     for m in methods:
-        cells = [f"{r[m]['mean_mm']:.1f} / {r[m]['median_mm']:.1f} ({r[m]['pmd_e4']:.1f})"
-                 for r in results_by_set.values()]  # fmt: skip
+        cells = [
+            f"{r[m]['mean_mm']:.1f} / {r[m]['median_mm']:.1f} ({r[m]['pmd_e4']:.1f})"
+            for r in results_by_set.values()
+        ]
         rows.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -196,19 +249,26 @@ def result_sheet(cases: list[Triplet], methods: dict, path, n: int = 6, vmax: fl
     from .template import load_template
 
     faces = load_template().faces
-    pick = [cases[i] for i in np.linspace(0, len(cases) - 1, min(n, len(cases))).round().astype(int)]
+    pick = [
+        cases[i] for i in np.linspace(0, len(cases) - 1, min(n, len(cases))).round().astype(int)
+    ]
     cols = ["pose source", "identity", "ground truth", *methods]
-    fig, axes = plt.subplots(len(pick), len(cols), figsize=(1.5 * len(cols), 2.3 * len(pick)), dpi=100,
-                             squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        len(pick), len(cols), figsize=(1.5 * len(cols), 2.3 * len(pick)), dpi=100, squeeze=False
+    )
     for r, c in enumerate(pick):
         truth = np.asarray(c.truth, dtype=np.float64)
         ext = fit_extent(np.stack([np.asarray(c.source), truth]), "front")
-        imgs = [render(np.asarray(c.source), faces, extent=ext), render(np.asarray(c.identity), faces),
-                render(truth, faces, extent=ext)]  # fmt: skip
+        imgs = [
+            render(np.asarray(c.source), faces, extent=ext),
+            render(np.asarray(c.identity), faces),
+            render(truth, faces, extent=ext),
+        ]
         titles = [c.family, "rest", ""]
         for factory in methods.values():
-            out = factory(np.asarray(c.identity, dtype=np.float64))(np.asarray(c.source, dtype=np.float64),
-                                                                    np.asarray(c.source_rest))  # fmt: skip
+            out = factory(np.asarray(c.identity, dtype=np.float64))(
+                np.asarray(c.source, dtype=np.float64), np.asarray(c.source_rest)
+            )
             err = per_vertex_error_mm(out, truth)
             aligned = procrustes_align(out, truth)
             imgs.append(render(aligned, faces, extent=ext, colors=error_colors(err, vmax)))
@@ -218,15 +278,24 @@ def result_sheet(cases: list[Triplet], methods: dict, path, n: int = 6, vmax: fl
             axes[r, k].axis("off")
             axes[r, k].set_title(t, fontsize=7)
     for k, name in enumerate(cols):
-        axes[0, k].text(0.5, 1.18, name, transform=axes[0, k].transAxes, ha="center", fontsize=7, weight="bold")
-    fig.text(0.5, 0.005, f"error colour: white-blue 0 mm, yellow {vmax / 2:.0f} mm, red >= {vmax:.0f} mm",
-             ha="center", fontsize=7)  # fmt: skip
+        axes[0, k].text(
+            0.5, 1.18, name, transform=axes[0, k].transAxes, ha="center", fontsize=7, weight="bold"
+        )
+    fig.text(
+        0.5,
+        0.005,
+        f"error colour: white-blue 0 mm, yellow {vmax / 2:.0f} mm, red >= {vmax:.0f} mm",
+        ha="center",
+        fontsize=7,
+    )
     fig.tight_layout(rect=(0, 0.02, 1, 0.97))
     fig.savefig(path)
     plt.close(fig)
 
 
-def motion_evaluation(ds: Dataset, model=None, max_cases: int = 4, finetune_steps: int = 50) -> dict:
+def motion_evaluation(
+    ds: Dataset, model=None, max_cases: int = 4, finetune_steps: int = 50
+) -> dict:
     """Animation retargeting on the motion set: per mode, the mean per-vertex error over all frames
     (mm, after Procrustes per frame) and the temporal jitter, the mean per-vertex error of the
     acceleration x[t+1] - 2 x[t] + x[t-1] against the ground truth's (mm per frame²).
@@ -242,7 +311,13 @@ def motion_evaluation(ds: Dataset, model=None, max_cases: int = 4, finetune_step
 
     sub = load_dataset(ds.path / "motion")
     n_ids = len(sub.meta["identities"])
-    cases = [(b, a, seq) for seq in sub.meta["sequences"] for b in range(n_ids) for a in range(n_ids) if a != b]
+    cases = [
+        (b, a, seq)
+        for seq in sub.meta["sequences"]
+        for b in range(n_ids)
+        for a in range(n_ids)
+        if a != b
+    ]
     cases = cases[:: max(1, len(cases) // max_cases)][:max_cases]
     modes = ["prior"] + (["none", "identity", "frame", "refined"] if model is not None else [])
     out: dict[str, dict] = {m: {"error_mm": [], "jitter_mm": [], "seconds": 0.0} for m in modes}
@@ -259,14 +334,28 @@ def motion_evaluation(ds: Dataset, model=None, max_cases: int = 4, finetune_step
                 from .api import transfer_sequence
 
                 refined = m == "refined"
-                pred = transfer_sequence(src, ident, finetune="none" if refined else m, model=model, refine=refined,
-                                         _steps=finetune_steps)  # fmt: skip
+                pred = transfer_sequence(
+                    src,
+                    ident,
+                    finetune="none" if refined else m,
+                    model=model,
+                    refine=refined,
+                    _steps=finetune_steps,
+                )
             out[m]["seconds"] += time.time() - t0
             pred = pred.astype(np.float64)
             out[m]["error_mm"].append(float(mean_vertex_error_mm(pred, truth).mean()))
             acc = lambda x: x[2:] - 2 * x[1:-1] + x[:-2]  # noqa: E731
-            out[m]["jitter_mm"].append(float(1000 * np.linalg.norm(acc(pred) - acc(truth), axis=-1).mean()))
+            out[m]["jitter_mm"].append(
+                float(1000 * np.linalg.norm(acc(pred) - acc(truth), axis=-1).mean())
+            )
     n_frames = sum(len(c[2]["poses"]) for c in cases)
-    return {m: {"error_mm": float(np.mean(r["error_mm"])), "jitter_mm": float(np.mean(r["jitter_mm"])),
-                "ms_per_frame": 1000 * r["seconds"] / n_frames, "sequences": len(cases)}
-            for m, r in out.items()}  # fmt: skip
+    return {
+        m: {
+            "error_mm": float(np.mean(r["error_mm"])),
+            "jitter_mm": float(np.mean(r["jitter_mm"])),
+            "ms_per_frame": 1000 * r["seconds"] / n_frames,
+            "sequences": len(cases),
+        }
+        for m, r in out.items()
+    }

@@ -28,12 +28,15 @@ from .model import NIT
 class FinetuneConfig:
     steps: int = 50  # section 3.4
     lr: float = 1e-4  # section 3.4
-    weights: FinetuneWeights = field(default_factory=FinetuneWeights)  # α_lap 10, α_rig 1, α_reg 0.1
+    weights: FinetuneWeights = field(
+        default_factory=FinetuneWeights
+    )  # α_lap 10, α_rig 1, α_reg 0.1
     seed: int = 0
-    # what l_lap and l_rig compare with: "consensus" (the refined result of ``refine.consensus``, which
-    # then also stands for the initial result of l_reg; the caller computes it), "prior" (the identity
-    # already in the source's pose, M_init, where the network rides on the prior) or "identity" (eq. 8
-    # as written: the identity target as given, usually its rest pose). See the README for all three.
+    # what l_lap and l_rig compare with: "consensus" (the refined result of ``refine.consensus``,
+    # which then also stands for the initial result of l_reg; the caller computes it), "prior" (the
+    # identity already in the source's pose, M_init, where the network rides on the prior) or
+    # "identity" (eq. 8 as written: the identity target as given, usually its rest pose). See the
+    # README for all three.
     reference: str = "consensus"
 
 
@@ -42,12 +45,18 @@ def _losses(device: str = "cpu") -> Losses:
     return Losses().to(device)
 
 
-def finetune(model: NIT, sources: torch.Tensor, identity: torch.Tensor, bases: torch.Tensor | None,
-             cfg: FinetuneConfig = FinetuneConfig(), consensus: torch.Tensor | None = None) -> NIT:  # fmt: skip
-    """A fine-tuned copy of ``model`` for one identity. sources (K, 13718, 3) pose sources (one frame,
-    or a few frames of a clip), identity (13718, 3), bases (K, 13718, 3) their M_init (None for a
-    source-based model), consensus (K, 13718, 3) their refined results (needed for the "consensus"
-    reference only). Deterministic for a fixed seed."""
+def finetune(
+    model: NIT,
+    sources: torch.Tensor,
+    identity: torch.Tensor,
+    bases: torch.Tensor | None,
+    cfg: FinetuneConfig = FinetuneConfig(),
+    consensus: torch.Tensor | None = None,
+) -> NIT:
+    """A fine-tuned copy of ``model`` for one identity. sources (K, 13718, 3) pose sources (one
+    frame, or a few frames of a clip), identity (13718, 3), bases (K, 13718, 3) their M_init (None
+    for a source-based model), consensus (K, 13718, 3) their refined results (needed for the
+    "consensus" reference only). Deterministic for a fixed seed."""
     steps = iter_finetune(model, sources, identity, bases, cfg, consensus)
     while True:
         try:
@@ -56,12 +65,21 @@ def finetune(model: NIT, sources: torch.Tensor, identity: torch.Tensor, bases: t
             return done.value
 
 
-def iter_finetune(model: NIT, sources: torch.Tensor, identity: torch.Tensor, bases: torch.Tensor | None,
-                  cfg: FinetuneConfig = FinetuneConfig(), consensus: torch.Tensor | None = None):  # fmt: skip
+def iter_finetune(
+    model: NIT,
+    sources: torch.Tensor,
+    identity: torch.Tensor,
+    bases: torch.Tensor | None,
+    cfg: FinetuneConfig = FinetuneConfig(),
+    consensus: torch.Tensor | None = None,
+):
     """``finetune`` as a generator: yields the number of steps done after each step, and returns the
-    fine-tuned copy (as StopIteration's value), so that a UI can show progress and stop in between."""
+    fine-tuned copy (as StopIteration's value), so that a UI can show progress and stop in
+    between."""
     was_deterministic = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(True, warn_only=True)  # scatter-adds in backward must not race
+    torch.use_deterministic_algorithms(
+        True, warn_only=True
+    )  # scatter-adds in backward must not race
     try:
         return (yield from _finetune(model, sources, identity, bases, cfg, consensus))
     finally:
@@ -75,7 +93,9 @@ def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig, consens
     if cfg.reference not in REFERENCES:
         raise ValueError(f"reference must be one of {', '.join(REFERENCES)}, got {cfg.reference!r}")
     if cfg.reference == "consensus" and (consensus is None or consensus.shape != sources.shape):
-        raise ValueError("the 'consensus' reference needs the refined results of the sources, one per source")
+        raise ValueError(
+            "the 'consensus' reference needs the refined results of the sources, one per source"
+        )
     torch.manual_seed(cfg.seed)
     tuned = copy.deepcopy(model)
     tuned.train()

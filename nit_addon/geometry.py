@@ -67,13 +67,17 @@ def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
 
 
 def reference_neighbors(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    """For each vertex, one fixed 1-ring neighbour (the lowest index) that orients its tangent frame."""
+    """For each vertex, one fixed 1-ring neighbour (the lowest index) that orients its tangent
+    frame."""
     adj = vertex_adjacency(faces, n_vertices)
-    return np.array([adj.indices[adj.indptr[i] : adj.indptr[i + 1]].min() for i in range(n_vertices)])
+    return np.array(
+        [adj.indices[adj.indptr[i] : adj.indptr[i + 1]].min() for i in range(n_vertices)]
+    )
 
 
 def local_frames(verts: torch.Tensor, faces: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
-    """Per-vertex orthonormal frames with rows (tangent, bitangent, normal). (B, V, 3) -> (B, V, 3, 3).
+    """Per-vertex orthonormal frames with rows (tangent, bitangent, normal). (B, V, 3) -> (B, V, 3,
+    3).
 
     The normal is the area-weighted vertex normal; the tangent is the direction to the vertex's
     reference neighbour projected into the tangent plane. Both move with the surface, so any rigid
@@ -87,7 +91,8 @@ def local_frames(verts: torch.Tensor, faces: torch.Tensor, ref: torch.Tensor) ->
 
 
 class LocalLaplacian:
-    """Local Laplacian coordinates Δ_loc (section 3.2): Δ = L M expressed in per-vertex local frames.
+    """Local Laplacian coordinates Δ_loc (section 3.2): Δ = L M expressed in per-vertex local
+    frames.
 
     Δ_loc is invariant to rigid motions and changes little under near-isometric deformation (pose),
     so it measures identity. Call it on (B, V, 3) float tensors in metres; returns (B, V, 3).
@@ -97,8 +102,9 @@ class LocalLaplacian:
         self.n_vertices = n_vertices
         self.faces = torch.as_tensor(np.asarray(faces, dtype=np.int64))
         self.ref = torch.as_tensor(reference_neighbors(faces, n_vertices))
-        # L M = M - (A M) / deg with a 0/1 adjacency A: exact in any float type, so that a translation
-        # cancels to rounding error (a float32 copy of L's 1/deg entries would not sum rows to zero)
+        # L M = M - (A M) / deg with a 0/1 adjacency A: exact in any float type, so that a
+        # translation cancels to rounding error (a float32 copy of L's 1/deg entries would not sum
+        # rows to zero)
         adj = vertex_adjacency(faces, n_vertices)
         self.adjacency = scipy_to_torch(adj)
         self.inv_degree = torch.from_numpy(1.0 / np.asarray(adj.sum(axis=1), dtype=np.float64))
@@ -136,13 +142,15 @@ def procrustes_align(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 
 
 def per_vertex_error_mm(pred: np.ndarray, gt: np.ndarray, align: bool = True) -> np.ndarray:
-    """Per-vertex L2 error in millimetres after Procrustes alignment of pred onto gt. (B, V) or (V,)."""
+    """Per-vertex L2 error in millimetres after Procrustes alignment of pred onto gt. (B, V) or
+    (V,)."""
     p = procrustes_align(pred, gt) if align else np.asarray(pred, dtype=np.float64)
     return 1000.0 * np.linalg.norm(p - np.asarray(gt, dtype=np.float64), axis=-1)
 
 
 def mean_vertex_error_mm(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """The paper's metric (section 4): mean per-vertex L2 distance after Procrustes, mm. (B,) or scalar."""
+    """The paper's metric (section 4): mean per-vertex L2 distance after Procrustes, mm. (B,) or
+    scalar."""
     return per_vertex_error_mm(pred, gt).mean(axis=-1)
 
 

@@ -1,7 +1,7 @@
-"""The mesh hierarchy the network pools over, built once from the template (CoMA, Ranjan et al. 2018):
-quadric-error edge collapses that keep original vertices, a 0/1 down-sampling matrix that selects
-them, barycentric up-sampling onto the coarse surface, and fixed-length spiral neighbourhoods per
-level (SpiralNet++, Gong et al. 2019).
+"""The mesh hierarchy the network pools over, built once from the template (CoMA, Ranjan et al.
+2018): quadric-error edge collapses that keep original vertices, a 0/1 down-sampling matrix that
+selects them, barycentric up-sampling onto the coarse surface, and fixed-length spiral
+neighbourhoods per level (SpiralNet++, Gong et al. 2019).
 
 numpy + scipy only; run by ``build_assets`` and never at inference time.
 """
@@ -48,12 +48,14 @@ def _plane_quadrics(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return q
 
 
-def qem_decimate(verts: np.ndarray, faces: np.ndarray, n_target: int) -> tuple[np.ndarray, np.ndarray]:
+def qem_decimate(
+    verts: np.ndarray, faces: np.ndarray, n_target: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Collapse edges in order of quadric error until n_target vertices remain.
 
-    Each collapse merges one endpoint into the other (no new positions), so the coarse vertices are a
-    subset of the fine ones. Collapses that would break manifoldness (link condition), flip a triangle,
-    or shrink a connected piece below a tetrahedron are skipped.
+    Each collapse merges one endpoint into the other (no new positions), so the coarse vertices are
+    a subset of the fine ones. Collapses that would break manifoldness (link condition), flip a
+    triangle, or shrink a connected piece below a tetrahedron are skipped.
 
     verts (V, 3) float, faces (F, 3) int. Returns (kept (V',) int indices into verts, sorted;
     coarse faces (F', 3) int indexing the kept vertices).
@@ -87,7 +89,9 @@ def qem_decimate(verts: np.ndarray, faces: np.ndarray, n_target: int) -> tuple[n
         cost, rem, keep = edge_cost(a, b)
         heapq.heappush(heap, (cost, rem, keep, version[rem], version[keep]))
 
-    edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1), axis=0)
+    edges = np.unique(
+        np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1), axis=0
+    )
     for a, b in edges:
         push(int(a), int(b))
 
@@ -105,7 +109,10 @@ def qem_decimate(verts: np.ndarray, faces: np.ndarray, n_target: int) -> tuple[n
             p = p.copy()
             p[tri == rem] = p_new
             n_new = np.cross(p[1] - p[0], p[2] - p[0])
-            if n_old @ n_new <= 0.05 * np.linalg.norm(n_old) * np.linalg.norm(n_new) or not n_new.any():
+            if (
+                n_old @ n_new <= 0.05 * np.linalg.norm(n_old) * np.linalg.norm(n_new)
+                or not n_new.any()
+            ):
                 return False
         return True
 
@@ -149,10 +156,12 @@ def down_matrix(kept: np.ndarray, n_fine: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(n), (np.arange(n), kept)), shape=(n, n_fine))
 
 
-def closest_point_barycentric(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For each point, the closest point on each of its candidate triangles (Ericson, Real-Time Collision
-    Detection 5.1.5). points (N, 3), tris (N, T, 3, 3). Returns (squared distances (N, T), barycentric
-    coordinates (N, T, 3))."""
+def closest_point_barycentric(
+    points: np.ndarray, tris: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each point, the closest point on each of its candidate triangles (Ericson, Real-Time
+    Collision Detection 5.1.5). points (N, 3), tris (N, T, 3, 3). Returns (squared distances (N, T),
+    barycentric coordinates (N, T, 3))."""
     p = points[:, None, :]
     a, b, c = tris[:, :, 0], tris[:, :, 1], tris[:, :, 2]
     ab, ac, ap = b - a, c - a, p - a
@@ -216,7 +225,8 @@ def up_matrix(
             cols.append(corners.ravel())
             vals.append(b.ravel())
     up = sp.coo_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(len(fine_verts), len(kept))
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(len(fine_verts), len(kept)),
     ).tocsr()
     up.eliminate_zeros()
     exact = sp.csr_matrix((np.ones(len(kept)), (kept, np.arange(len(kept)))), shape=up.shape)
@@ -228,7 +238,8 @@ def up_matrix(
 def spiral_indices(verts: np.ndarray, faces: np.ndarray, length: int) -> np.ndarray:
     """(V, length) SpiralNet++ neighbourhoods: the vertex, then its 1-ring, 2-ring, ... each ring in
     counter-clockwise order about the vertex normal starting from the ring's vertex nearest the
-    direction of the vertex's lowest-index neighbour. A piece too small to fill the spiral repeats it."""
+    direction of the vertex's lowest-index neighbour. A piece too small to fill the spiral repeats
+    it."""
     nv = len(verts)
     adj = vertex_adjacency(faces, nv)
     v0, v1, v2 = (verts[faces[:, k]] for k in range(3))
@@ -247,7 +258,9 @@ def spiral_indices(verts: np.ndarray, faces: np.ndarray, length: int) -> np.ndar
         b = np.cross(n, t)
         spiral, seen, ring = [i], {i}, [i]
         while len(spiral) < length:
-            nxt = {int(w) for v in ring for w in adj.indices[adj.indptr[v] : adj.indptr[v + 1]]} - seen
+            nxt = {
+                int(w) for v in ring for w in adj.indices[adj.indptr[v] : adj.indptr[v + 1]]
+            } - seen
             if not nxt:
                 break
             nxt = np.array(sorted(nxt))

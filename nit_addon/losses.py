@@ -22,9 +22,9 @@ class LossWeights:
     rig: float = 1.0
     lat: float = 1000.0
     # Not in the paper, off by default: divide l_lat by the batch's (detached) spread of codes, so
-    # that shrinking every code to one point does not lower it. With the raw term at α_lat = 1000 the
-    # codes collapsed within 2 epochs here (l_lat 2e-4 -> 2e-6) and the reconstruction stalled (-7%
-    # in 20 epochs); see the README for the A/B that set the shipped run's α_lat.
+    # that shrinking every code to one point does not lower it. With the raw term at α_lat = 1000
+    # the codes collapsed within 2 epochs here (l_lat 2e-4 -> 2e-6) and the reconstruction stalled
+    # (-7% in 20 epochs); see the README for the A/B that set the shipped run's α_lat.
     lat_normalised: bool = False
 
     def to_dict(self) -> dict:
@@ -40,7 +40,9 @@ class FinetuneWeights:
     reg: float = 0.1
 
 
-def rigidity_pairs(parts: np.ndarray, pairs_per_part: int = 256, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def rigidity_pairs(
+    parts: np.ndarray, pairs_per_part: int = 256, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """Fixed random vertex pairs inside each body part: (i, j) index arrays. Sampled rather than all
     pairs, since the head alone has thousands of vertices at full resolution (ANNY.md)."""
     rng = np.random.default_rng(seed)
@@ -80,8 +82,8 @@ class Losses:
         return ((self.local_laplacian(pred) - self.local_laplacian(identity)) ** 2).sum(-1).mean(-1)
 
     def rig(self, pred: torch.Tensor, identity: torch.Tensor) -> torch.Tensor:
-        """Eq. 7: squared change of the distances between vertex pairs of the same body part, averaged
-        over the sampled pairs."""
+        """Eq. 7: squared change of the distances between vertex pairs of the same body part,
+        averaged over the sampled pairs."""
 
         def dist(x):
             return torch.linalg.vector_norm(x[:, self.pair_i] - x[:, self.pair_j], dim=-1)
@@ -93,7 +95,9 @@ class Losses:
         """Eq. 4: squared distance between the codes of two meshes of the same identity."""
         return ((z_a - z_b) ** 2).sum(-1)
 
-    def training(self, w: LossWeights, pred, identity, z_identity, z_same, truth=None, labelled=None) -> dict:
+    def training(
+        self, w: LossWeights, pred, identity, z_identity, z_same, truth=None, labelled=None
+    ) -> dict:
         """Eq. 3 per sample: l_sup = α_lat l_lat + α_rec l_rec where labelled, else
         l_weaksup = α_lat l_lat + α_lap l_lap + α_rig l_rig. Returns the batch mean ("total") and
         each term's mean over the samples it applies to."""
@@ -111,11 +115,18 @@ class Losses:
         weak = w.lat * lat + w.lap * lap + w.rig * rig
         total = torch.where(labelled, sup, weak).mean()
         terms = {"total": total, "lat": lat.mean()}
-        for name, v, mask in (("rec", rec, labelled), ("lap", lap, ~labelled), ("rig", rig, ~labelled)):
+        for name, v, mask in (
+            ("rec", rec, labelled),
+            ("lap", lap, ~labelled),
+            ("rig", rig, ~labelled),
+        ):
             terms[name] = v[mask].mean() if mask.any() else torch.zeros(())
         return terms
 
     def finetune(self, w: FinetuneWeights, pred, identity, initial) -> torch.Tensor:
-        """Eq. 8: α_lap l_lap + α_rig l_rig to the identity, α_reg l_reg (L2) to the initial result."""
+        """Eq. 8: α_lap l_lap + α_rig l_rig to the identity, α_reg l_reg (L2) to the initial
+        result."""
         reg = ((pred - initial) ** 2).sum(-1).mean(-1)
-        return (w.lap * self.lap(pred, identity) + w.rig * self.rig(pred, identity) + w.reg * reg).mean()
+        return (
+            w.lap * self.lap(pred, identity) + w.rig * self.rig(pred, identity) + w.reg * reg
+        ).mean()

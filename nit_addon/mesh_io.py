@@ -22,7 +22,9 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
     path = Path(path)
     if path.suffix.lower() not in FORMATS:
-        raise ValueError(f"{path}: unsupported mesh format {path.suffix!r}; use one of {', '.join(FORMATS)}")
+        raise ValueError(
+            f"{path}: unsupported mesh format {path.suffix!r}; use one of {', '.join(FORMATS)}"
+        )
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such mesh file")
     mesh = trimesh.load(path, process=False, maintain_order=True, force="mesh")
@@ -30,20 +32,23 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def read_template_mesh(path: str | Path) -> np.ndarray:
-    """(13718, 3) float32 vertices of a mesh file on the template topology (see validate.as_body)."""
+    """(13718, 3) float32 vertices of a mesh file on the template topology (see
+    validate.as_body)."""
     verts, _ = read_mesh(path)
     return as_body(verts, what=str(path))
 
 
 def write_mesh(path: str | Path, verts: np.ndarray, faces: np.ndarray | None = None) -> Path:
-    """Write an OBJ or PLY (by suffix) atomically: a temporary file renamed into place. faces default
-    to the template's."""
+    """Write an OBJ or PLY (by suffix) atomically: a temporary file renamed into place. faces
+    default to the template's."""
     import trimesh
 
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
-        raise ValueError(f"{path}: unsupported mesh format {path.suffix!r}; use one of {', '.join(FORMATS)}")
+        raise ValueError(
+            f"{path}: unsupported mesh format {path.suffix!r}; use one of {', '.join(FORMATS)}"
+        )
     faces = load_template().faces if faces is None else faces
     mesh = trimesh.Trimesh(np.asarray(verts, dtype=np.float64), np.asarray(faces), process=False)
     path.parent.mkdir(parents=True, exist_ok=True)

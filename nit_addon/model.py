@@ -4,9 +4,9 @@ Encoder: spiral convolutions pooling down the template hierarchy (levels 1-4) to
 Decoder: spiral convolutions unpooling back up to level 1, with the pose source's xyz at that level
 concatenated before every convolution; it outputs per-vertex offsets. The result is a base mesh plus
 those offsets (eq. 2): the source itself (the paper's form, ``base="source"``) or the rotation prior
-(``base="prior"``, M̃ = Dec(z, M_init) + M_init), in which case the decoder sees M_init's xyz as well
-as the source's at every level. Offsets are predicted at level 1 (the paper's 2,297
-vertices) and carried to the 13,718 template vertices by the barycentric up-sampling matrix.
+(``base="prior"``, M̃ = Dec(z, M_init) + M_init), in which case the decoder sees M_init's xyz as
+well as the source's at every level. Offsets are predicted at level 1 (the paper's 2,297 vertices)
+and carried to the 13,718 template vertices by the barycentric up-sampling matrix.
 """
 
 from __future__ import annotations
@@ -53,7 +53,9 @@ class NIT(nn.Module):
         lv = t.levels
         n_levels = len(config.channels)
         if len(lv) < n_levels + 1:
-            raise ValueError(f"the template has {len(lv) - 1} coarse levels, the model needs {n_levels}")
+            raise ValueError(
+                f"the template has {len(lv) - 1} coarse levels, the model needs {n_levels}"
+            )
         # down[l] maps level l-1 -> l, up[l] level l -> l-1, for l = 1 .. n_levels
         for lvl in range(1, n_levels + 1):
             self.register_buffer(f"down{lvl}", scipy_to_torch(lv[lvl].down), persistent=False)
@@ -62,16 +64,24 @@ class NIT(nn.Module):
         ch = config.channels
         n_last = len(lv[n_levels].vertices)
 
-        self.enc = nn.ModuleList(SpiralConv(c_in, c_out, sp[k + 1]) for k, (c_in, c_out) in
-                                 enumerate(zip((3, *ch[:-1]), ch, strict=True)))  # fmt: skip
+        self.enc = nn.ModuleList(
+            SpiralConv(c_in, c_out, sp[k + 1])
+            for k, (c_in, c_out) in enumerate(zip((3, *ch[:-1]), ch, strict=True))
+        )
         self.to_z = nn.Linear(n_last * ch[-1], config.latent)
         self.from_z = nn.Linear(config.latent, n_last * ch[-1])
         # decoder convs from the coarsest level up; each sees its features plus the source's xyz
         dec_out = (*reversed(ch[:-1]), ch[0])
         dec_in = (ch[-1], *reversed(ch[:-1]))
-        cond = 6 if config.base == "prior" else 3  # xyz of the source, and of M_init when it is the base
-        self.dec = nn.ModuleList(SpiralConv(c_in + cond, c_out, sp[n_levels - k]) for k, (c_in, c_out) in
-                                 enumerate(list(zip(dec_in, dec_out, strict=True))[: n_levels - 1]))  # fmt: skip
+        cond = (
+            6 if config.base == "prior" else 3
+        )  # xyz of the source, and of M_init when it is the base
+        self.dec = nn.ModuleList(
+            SpiralConv(c_in + cond, c_out, sp[n_levels - k])
+            for k, (c_in, c_out) in enumerate(
+                list(zip(dec_in, dec_out, strict=True))[: n_levels - 1]
+            )
+        )
         self.dec_l1 = SpiralConv(ch[0] + cond, ch[0], sp[1])
         self.out = SpiralConv(ch[0] + cond, 3, sp[1])
         nn.init.zeros_(self.out.linear.weight)  # start from the base mesh itself
@@ -102,7 +112,8 @@ class NIT(nn.Module):
         return self.to_z(x.reshape(len(x), -1))
 
     def decode_offsets(self, z: torch.Tensor, conditioning: list[torch.Tensor]) -> torch.Tensor:
-        """(B, latent), the conditioning pyramid (``condition``) -> (B, V_1, 3) offsets at level 1."""
+        """(B, latent), the conditioning pyramid (``condition``) -> (B, V_1, 3) offsets at level
+        1."""
         x = self.act(self.from_z(z)).reshape(len(z), self.n_last, -1)
         for k, conv in enumerate(self.dec):
             lvl = self.n_levels - k
@@ -112,15 +123,21 @@ class NIT(nn.Module):
         return self.out(torch.cat([x, conditioning[0]], dim=-1))
 
     def condition(self, source: torch.Tensor, base: torch.Tensor | None) -> list[torch.Tensor]:
-        """What the decoder sees at every level: the source's xyz, and M_init's for a prior-based model.
-        source, base: (B, 13718, 3); each is centred on its own mean (translation invariance)."""
+        """What the decoder sees at every level: the source's xyz, and M_init's for a prior-based
+        model. source, base: (B, 13718, 3); each is centred on its own mean (translation
+        invariance)."""
         pyr = self.pyramid(source)
         if self.config.base == "prior":
             pyr = [torch.cat(pair, dim=-1) for pair in zip(pyr, self.pyramid(base), strict=True)]
         return pyr
 
-    def forward(self, source: torch.Tensor, identity: torch.Tensor, base: torch.Tensor | None = None,
-                z: torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+    def forward(
+        self,
+        source: torch.Tensor,
+        identity: torch.Tensor,
+        base: torch.Tensor | None = None,
+        z: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Transfer at full resolution. source, identity, base: (B, 13718, 3) metres; base is M_init
         (required for base="prior", ignored for "source"); z skips the encoder (morphing).
         Returns (B, 13718, 3)."""

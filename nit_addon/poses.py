@@ -3,7 +3,8 @@ named pose families (walk, run, squat, ...) at random strengths.
 
 A pose is a dict {joint degree of freedom: angle in degrees} in anatomical terms (flexion positive,
 abduction away from the body positive, ...), so that it is readable in meta.json and independent of
-anny's axis conventions. ``pose_matrices`` turns a batch of them into anny's 'local-ref' pose tensor.
+anny's axis conventions. ``pose_matrices`` turns a batch of them into anny's 'local-ref' pose
+tensor.
 
 Axis conventions, checked on anny 0.6.2 joint positions (world axes at the reference A-pose, Z up,
 body facing -Y, +X the body's left):
@@ -25,22 +26,47 @@ SPINE_SHARE = (0.15, 0.2, 0.25, 0.2, 0.2)  # how a trunk bend spreads over the v
 # Degree of freedom -> (lower, upper) limit in degrees. The A-pose has the arms about 43° below the
 # horizontal, so shoulder abduction -45 puts the arms at the sides and +130 straight up.
 LIMITS: dict[str, tuple[float, float]] = {
-    "pelvis.tilt": (-20, 60), "spine.flex": (-25, 80), "spine.side": (-35, 35), "spine.twist": (-45, 45),
-    "neck.flex": (-40, 45), "neck.side": (-30, 30), "neck.twist": (-60, 60),
-}  # fmt: skip
+    "pelvis.tilt": (-20, 60),
+    "spine.flex": (-25, 80),
+    "spine.side": (-35, 35),
+    "spine.twist": (-45, 45),
+    "neck.flex": (-40, 45),
+    "neck.side": (-30, 30),
+    "neck.twist": (-60, 60),
+}
 for _s in SIDES:
-    LIMITS.update({
-        f"shoulder.{_s}.abd": (-45, 135), f"shoulder.{_s}.flex": (-40, 160),
-        f"shoulder.{_s}.horiz": (-30, 90), f"shoulder.{_s}.twist": (-60, 60),
-        f"elbow.{_s}.flex": (0, 145), f"forearm.{_s}.twist": (-60, 60),
-        f"wrist.{_s}.flex": (-60, 60),
-        f"hip.{_s}.flex": (-25, 125), f"hip.{_s}.abd": (-20, 45), f"hip.{_s}.twist": (-35, 35),
-        f"knee.{_s}.flex": (0, 145), f"ankle.{_s}.flex": (-30, 45),
-    })  # fmt: skip
+    LIMITS.update(
+        {
+            f"shoulder.{_s}.abd": (-45, 135),
+            f"shoulder.{_s}.flex": (-40, 160),
+            f"shoulder.{_s}.horiz": (-30, 90),
+            f"shoulder.{_s}.twist": (-60, 60),
+            f"elbow.{_s}.flex": (0, 145),
+            f"forearm.{_s}.twist": (-60, 60),
+            f"wrist.{_s}.flex": (-60, 60),
+            f"hip.{_s}.flex": (-25, 125),
+            f"hip.{_s}.abd": (-20, 45),
+            f"hip.{_s}.twist": (-35, 35),
+            f"knee.{_s}.flex": (0, 145),
+            f"ankle.{_s}.flex": (-30, 45),
+        }
+    )
 DOFS = tuple(LIMITS)
 
-FAMILIES = ("walk", "run", "squat", "sit", "kneel", "lunge", "reach", "arms_overhead", "arms_crossed",
-            "kick", "bend", "twist")  # fmt: skip
+FAMILIES = (
+    "walk",
+    "run",
+    "squat",
+    "sit",
+    "kneel",
+    "lunge",
+    "reach",
+    "arms_overhead",
+    "arms_crossed",
+    "kick",
+    "bend",
+    "twist",
+)
 
 
 def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
@@ -57,11 +83,13 @@ def clip_to_limits(pose: dict[str, float]) -> dict[str, float]:
     return {k: float(np.clip(pose.get(k, 0.0), *LIMITS[k])) for k in DOFS}
 
 
-def pose_matrices(poses: list[dict[str, float]], bone_labels: list[str], reference_orientations) -> torch.Tensor:
+def pose_matrices(
+    poses: list[dict[str, float]], bone_labels: list[str], reference_orientations
+) -> torch.Tensor:
     """Anatomical poses -> anny 'local-ref' pose tensor (B, n_bones, 4, 4) float32.
 
-    reference_orientations: anny's (n_bones, 3, 3) reference bone orientations (columns are the bone's
-    axes in world space), which give the elbow hinge and the twist axes.
+    reference_orientations: anny's (n_bones, 3, 3) reference bone orientations (columns are the
+    bone's axes in world space), which give the elbow hinge and the twist axes.
     """
     ref = np.asarray(reference_orientations, dtype=np.float64)
     idx = {b: i for i, b in enumerate(bone_labels)}
@@ -73,7 +101,9 @@ def pose_matrices(poses: list[dict[str, float]], bone_labels: list[str], referen
 
     for n, pose in enumerate(poses):
         p = clip_to_limits(pose)
-        rot: dict[str, list[np.ndarray]] = {}  # bone -> rotation vectors (radians), applied in order
+        rot: dict[
+            str, list[np.ndarray]
+        ] = {}  # bone -> rotation vectors (radians), applied in order
 
         def add(bone: str, ax: np.ndarray, deg: float, rot: dict = rot) -> None:
             rot.setdefault(bone, []).append(np.radians(deg) * ax)
@@ -110,7 +140,8 @@ def pose_matrices(poses: list[dict[str, float]], bone_labels: list[str], referen
 
 
 def random_pose(rng: np.random.Generator) -> dict[str, float]:
-    """Independent joint angles: a third of the joints anywhere in their range, the rest near neutral."""
+    """Independent joint angles: a third of the joints anywhere in their range, the rest near
+    neutral."""
     pose = {}
     for k, (lo, hi) in LIMITS.items():
         if rng.random() < 1 / 3:
@@ -133,8 +164,9 @@ def _gait(phase: float, hip_amp: float, knee_amp: float, knee_base: float, arm_a
     return p
 
 
-def family_pose(family: str, rng: np.random.Generator, strength: float | None = None,
-                phase: float | None = None) -> dict[str, float]:  # fmt: skip
+def family_pose(
+    family: str, rng: np.random.Generator, strength: float | None = None, phase: float | None = None
+) -> dict[str, float]:
     """A pose of a named family at a strength in [0.4, 1] (random if None), with a few degrees of
     jitter on every joint. Walk and run take a gait phase in radians (random if None)."""
     s = rng.uniform(0.4, 1.0) if strength is None else strength
@@ -147,61 +179,124 @@ def family_pose(family: str, rng: np.random.Generator, strength: float | None = 
         p = {**arms_down, **_gait(ph, 28 * s, 45 * s, 5, 22 * s), "spine.twist": 6 * s * np.sin(ph)}
         p |= {f"elbow.{x}.flex": 15 + 10 * s for x in SIDES}
     elif family == "run":
-        p = {**_gait(ph, 50 * s, 95 * s, 15, 45 * s), "spine.flex": 12 * s, "spine.twist": 10 * s * np.sin(ph)}
-        p |= {f"shoulder.{x}.abd": -30.0 for x in SIDES} | {f"elbow.{x}.flex": 80 + 15 * s for x in SIDES}
+        p = {
+            **_gait(ph, 50 * s, 95 * s, 15, 45 * s),
+            "spine.flex": 12 * s,
+            "spine.twist": 10 * s * np.sin(ph),
+        }
+        p |= {f"shoulder.{x}.abd": -30.0 for x in SIDES} | {
+            f"elbow.{x}.flex": 80 + 15 * s for x in SIDES
+        }
     elif family == "squat":
         p = {"spine.flex": 10 + 20 * s}
         for x in SIDES:
-            p |= {f"hip.{x}.flex": 40 + 70 * s, f"knee.{x}.flex": 50 + 80 * s, f"ankle.{x}.flex": -10 - 20 * s,
-                  f"hip.{x}.abd": 10 + 10 * s, f"shoulder.{x}.flex": 40 + 50 * s, f"shoulder.{x}.abd": -30,
-                  f"elbow.{x}.flex": 10}  # fmt: skip
+            p |= {
+                f"hip.{x}.flex": 40 + 70 * s,
+                f"knee.{x}.flex": 50 + 80 * s,
+                f"ankle.{x}.flex": -10 - 20 * s,
+                f"hip.{x}.abd": 10 + 10 * s,
+                f"shoulder.{x}.flex": 40 + 50 * s,
+                f"shoulder.{x}.abd": -30,
+                f"elbow.{x}.flex": 10,
+            }
     elif family == "sit":
         p = {"spine.flex": 5 * s}
         for x in SIDES:
-            p |= {f"hip.{x}.flex": 60 + 30 * s, f"knee.{x}.flex": 60 + 35 * s, f"shoulder.{x}.abd": -35,
-                  f"shoulder.{x}.flex": 15 + 15 * s, f"elbow.{x}.flex": 25 + 20 * s, f"hip.{x}.abd": 5}  # fmt: skip
+            p |= {
+                f"hip.{x}.flex": 60 + 30 * s,
+                f"knee.{x}.flex": 60 + 35 * s,
+                f"shoulder.{x}.abd": -35,
+                f"shoulder.{x}.flex": 15 + 15 * s,
+                f"elbow.{x}.flex": 25 + 20 * s,
+                f"hip.{x}.abd": 5,
+            }
     elif family == "kneel":
-        p = {f"hip.{side}.flex": 60 + 30 * s, f"knee.{side}.flex": 60 + 35 * s, "pelvis.tilt": 5 * s,
-             f"hip.{other}.flex": -5 + 10 * s, f"knee.{other}.flex": 60 + 45 * s,
-             f"ankle.{other}.flex": 35 * s}  # fmt: skip
-        p |= {f"shoulder.{x}.abd": -30 for x in SIDES} | {f"shoulder.{x}.flex": 25 + 15 * s for x in SIDES}
+        p = {
+            f"hip.{side}.flex": 60 + 30 * s,
+            f"knee.{side}.flex": 60 + 35 * s,
+            "pelvis.tilt": 5 * s,
+            f"hip.{other}.flex": -5 + 10 * s,
+            f"knee.{other}.flex": 60 + 45 * s,
+            f"ankle.{other}.flex": 35 * s,
+        }
+        p |= {f"shoulder.{x}.abd": -30 for x in SIDES} | {
+            f"shoulder.{x}.flex": 25 + 15 * s for x in SIDES
+        }
         p |= {f"elbow.{x}.flex": 30 for x in SIDES}
     elif family == "lunge":
-        p = {f"hip.{side}.flex": 50 + 40 * s, f"knee.{side}.flex": 50 + 45 * s,
-             f"hip.{other}.flex": -20 * s, f"knee.{other}.flex": 15 + 35 * s,
-             f"ankle.{other}.flex": 20 * s}  # fmt: skip
+        p = {
+            f"hip.{side}.flex": 50 + 40 * s,
+            f"knee.{side}.flex": 50 + 45 * s,
+            f"hip.{other}.flex": -20 * s,
+            f"knee.{other}.flex": 15 + 35 * s,
+            f"ankle.{other}.flex": 20 * s,
+        }
         # hands forward of the raised thigh, not through it
-        p |= {f"shoulder.{x}.abd": -25 for x in SIDES} | {f"shoulder.{x}.flex": 20 + 10 * s for x in SIDES}
+        p |= {f"shoulder.{x}.abd": -25 for x in SIDES} | {
+            f"shoulder.{x}.flex": 20 + 10 * s for x in SIDES
+        }
     elif family == "reach":
-        p = {f"shoulder.{other}.abd": -20, f"shoulder.{side}.flex": 70 + 80 * s, f"shoulder.{side}.abd": 30 * s,
-             f"elbow.{side}.flex": 15 * (1 - s), "spine.side": -sgn * 8 * s, "spine.twist": -sgn * 15 * s,
-             "spine.flex": 15 * s}  # fmt: skip
+        p = {
+            f"shoulder.{other}.abd": -20,
+            f"shoulder.{side}.flex": 70 + 80 * s,
+            f"shoulder.{side}.abd": 30 * s,
+            f"elbow.{side}.flex": 15 * (1 - s),
+            "spine.side": -sgn * 8 * s,
+            "spine.twist": -sgn * 15 * s,
+            "spine.flex": 15 * s,
+        }
     elif family == "arms_overhead":
         p = {"neck.flex": -10 * s}
-        p |= {f"shoulder.{x}.abd": 60 + 70 * s for x in SIDES} | {f"shoulder.{x}.flex": 15 * s for x in SIDES}
+        p |= {f"shoulder.{x}.abd": 60 + 70 * s for x in SIDES} | {
+            f"shoulder.{x}.flex": 15 * s for x in SIDES
+        }
         p |= {f"elbow.{x}.flex": 30 * (1 - s) for x in SIDES}
     elif family == "arms_crossed":
         p = {}
         for x in SIDES:
-            # internal rotation of the upper arm swings the bent forearms across the chest; the arm on
-            # `side` reaches further forward so that its forearm lies over the other one
+            # internal rotation of the upper arm swings the bent forearms across the chest; the arm
+            # on `side` reaches further forward so that its forearm lies over the other one
             front = 15.0 if x == side else 0.0
-            p |= {f"shoulder.{x}.abd": -30, f"shoulder.{x}.flex": 25 + 10 * s + front,
-                  f"shoulder.{x}.horiz": 10 + 5 * s, f"elbow.{x}.flex": 85 + 10 * s - front / 2,
-                  f"shoulder.{x}.twist": -(30 + 15 * s) + front}  # fmt: skip
+            p |= {
+                f"shoulder.{x}.abd": -30,
+                f"shoulder.{x}.flex": 25 + 10 * s + front,
+                f"shoulder.{x}.horiz": 10 + 5 * s,
+                f"elbow.{x}.flex": 85 + 10 * s - front / 2,
+                f"shoulder.{x}.twist": -(30 + 15 * s) + front,
+            }
     elif family == "kick":
-        p = {f"hip.{side}.flex": 40 + 60 * s, f"knee.{side}.flex": 30 * (1 - s), f"knee.{other}.flex": 10,
-             "spine.flex": -10 * s, f"ankle.{side}.flex": 30 * s}  # fmt: skip
+        p = {
+            f"hip.{side}.flex": 40 + 60 * s,
+            f"knee.{side}.flex": 30 * (1 - s),
+            f"knee.{other}.flex": 10,
+            "spine.flex": -10 * s,
+            f"ankle.{side}.flex": 30 * s,
+        }
         p |= {f"shoulder.{x}.abd": 10 + 30 * s for x in SIDES}
     elif family == "bend":
-        tilt = 15 + 35 * s  # the pelvis tips forward and the hips extend back, so the legs stay upright
-        p = {"pelvis.tilt": tilt, "spine.flex": 20 + 30 * s, "neck.flex": -20 * s, "spine.side": rng.uniform(-10, 10)}
+        tilt = (
+            15 + 35 * s
+        )  # the pelvis tips forward and the hips extend back, so the legs stay upright
+        p = {
+            "pelvis.tilt": tilt,
+            "spine.flex": 20 + 30 * s,
+            "neck.flex": -20 * s,
+            "spine.side": rng.uniform(-10, 10),
+        }
         for x in SIDES:
-            p |= {f"hip.{x}.flex": tilt, f"knee.{x}.flex": 10 * s, f"shoulder.{x}.flex": 30 + 40 * s,
-                  f"shoulder.{x}.abd": -35}  # fmt: skip
+            p |= {
+                f"hip.{x}.flex": tilt,
+                f"knee.{x}.flex": 10 * s,
+                f"shoulder.{x}.flex": 30 + 40 * s,
+                f"shoulder.{x}.abd": -35,
+            }
     elif family == "twist":
         d = 1.0 if rng.random() < 0.5 else -1.0
-        p = {"spine.twist": d * (20 + 25 * s), "neck.twist": d * (15 + 35 * s), "spine.side": d * 5 * s}
+        p = {
+            "spine.twist": d * (20 + 25 * s),
+            "neck.twist": d * (15 + 35 * s),
+            "spine.side": d * 5 * s,
+        }
         p |= {f"shoulder.{x}.abd": -20 for x in SIDES}
         p |= {"shoulder.L.flex": -d * 25 * s, "shoulder.R.flex": d * 25 * s}
         p |= {f"elbow.{x}.flex": 30 + 30 * s for x in SIDES}

@@ -1,5 +1,5 @@
-"""Contact sheets: identities x poses of a dataset, drawn with the numpy rasteriser and laid out with
-matplotlib (the `train` extra)."""
+"""Contact sheets: identities x poses of a dataset, drawn with the numpy rasteriser and laid out
+with matplotlib (the `train` extra)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,13 @@ from .dataset import load_dataset
 from .render import fit_extent, render
 
 
-def preview_dataset(path: str | Path, out_png: str | Path, max_identities: int = 8, max_poses: int = 10,
-                    cell: tuple[int, int] = (110, 165)) -> Path:  # fmt: skip
+def preview_dataset(
+    path: str | Path,
+    out_png: str | Path,
+    max_identities: int = 8,
+    max_poses: int = 10,
+    cell: tuple[int, int] = (110, 165),
+) -> Path:
     """Draw identities (rows) x poses (columns) of the labelled part, then one row of weak meshes
     from as many weak identities, and the extreme and dressed subsets when present. Writes a PNG."""
     import matplotlib
@@ -47,11 +52,18 @@ def preview_dataset(path: str | Path, out_png: str | Path, max_identities: int =
             sd = load_dataset(ds.path / sub)
             for i in range(min(2, len(sd.meta["identities"]))):
                 ident = sd.meta["identities"][i]
-                label = f"{sub} {i}" + (" " + "+".join(ident["garments"]) if "garments" in ident else "")
-                cells = [(sd.find(i, p), sd.meta["poses"][p]["family"]) for p in range(len(sd.meta["poses"]))]
+                label = f"{sub} {i}" + (
+                    " " + "+".join(ident["garments"]) if "garments" in ident else ""
+                )
+                cells = [
+                    (sd.find(i, p), sd.meta["poses"][p]["family"])
+                    for p in range(len(sd.meta["poses"]))
+                ]
                 rows.append((label, cells[: len(pose_ids)], sd))
 
-    extent = fit_extent(np.asarray(ds.vertices[:: max(1, len(ds.vertices) // 200)]), "front", pad=0.05)
+    extent = fit_extent(
+        np.asarray(ds.vertices[:: max(1, len(ds.vertices) // 200)]), "front", pad=0.05
+    )
     n_cols = max(len(r[1]) for r in rows)
     w, h = cell
     label_w, title_h, top = 90, 14, 18
@@ -59,8 +71,9 @@ def preview_dataset(path: str | Path, out_png: str | Path, max_identities: int =
     for r, (_, cells, src) in enumerate(rows):
         for c, (k, _) in enumerate(cells):
             y, x = top + r * (h + title_h) + title_h, label_w + c * w
-            canvas[y : y + h, x : x + w] = render(np.asarray(src.vertices[k]), src.faces, view="front",
-                                                  size=cell, extent=extent)  # fmt: skip
+            canvas[y : y + h, x : x + w] = render(
+                np.asarray(src.vertices[k]), src.faces, view="front", size=cell, extent=extent
+            )
     dpi = 100
     fig = plt.figure(figsize=(canvas.shape[1] / dpi, canvas.shape[0] / dpi), dpi=dpi)
     ax = fig.add_axes((0, 0, 1, 1))
@@ -70,8 +83,17 @@ def preview_dataset(path: str | Path, out_png: str | Path, max_identities: int =
         y0 = top + r * (h + title_h)
         ax.text(4, y0 + title_h + h / 2, label, fontsize=6, va="center", ha="left", wrap=True)
         for c, (_, title) in enumerate(cells):
-            ax.text(label_w + c * w + w / 2, y0 + title_h - 2, title, fontsize=5.5, ha="center", va="bottom")
-    ax.text(4, 10, f"ExtAnny {ds.path.name}: seed {meta['seed']}, {len(ds.vertices)} meshes", fontsize=6)
+            ax.text(
+                label_w + c * w + w / 2,
+                y0 + title_h - 2,
+                title,
+                fontsize=5.5,
+                ha="center",
+                va="bottom",
+            )
+    ax.text(
+        4, 10, f"ExtAnny {ds.path.name}: seed {meta['seed']}, {len(ds.vertices)} meshes", fontsize=6
+    )
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_png, dpi=dpi)

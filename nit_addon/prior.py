@@ -1,7 +1,7 @@
 """A geometric prior: rotation-only deformation transfer (after Sumner & Popović 2004).
 
-Every triangle of the pose source is compared with the same triangle of a generic neutral body in the
-rest pose. The rotation part of that deformation gradient is applied to the identity's own rest
+Every triangle of the pose source is compared with the same triangle of a generic neutral body in
+the rest pose. The rotation part of that deformation gradient is applied to the identity's own rest
 triangles, and a sparse Poisson system on the identity's rest mesh glues the rotated triangles back
 into a mesh. No training, full resolution. It throws away the stretch of the deformation (the
 pose-dependent bulging that a network can learn) and compares against the neutral body rather than
@@ -26,15 +26,17 @@ from .validate import as_body
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross products along the last axis (np.cross is several times slower on many short vectors)."""
+    """Cross products along the last axis (np.cross is several times slower on many short
+    vectors)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def triangle_frames(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Sumner-Popović frames [v2-v1, v3-v1, v4-v1] with v4 = v1 + c/sqrt(|c|), c = (v2-v1) x (v3-v1).
-    verts (..., V, 3), faces (F, 3) -> (..., F, 3, 3), the three edge vectors as columns."""
+    """Sumner-Popović frames [v2-v1, v3-v1, v4-v1] with v4 = v1 + c/sqrt(|c|), c = (v2-v1) x
+    (v3-v1). verts (..., V, 3), faces (F, 3) -> (..., F, 3, 3), the three edge vectors as
+    columns."""
     v1, v2, v3 = (verts[..., faces[:, k], :] for k in range(3))
     e1, e2 = v2 - v1, v3 - v1
     c = _cross(e1, e2)
@@ -58,8 +60,8 @@ def polar_rotation(f: np.ndarray, max_iters: int = 30, tol: float | None = None)
     """The rotation R of the polar decomposition F = R S, for (..., 3, 3) matrices.
 
     Scaled Newton iteration (Higham 1986), R <- (g R + (g R)^-T) / 2 with g = |det R|^(-1/3): a few
-    element-wise passes over the whole batch, where an SVD per matrix is the slow part. It stops once
-    no entry moves by more than tol; body deformations converge in 6 iterations. Matrices with
+    element-wise passes over the whole batch, where an SVD per matrix is the slow part. It stops
+    once no entry moves by more than tol; body deformations converge in 6 iterations. Matrices with
     det <= 0 (degenerate or reflected triangles) fall back to an SVD with the determinant fix.
     """
     f = np.asarray(f)
@@ -101,20 +103,39 @@ class PoissonSolver:
     rest (V, 3) float metres; faces (F, 3); components (V,) piece label per vertex.
     """
 
-    def __init__(self, rest: np.ndarray, faces: np.ndarray, components: np.ndarray, backend: str | None = None):
+    def __init__(
+        self,
+        rest: np.ndarray,
+        faces: np.ndarray,
+        components: np.ndarray,
+        backend: str | None = None,
+    ):
         rest = np.asarray(rest, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         nv = len(rest)
         p1, p2, p3 = (rest[self.faces[:, k]] for k in range(3))
         e = np.stack([p2 - p1, p3 - p1], axis=-1)  # (F, 3, 2)
-        a, b, d = (e[:, :, 0] ** 2).sum(1), (e[:, :, 0] * e[:, :, 1]).sum(1), (e[:, :, 1] ** 2).sum(1)
-        inv_gram = np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / (a * d - b * b)[:, None, None]
-        pinv = np.einsum("fij,fkj->fik", inv_gram, e)  # (F, 2, 3) = (EᵀE)⁻¹Eᵀ, the 2x2 inverse in closed form
+        a, b, d = (
+            (e[:, :, 0] ** 2).sum(1),
+            (e[:, :, 0] * e[:, :, 1]).sum(1),
+            (e[:, :, 1] ** 2).sum(1),
+        )
+        inv_gram = (
+            np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2)
+            / (a * d - b * b)[:, None, None]
+        )
+        pinv = np.einsum(
+            "fij,fkj->fik", inv_gram, e
+        )  # (F, 2, 3) = (EᵀE)⁻¹Eᵀ, the 2x2 inverse in closed form
         proj = np.einsum("fik,fkj->fij", e, pinv)  # (F, 3, 3) tangent projection
-        self.grad = np.stack([-pinv[:, 0] - pinv[:, 1], pinv[:, 0], pinv[:, 1]], axis=1)  # (F, 3 corners, 3 dims)
+        self.grad = np.stack(
+            [-pinv[:, 0] - pinv[:, 1], pinv[:, 0], pinv[:, 1]], axis=1
+        )  # (F, 3 corners, 3 dims)
         self.area = 0.5 * np.linalg.norm(_cross(p2 - p1, p3 - p1), axis=1)
         # Gᵀ W b in one product per triangle: corner c collects area_t M_t P_t ∇φ_c
-        self.collect = self.area[:, None, None] * np.einsum("fjk,fck->fjc", proj, self.grad)  # (F, 3, 3 corners)
+        self.collect = self.area[:, None, None] * np.einsum(
+            "fjk,fck->fjc", proj, self.grad
+        )  # (F, 3, 3 corners)
         comps = np.asarray(components)
         self.pins = np.array([np.flatnonzero(comps == c)[0] for c in np.unique(comps)])
         self.free = np.setdiff1d(np.arange(nv), self.pins)
@@ -135,8 +156,11 @@ class PoissonSolver:
             import scipy.sparse.linalg as spla
 
             lap = sp.csc_matrix((v, (r, c)), shape=(len(self.free), len(self.free)))
-            # the Laplacian is symmetric: a symmetric ordering keeps the factors small (31 vs 38 ms here)
-            self._solve = spla.splu(lap, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True}).solve
+            # the Laplacian is symmetric: a symmetric ordering keeps the factors small (31 vs 38 ms
+            # here)
+            self._solve = spla.splu(
+                lap, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True}
+            ).solve
         elif backend == "numpy":
             self._solve = BandedCholesky(len(self.free), r, c, v).solve
         else:
@@ -145,9 +169,16 @@ class PoissonSolver:
 
     def solve(self, targets: np.ndarray) -> np.ndarray:
         """targets (F, 3, 3) -> X (V, 3) float64, each piece at an arbitrary translation."""
-        contrib = np.asarray(targets, dtype=np.float64) @ self.collect  # (F, 3 coordinates, 3 corners)
-        rhs = np.stack([np.bincount(self.faces.ravel(), contrib[:, i].ravel(), self.n_vertices)
-                        for i in range(3)], axis=1)  # fmt: skip
+        contrib = (
+            np.asarray(targets, dtype=np.float64) @ self.collect
+        )  # (F, 3 coordinates, 3 corners)
+        rhs = np.stack(
+            [
+                np.bincount(self.faces.ravel(), contrib[:, i].ravel(), self.n_vertices)
+                for i in range(3)
+            ],
+            axis=1,
+        )
         x = np.zeros((self.n_vertices, 3))
         x[self.free] = self._solve(rhs[self.free])
         return x
@@ -171,7 +202,9 @@ class RotationPrior:
     therefore comes back exactly.
     """
 
-    def __init__(self, identity: np.ndarray, template: Template | None = None, backend: str | None = None):
+    def __init__(
+        self, identity: np.ndarray, template: Template | None = None, backend: str | None = None
+    ):
         self.t = template or load_template()
         self.neutral_inv32 = _neutral_frames_inv(self.t).astype(np.float32)
         self.identity = np.asarray(identity, dtype=np.float64)
@@ -182,25 +215,30 @@ class RotationPrior:
 
     def rotations(self, posed: np.ndarray) -> np.ndarray:
         """(F, 3, 3) float64 rotations of the deformation gradients neutral -> posed, (V, 3) metres.
-        Computed in float32 (rotations to 2e-7, half the time of float64); the solve stays float64."""
+        Computed in float32 (rotations to 2e-7, half the time of float64); the solve stays
+        float64."""
         frames = triangle_frames(np.asarray(posed, dtype=np.float32), self.t.faces)
         return polar_rotation(frames @ self.neutral_inv32).astype(np.float64)
 
     def pose_like(self, source: np.ndarray) -> np.ndarray:
-        """The identity in the pose of ``source`` (13718, 3), its pelvis on the source's. (13718, 3) float64."""
+        """The identity in the pose of ``source`` (13718, 3), its pelvis on the source's. (13718, 3)
+        float64."""
         rot = self.rotations(source) @ self.unrotate
         x = self.solver.solve(rot)
         return place_pieces(x, rot, self.t, self.anchors, self.offsets, np.asarray(source))
 
     def deformation_transfer(self, source_ref: np.ndarray, source_posed: np.ndarray) -> np.ndarray:
         """Classical deformation transfer onto this identity: the full deformation gradients from
-        ``source_ref`` (the source's body in the identity's pose as given) to ``source_posed``, solved
-        on the identity's factorised mesh. (13718, 3) float64, its pelvis on the posed source's."""
-        grads = triangle_frames(np.asarray(source_posed, dtype=np.float64), self.t.faces) @ np.linalg.inv(
-            triangle_frames(np.asarray(source_ref, dtype=np.float64), self.t.faces)
-        )
+        ``source_ref`` (the source's body in the identity's pose as given) to ``source_posed``,
+        solved on the identity's factorised mesh. (13718, 3) float64, its pelvis on the posed
+        source's."""
+        grads = triangle_frames(
+            np.asarray(source_posed, dtype=np.float64), self.t.faces
+        ) @ np.linalg.inv(triangle_frames(np.asarray(source_ref, dtype=np.float64), self.t.faces))
         x = self.solver.solve(grads)
-        return place_pieces(x, polar_rotation(grads), self.t, self.anchors, self.offsets, np.asarray(source_posed))
+        return place_pieces(
+            x, polar_rotation(grads), self.t, self.anchors, self.offsets, np.asarray(source_posed)
+        )
 
 
 _ANCHORS: dict[int, list[_Anchor]] = {}
@@ -208,7 +246,8 @@ _NEUTRAL_INV: dict[int, np.ndarray] = {}
 
 
 def _neutral_frames_inv(t: Template) -> np.ndarray:
-    """(F, 3, 3) float64 inverses of the neutral body's triangle frames, computed once per template."""
+    """(F, 3, 3) float64 inverses of the neutral body's triangle frames, computed once per
+    template."""
     if id(t) not in _NEUTRAL_INV:
         _NEUTRAL_INV[id(t)] = np.linalg.inv(triangle_frames(t.neutral.astype(np.float64), t.faces))
     return _NEUTRAL_INV[id(t)]
@@ -247,19 +286,23 @@ def place_pieces(x, rot, t, anchors, rest_offsets, source) -> np.ndarray:
     return x + (t.pelvis(source) - t.pelvis(x))
 
 
-def deformation_transfer(source_rest: np.ndarray, source_posed: np.ndarray, identity_rest: np.ndarray,
-                         template: Template | None = None) -> np.ndarray:  # fmt: skip
-    """Classical deformation transfer (Sumner & Popović 2004): the full deformation gradients from the
-    source's rest mesh to its posed mesh, applied to the identity's rest mesh. An oracle baseline: it
-    needs the source's rest pose, which NIT is never given."""
+def deformation_transfer(
+    source_rest: np.ndarray,
+    source_posed: np.ndarray,
+    identity_rest: np.ndarray,
+    template: Template | None = None,
+) -> np.ndarray:
+    """Classical deformation transfer (Sumner & Popović 2004): the full deformation gradients from
+    the source's rest mesh to its posed mesh, applied to the identity's rest mesh. An oracle
+    baseline: it needs the source's rest pose, which NIT is never given."""
     return RotationPrior(identity_rest, template).deformation_transfer(source_rest, source_posed)
 
 
 def prior_transfer(pose, identity) -> np.ndarray:
-    """The identity's body in the pose source's pose, by rotation-only deformation transfer (no network,
-    no training). pose, identity: (13718, 3) arrays in metres on the template (the identity in any
-    pose). Returns (13718, 3) float32 placed where the pose source is: translate it or turn it about Z
-    and the result follows. Raises ValueError on bad input (see ``validate.as_body``)."""
+    """The identity's body in the pose source's pose, by rotation-only deformation transfer (no
+    network, no training). pose, identity: (13718, 3) arrays in metres on the template (the identity
+    in any pose). Returns (13718, 3) float32 placed where the pose source is: translate it or turn
+    it about Z and the result follows. Raises ValueError on bad input (see ``validate.as_body``)."""
     src = as_body(pose, "pose source")
     ident = as_body(identity, "identity target")
     return RotationPrior(ident).pose_like(src).astype(np.float32)

@@ -23,7 +23,8 @@ def render(
     colors: np.ndarray | None = None,
     background: float = 1.0,
 ) -> np.ndarray:
-    """Render one mesh. verts (V, 3) metres, faces (F, 3). Returns an (H, W, 3) float image in [0, 1].
+    """Render one mesh. verts (V, 3) metres, faces (F, 3). Returns an (H, W, 3) float image in [0,
+    1].
 
     extent (xmin, xmax, ymin, ymax) in view coordinates fixes the framing so that several renders
     share a scale; by default the mesh is fitted. colors (V, 3) in [0, 1] tints the shading.
@@ -53,16 +54,30 @@ def render(
     x0 = np.floor(fx.min(1)).astype(int)
     y0 = np.floor(fy.min(1)).astype(int)
     span = int(np.ceil(max((fx.max(1) - x0).max(), (fy.max(1) - y0).max()))) + 1
-    den = (fy[:, 1] - fy[:, 2]) * (fx[:, 0] - fx[:, 2]) + (fx[:, 2] - fx[:, 1]) * (fy[:, 0] - fy[:, 2])
+    den = (fy[:, 1] - fy[:, 2]) * (fx[:, 0] - fx[:, 2]) + (fx[:, 2] - fx[:, 1]) * (
+        fy[:, 0] - fy[:, 2]
+    )
     ok = np.abs(den) > 1e-12
     fx, fy, fz, x0, y0, den, fcol = fx[ok], fy[ok], fz[ok], x0[ok], y0[ok], den[ok], fcol[ok]
     for dy in range(span + 1):
         for dx in range(span + 1):
             cx, cy = x0 + dx, y0 + dy
-            a = ((fy[:, 1] - fy[:, 2]) * (cx - fx[:, 2]) + (fx[:, 2] - fx[:, 1]) * (cy - fy[:, 2])) / den
-            b = ((fy[:, 2] - fy[:, 0]) * (cx - fx[:, 2]) + (fx[:, 0] - fx[:, 2]) * (cy - fy[:, 2])) / den
+            a = (
+                (fy[:, 1] - fy[:, 2]) * (cx - fx[:, 2]) + (fx[:, 2] - fx[:, 1]) * (cy - fy[:, 2])
+            ) / den
+            b = (
+                (fy[:, 2] - fy[:, 0]) * (cx - fx[:, 2]) + (fx[:, 0] - fx[:, 2]) * (cy - fy[:, 2])
+            ) / den
             c = 1 - a - b
-            inside = (a >= -1e-9) & (b >= -1e-9) & (c >= -1e-9) & (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
+            inside = (
+                (a >= -1e-9)
+                & (b >= -1e-9)
+                & (c >= -1e-9)
+                & (cx >= 0)
+                & (cx < w)
+                & (cy >= 0)
+                & (cy < h)
+            )
             if not inside.any():
                 continue
             z = (a * fz[:, 0] + b * fz[:, 1] + c * fz[:, 2])[inside]
@@ -77,7 +92,9 @@ def render(
     return img.reshape(h, w, 3)
 
 
-def fit_extent(verts: np.ndarray, view: str = "front", pad: float = 0.05) -> tuple[float, float, float, float]:
+def fit_extent(
+    verts: np.ndarray, view: str = "front", pad: float = 0.05
+) -> tuple[float, float, float, float]:
     """(xmin, xmax, ymin, ymax) view-space box around one or many meshes ((..., V, 3))."""
     right, up, _ = VIEWS[view]
     x, y = verts @ right, verts @ up

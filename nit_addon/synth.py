@@ -37,7 +37,9 @@ def _r(x: float) -> float:
     return round(float(x), 4)  # meta.json stays readable; generation uses exactly these values
 
 
-def sample_identity(rng: np.random.Generator, labels: list[str], extreme_rate: float = 0.15) -> Identity:
+def sample_identity(
+    rng: np.random.Generator, labels: list[str], extreme_rate: float = 0.15
+) -> Identity:
     """A plausible adult or teenager, or with probability extreme_rate one of the extreme kinds."""
     ph = {
         "gender": rng.beta(0.6, 0.6),
@@ -79,8 +81,8 @@ def sample_pose(rng: np.random.Generator, family_rate: float = 0.7) -> tuple[str
 
 
 class BodyModel:
-    """anny, float32, with the 254 default local changes; bodies as (B, 13718, 3) float32 metres with
-    the pelvis (root bone head) at the origin."""
+    """anny, float32, with the 254 default local changes; bodies as (B, 13718, 3) float32 metres
+    with the pelvis (root bone head) at the origin."""
 
     def __init__(self):
         import anny
@@ -92,7 +94,9 @@ class BodyModel:
         self._neutral_normals_faces = torch.as_tensor(self.template.faces)
 
     def _params(self, ids: list[Identity]) -> tuple[torch.Tensor, torch.Tensor]:
-        ph = torch.tensor([[i.phenotypes.get(k, 0.5) for k in PHENOTYPES] for i in ids], dtype=torch.float32)
+        ph = torch.tensor(
+            [[i.phenotypes.get(k, 0.5) for k in PHENOTYPES] for i in ids], dtype=torch.float32
+        )
         lc = torch.zeros(len(ids), len(self.lc_labels))
         for n, i in enumerate(ids):
             for k, v in i.local_changes.items():
@@ -100,7 +104,9 @@ class BodyModel:
         return ph, lc
 
     @torch.no_grad()
-    def generate(self, ids: list[Identity], poses: list[dict[str, float]], batch: int = 64) -> np.ndarray:
+    def generate(
+        self, ids: list[Identity], poses: list[dict[str, float]], batch: int = 64
+    ) -> np.ndarray:
         """Identity ids[n] in pose poses[n] for every n. Garments are displaced in rest space and
         skinned with anny's own weights, so a dressed body has exact ground truth in every pose."""
         assert len(ids) == len(poses)
@@ -116,8 +122,12 @@ class BodyModel:
             rest_v = rest["rest_vertices"]
             if any(i.garments for i in bi):
                 rest_v = rest_v + torch.from_numpy(
-                    np.stack([garment_displacement(v, i.garments, self.template) for v, i in
-                              zip(rest_v.numpy(), bi, strict=True)])  # fmt: skip
+                    np.stack(
+                        [
+                            garment_displacement(v, i.garments, self.template)
+                            for v, i in zip(rest_v.numpy(), bi, strict=True)
+                        ]
+                    )
                 )
             transforms, bone_poses = m.get_bone_transforms(pose_t, rest["rest_bone_poses"])
             verts = m.get_skinned_vertices(rest_vertices=rest_v, bone_transforms=transforms)
@@ -130,13 +140,17 @@ def garment_displacement(rest: np.ndarray, garments: tuple[str, ...], template) 
     names = template.part_names
     part = np.array(names)[template.part_labels]
     body = template.components == 0
-    n = vertex_normals(torch.from_numpy(np.asarray(rest, dtype=np.float64))[None], torch.as_tensor(template.faces))
+    n = vertex_normals(
+        torch.from_numpy(np.asarray(rest, dtype=np.float64))[None], torch.as_tensor(template.faces)
+    )
     n = n[0].numpy()
     z = rest[:, 2]
     d = np.zeros_like(rest)
     in_part = lambda *ps: body & np.isin(part, ps)  # noqa: E731
     if "jacket" in garments:  # a thick layer over the torso and arms
-        m = in_part("chest", "belly", "hips", "neck", "upperarm.L", "upperarm.R", "forearm.L", "forearm.R")
+        m = in_part(
+            "chest", "belly", "hips", "neck", "upperarm.L", "upperarm.R", "forearm.L", "forearm.R"
+        )
         m &= z > np.percentile(z[in_part("hips")], 50)
         d[m] += 0.025 * n[m]
     if "skirt" in garments:  # flares out from the hips to just above the knee
@@ -162,9 +176,9 @@ def garment_displacement(rest: np.ndarray, garments: tuple[str, ...], template) 
 
 
 class CollisionCheck:
-    """Self-intersection test on the coarse body surface: a level-2 vertex that lies behind the level-1
-    surface of a body part that is not its neighbour (two steps or more apart in the part graph) is
-    inside the body. ``depth`` gives the deepest such penetration per mesh, in metres."""
+    """Self-intersection test on the coarse body surface: a level-2 vertex that lies behind the
+    level-1 surface of a body part that is not its neighbour (two steps or more apart in the part
+    graph) is inside the body. ``depth`` gives the deepest such penetration per mesh, in metres."""
 
     def __init__(self, template, radius: float = 0.05):
         self.level_idx = level_indices(template, 1)
@@ -173,8 +187,10 @@ class CollisionCheck:
         self.parts = template.part_labels[self.level_idx[self.body]]
         n_parts = len(template.part_names)
         f, pl = template.faces, template.part_labels
-        a = sp.coo_matrix((np.ones(3 * len(f)), (pl[f].ravel(), pl[f[:, [1, 2, 0]]].ravel())),
-                          shape=(n_parts, n_parts)).tocsr()  # fmt: skip
+        a = sp.coo_matrix(
+            (np.ones(3 * len(f)), (pl[f].ravel(), pl[f[:, [1, 2, 0]]].ravel())),
+            shape=(n_parts, n_parts),
+        ).tocsr()
         a = ((a + a.T + sp.identity(n_parts)) > 0).astype(float)
         self.near = (a @ a).toarray() > 0  # parts within two steps may crease into each other
         self.radius = radius
@@ -183,13 +199,15 @@ class CollisionCheck:
         lvl2 = level_indices(template, 2)
         self.probe = np.array([pos[v] for v in lvl2[template.components[lvl2] == 0]])
         self._faces_t = torch.from_numpy(self.faces)
-        self._far = torch.from_numpy(~self.near[self.parts[self.probe][:, None], self.parts[None, :]])
+        self._far = torch.from_numpy(
+            ~self.near[self.parts[self.probe][:, None], self.parts[None, :]]
+        )
 
     def depth(self, verts: np.ndarray, chunk: int = 2) -> np.ndarray:
         """verts (B, 13718, 3) -> (B,) deepest penetration in metres, 0 where none.
 
-        For every probe vertex p, take the nearest level-1 vertex q of a far part; p is inside the body
-        when it lies behind q's surface (and the two surfaces face each other)."""
+        For every probe vertex p, take the nearest level-1 vertex q of a far part; p is inside the
+        body when it lies behind q's surface (and the two surfaces face each other)."""
         out = np.zeros(len(verts))
         for s in range(0, len(verts), chunk):
             lv = torch.from_numpy(np.asarray(verts[s : s + chunk])[:, self.level_idx])
@@ -203,12 +221,15 @@ class CollisionCheck:
             behind = -((p - pq) * nq).sum(-1)
             facing = (n * nq).sum(-1) < 0.2  # not two sides of one thin sheet
             inside = (dist < self.radius) & (behind > 0) & facing
-            out[s : s + len(lv)] = torch.where(inside, behind, torch.zeros_like(behind)).amax(dim=1).numpy()
+            out[s : s + len(lv)] = (
+                torch.where(inside, behind, torch.zeros_like(behind)).amax(dim=1).numpy()
+            )
         return out
 
 
 def level_indices(template, level: int) -> np.ndarray:
-    """(V_level,) indices into the full template of the vertices kept at a level of the hierarchy."""
+    """(V_level,) indices into the full template of the vertices kept at a level of the
+    hierarchy."""
     idx = np.arange(template.n_vertices)
     for lvl in template.levels[1 : level + 1]:
         idx = idx[lvl.down.indices]

@@ -43,7 +43,9 @@ class Template:
     part_labels: np.ndarray  # (13718,) int index into part_names
     part_names: tuple[str, ...]
     base_mesh_vertex_indices: np.ndarray  # (13718,) int: template vertex i is base-mesh vertex [i]
-    pelvis_weights: np.ndarray  # (13718,) affine weights: pelvis_weights @ verts is the pelvis joint
+    pelvis_weights: (
+        np.ndarray
+    )  # (13718,) affine weights: pelvis_weights @ verts is the pelvis joint
     mirror: np.ndarray  # (13718,) int: the left-right permutation, vertex i's mirror image is [i]
     meta: dict
     arrays: dict = field(repr=False)  # the raw assets, from which ``levels`` is built on first use
@@ -60,8 +62,9 @@ class Template:
         return np.einsum("v,...vi->...i", self.pelvis_weights, np.asarray(verts, dtype=np.float64))
 
     def reflect(self, verts: np.ndarray) -> np.ndarray:
-        """(..., 13718, 3) bodies mirrored left-right (x -> -x), still on the template: the left hand's
-        vertices hold the mirrored right hand. A mirrored body is a valid body in the mirrored pose."""
+        """(..., 13718, 3) bodies mirrored left-right (x -> -x), still on the template: the left
+        hand's vertices hold the mirrored right hand. A mirrored body is a valid body in the
+        mirrored pose."""
         v = np.asarray(verts)
         return v[..., self.mirror, :] * np.array([-1.0, 1.0, 1.0], dtype=v.dtype)
 
@@ -72,11 +75,14 @@ class Template:
 
 @cache
 def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
-    """Load and cache the template assets. Raises FileNotFoundError with the command that builds them."""
+    """Load and cache the template assets. Raises FileNotFoundError with the command that builds
+    them."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"template assets not found at {path}; build them with "
-                                "`python -m nit_addon.build_assets` (needs `pip install .[train]`)")  # fmt: skip
+        raise FileNotFoundError(
+            f"template assets not found at {path}; build them with "
+            "`python -m nit_addon.build_assets` (needs `pip install .[train]`)"
+        )
     with np.load(path) as z:
         a = {k: z[k] for k in z.files}
     meta = json.loads(a["meta_json"].tobytes().decode())
@@ -100,8 +106,16 @@ def _levels(a: dict, meta: dict) -> tuple[Level, ...]:
     import scipy.sparse as sp
 
     parts = a["part_labels"].astype(np.int64)
-    levels = [Level(a["neutral_vertices"], a["faces"].astype(np.int64), a["spirals_0"].astype(np.int64),
-                    None, None, parts)]  # fmt: skip
+    levels = [
+        Level(
+            a["neutral_vertices"],
+            a["faces"].astype(np.int64),
+            a["spirals_0"].astype(np.int64),
+            None,
+            None,
+            parts,
+        )
+    ]
     for lvl in range(1, len(meta["levels"])):
         kept = a[f"kept_{lvl}"].astype(np.int64)
         finer = levels[-1]
@@ -110,6 +124,14 @@ def _levels(a: dict, meta: dict) -> tuple[Level, ...]:
         up = sp.csr_matrix(
             (a[f"up_{lvl}_vals"], (a[f"up_{lvl}_rows"], a[f"up_{lvl}_cols"])), shape=(n_fine, n)
         )
-        levels.append(Level(finer.vertices[kept], a[f"faces_{lvl}"].astype(np.int64),
-                            a[f"spirals_{lvl}"].astype(np.int64), down, up, finer.parts[kept]))  # fmt: skip
+        levels.append(
+            Level(
+                finer.vertices[kept],
+                a[f"faces_{lvl}"].astype(np.int64),
+                a[f"spirals_{lvl}"].astype(np.int64),
+                down,
+                up,
+                finer.parts[kept],
+            )
+        )
     return tuple(levels)

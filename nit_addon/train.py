@@ -44,24 +44,26 @@ class TrainConfig:
     lr_decay: float = 0.99  # per epoch
     resample_every: int = 5  # epochs
     resample_fraction: float = 0.1
-    labelled_fraction: float = 1.0  # share of the labelled part's meshes trained with l_sup (Table 1)
+    # share of the labelled part's meshes trained with l_sup (Table 1)
+    labelled_fraction: float = 1.0
     seed: int = 0
     checkpoint_every: int = 50  # steps
     max_steps: int | None = None  # stop after this many steps in total (train in chunks)
     max_minutes: float | None = None  # or after this much wall time in this run
-    # Not in the paper, off by default: move each ground truth rigidly (Procrustes) onto the base (M_init,
-    # or the source) before l_rec. The data's global placement of the truth differs from the prior's
-    # (pelvis on the source's pelvis) by 21 mm on average; the metric ignores it, and without this the
-    # network spends its capacity on it (see the README).
+    # Not in the paper, off by default: move each ground truth rigidly (Procrustes) onto the base
+    # (M_init, or the source) before l_rec. The data's global placement of the truth differs from
+    # the prior's (pelvis on the source's pelvis) by 21 mm on average; the metric ignores it, and
+    # without this the network spends its capacity on it (see the README).
     align_truth: bool = False
-    init: str | None = None  # start from these weights (a NIT safetensors file) instead of random ones
-    # Not in the paper, on by default: also train on identity-only targets with l_weaksup. Off, every
-    # triplet is labelled (l_sup): on ExtAnny the weak losses alone pull the network away from the
-    # truth (the supervision ablation of the README), and two thirds of every batch were weak.
+    # start from these weights (a NIT safetensors file) instead of random ones
+    init: str | None = None
+    # Not in the paper, on by default: also train on identity-only targets with l_weaksup. Off,
+    # every triplet is labelled (l_sup): on ExtAnny the weak losses alone pull the network away from
+    # the truth (the supervision ablation of the README), and two thirds of every batch were weak.
     weak_triplets: bool = True
-    # Not in the paper, off by default: mirror each triplet left-right (all its meshes, and its M_init)
-    # with probability one half. A mirrored body in a mirrored pose is as valid as the original, so
-    # this doubles the poses and identities seen, at no cost in data synthesis.
+    # Not in the paper, off by default: mirror each triplet left-right (all its meshes, and its
+    # M_init) with probability one half. A mirrored body in a mirrored pose is as valid as the
+    # original, so this doubles the poses and identities seen, at no cost in data synthesis.
     mirror: bool = False
     weights: LossWeights = field(default_factory=LossWeights)
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -100,8 +102,8 @@ class Triplets:
             n_use = max(n_use, 1)
         rng = np.random.default_rng([cfg.seed, 7])
         use = set(rng.permutation(np.flatnonzero(posed))[:n_use].tolist())
-        # targets trained with l_sup: a share of the labelled part (all of it by default); their sources
-        # and ground truths come from the whole labelled part
+        # targets trained with l_sup: a share of the labelled part (all of it by default); their
+        # sources and ground truths come from the whole labelled part
         self.labelled = np.array([k in use for k in range(len(self.train))])
         self.by_identity = {int(i): self.train[ident[self.train] == i] for i in ids}
         self.lab_by_key = {(int(ident[i]), int(pose[i])): int(i) for i in self.train[posed]}
@@ -136,7 +138,9 @@ class Triplets:
         rows = np.array([self._one(k, rng) for k in range(len(self.train))], dtype=np.int64)
         for e in range(self.cfg.resample_every, epoch + 1, self.cfg.resample_every):
             rng = np.random.default_rng([self.cfg.seed, 1, e])
-            pick = rng.choice(len(rows), max(1, int(round(self.cfg.resample_fraction * len(rows)))), replace=False)
+            pick = rng.choice(
+                len(rows), max(1, int(round(self.cfg.resample_fraction * len(rows)))), replace=False
+            )
             for k in pick:
                 rows[k] = self._one(int(k), rng)
         return rows
@@ -155,8 +159,8 @@ class _TrainStep(nn.Module):
 
 
 class PriorCache:
-    """Rotation-prior bases M_init (13718, 3) float32 for (source, identity) pairs, computed on first
-    use (about 0.1 s each) and kept (165 kB each: 250 MB for a 1,536-mesh train split)."""
+    """Rotation-prior bases M_init (13718, 3) float32 for (source, identity) pairs, computed on
+    first use (about 0.1 s each) and kept (165 kB each: 250 MB for a 1,536-mesh train split)."""
 
     def __init__(self, ds: Dataset):
         self.ds = ds
@@ -166,7 +170,9 @@ class PriorCache:
         key = (source, identity)
         if key not in self.cache:
             prior = RotationPrior(np.asarray(self.ds.vertices[identity]))
-            self.cache[key] = prior.pose_like(np.asarray(self.ds.vertices[source])).astype(np.float32)
+            self.cache[key] = prior.pose_like(np.asarray(self.ds.vertices[source])).astype(
+                np.float32
+            )
         return self.cache[key]
 
 
@@ -187,36 +193,52 @@ def _dist_info() -> tuple[int, int]:
 
 
 def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
-    """Train (or resume) into the folder ``out``: config.json, checkpoint.pt, log.csv, and at the end
-    replicas.json (per-process weight checksums under DDP). Returns a summary dict."""
+    """Train (or resume) into the folder ``out``: config.json, checkpoint.pt, log.csv, and at the
+    end replicas.json (per-process weight checksums under DDP). Returns a summary dict."""
     out = Path(out)
     rank, world = _dist_info()
     own_group = world > 1 and not torch.distributed.is_initialized()
     if own_group:
         torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-    device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu")
+    device = torch.device(
+        f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu"
+    )
     if cfg.batch_size % world:
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.json"
     if cfg_path.exists():
         saved = TrainConfig.from_dict(json.loads(cfg_path.read_text()))
-        same_run = {k: v for k, v in saved.to_dict().items() if k not in ("max_steps", "max_minutes", "epochs")}
-        if same_run != {k: v for k, v in cfg.to_dict().items() if k not in ("max_steps", "max_minutes", "epochs")}:
+        same_run = {
+            k: v
+            for k, v in saved.to_dict().items()
+            if k not in ("max_steps", "max_minutes", "epochs")
+        }
+        if same_run != {
+            k: v
+            for k, v in cfg.to_dict().items()
+            if k not in ("max_steps", "max_minutes", "epochs")
+        }:
             raise ValueError(f"{out} holds a run with another configuration; use a new folder")
     elif rank == 0:
         cfg_path.write_text(json.dumps(cfg.to_dict(), indent=1))
 
     ds = load_dataset(cfg.dataset)
-    torch.use_deterministic_algorithms(True, warn_only=True)  # a resumed run must retrace the same steps
+    torch.use_deterministic_algorithms(
+        True, warn_only=True
+    )  # a resumed run must retrace the same steps
     torch.manual_seed(cfg.seed)
     model = NIT(cfg.model).to(device)
-    if cfg.init is not None and not (out / "checkpoint.pt").exists():  # a resumed run has its own weights
+    if (
+        cfg.init is not None and not (out / "checkpoint.pt").exists()
+    ):  # a resumed run has its own weights
         from .api import load_model
 
         start = load_model(cfg.init)
         if start.config != cfg.model:
-            raise ValueError(f"init weights {cfg.init} are for {start.config}, this run trains {cfg.model}")
+            raise ValueError(
+                f"init weights {cfg.init} are for {start.config}, this run trains {cfg.model}"
+            )
         model.load_state_dict(start.state_dict())  # copies into the model's tensors, on its device
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_decay)
@@ -227,7 +249,11 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
-        start_epoch, start_step, global_step = int(ck["epoch"]), int(ck["step_in_epoch"]), int(ck["global_step"])
+        start_epoch, start_step, global_step = (
+            int(ck["epoch"]),
+            int(ck["step_in_epoch"]),
+            int(ck["global_step"]),
+        )
     step_fn = _TrainStep(model)
     if world > 1:
         # the buffers are the template's sparse sampling matrices: constants that need no broadcast
@@ -238,9 +264,14 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     kept = _level1_indices()
     tmpl = load_template()
     per_rank = cfg.batch_size // world
-    n_batches = len(triplets.train) // cfg.batch_size  # whole batches only, so every process gets its share
+    n_batches = (
+        len(triplets.train) // cfg.batch_size
+    )  # whole batches only, so every process gets its share
     if n_batches == 0:
-        raise ValueError(f"the train split has {len(triplets.train)} meshes, fewer than one batch of {cfg.batch_size}")
+        raise ValueError(
+            f"the train split has {len(triplets.train)} meshes, fewer than one batch of "
+            f"{cfg.batch_size}"
+        )
     log_path = out / "log.csv"
     log_fields = ["step", "epoch", "lr", "total", "lat", "rec", "lap", "rig", "seconds"]
     if rank == 0 and not log_path.exists():
@@ -251,62 +282,94 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     if progress and rank == 0:
         from tqdm import tqdm
 
-        bar = tqdm(total=cfg.epochs * n_batches, initial=global_step, desc="train", dynamic_ncols=True)
+        bar = tqdm(
+            total=cfg.epochs * n_batches, initial=global_step, desc="train", dynamic_ncols=True
+        )
 
     def save(epoch: int, step_in_epoch: int) -> None:
         if rank != 0:
             return
-        state = {"model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                 "epoch": epoch, "step_in_epoch": step_in_epoch, "global_step": global_step}  # fmt: skip
+        state = {
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "scheduler": sched.state_dict(),
+            "epoch": epoch,
+            "step_in_epoch": step_in_epoch,
+            "global_step": global_step,
+        }
         tmp = ckpt_path.with_suffix(".tmp")
         torch.save(state, tmp)
         tmp.replace(ckpt_path)
 
-    stopped = cfg.max_steps is not None and global_step >= cfg.max_steps  # already there: nothing to do
+    stopped = (
+        cfg.max_steps is not None and global_step >= cfg.max_steps
+    )  # already there: nothing to do
     epoch = start_epoch
     v = ds.vertices
     while epoch < cfg.epochs and not stopped:
         rows = triplets.at_epoch(epoch)
         order = np.random.default_rng([cfg.seed, 2, epoch]).permutation(len(rows))
         for b in range(start_step if epoch == start_epoch else 0, n_batches):
-            batch = rows[order[b * cfg.batch_size : (b + 1) * cfg.batch_size]][rank * per_rank : (rank + 1) * per_rank]
+            batch = rows[order[b * cfg.batch_size : (b + 1) * cfg.batch_size]][
+                rank * per_rank : (rank + 1) * per_rank
+            ]
             flip = np.zeros(len(batch), dtype=bool)
             if cfg.mirror:
                 flip = np.random.default_rng([cfg.seed, 3, epoch, b, rank]).random(len(batch)) < 0.5
 
             def batch_of(bodies: list[np.ndarray], flip=flip) -> torch.Tensor:
-                """The stacked bodies (a copy) with the flipped triplets' mirrored, on the device."""
+                """The stacked bodies (a copy) with the flipped triplets' mirrored, on the
+                device."""
                 out_ = np.stack(bodies)
                 out_[flip] = tmpl.reflect(out_[flip])
                 return torch.from_numpy(out_).to(device)
 
             src, ident, same = (batch_of([v[i] for i in batch[:, c]]) for c in range(3))
             labelled = torch.from_numpy(batch[:, 3] >= 0).to(device)
-            truth = batch_of([v[i] for i in np.where(batch[:, 3] >= 0, batch[:, 3], batch[:, 0])])[:, kept]
+            truth = batch_of([v[i] for i in np.where(batch[:, 3] >= 0, batch[:, 3], batch[:, 0])])[
+                :, kept
+            ]
             base = None
             if priors is not None:
-                # the prior commutes with the mirror (the neutral body is symmetric to 0.4 mm): reflect M_init
+                # the prior commutes with the mirror (the neutral body is symmetric to 0.4 mm):
+                # reflect M_init
                 base = batch_of([priors.get(int(s), int(i)) for s, i in batch[:, :2]])
             if cfg.align_truth:
                 onto = (src if base is None else base)[:, kept].cpu().numpy()
-                truth = torch.from_numpy(procrustes_align(truth.cpu().numpy(), onto).astype(np.float32)).to(device)
+                truth = torch.from_numpy(
+                    procrustes_align(truth.cpu().numpy(), onto).astype(np.float32)
+                ).to(device)
             pred, z, z_same = step_fn(src, ident, same, base)
-            terms = losses.training(cfg.weights, pred, ident[:, kept], z, z_same, truth=truth, labelled=labelled)
+            terms = losses.training(
+                cfg.weights, pred, ident[:, kept], z, z_same, truth=truth, labelled=labelled
+            )
             opt.zero_grad(set_to_none=True)
             terms["total"].backward()
             opt.step()
             global_step += 1
             if rank == 0:
                 with log_path.open("a", newline="") as f:
-                    csv.writer(f).writerow([global_step, epoch, opt.param_groups[0]["lr"],
-                                            *(f"{terms[k].item():.6g}" for k in log_fields[3:8]),
-                                            f"{time.time() - t_start:.1f}"])  # fmt: skip
+                    csv.writer(f).writerow(
+                        [
+                            global_step,
+                            epoch,
+                            opt.param_groups[0]["lr"],
+                            *(f"{terms[k].item():.6g}" for k in log_fields[3:8]),
+                            f"{time.time() - t_start:.1f}",
+                        ]
+                    )
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix({k: f"{terms[k].item():.3g}" for k in ("total", "rec", "lap", "rig")})
+                bar.set_postfix(
+                    {k: f"{terms[k].item():.3g}" for k in ("total", "rec", "lap", "rig")}
+                )
             done_epoch = b + 1 == n_batches
-            out_of_time = cfg.max_minutes is not None and time.time() - t_start > 60 * cfg.max_minutes
-            if cfg.max_minutes is not None and world > 1:  # every process must stop at the same step
+            out_of_time = (
+                cfg.max_minutes is not None and time.time() - t_start > 60 * cfg.max_minutes
+            )
+            if (
+                cfg.max_minutes is not None and world > 1
+            ):  # every process must stop at the same step
                 flag = torch.tensor([float(out_of_time)], device=device)
                 torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
                 out_of_time = bool(flag.item())
@@ -329,8 +392,8 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     if rank == 0:
         (out / "replicas.json").write_text(json.dumps({"world_size": world, "checksums": sums}))
     if own_group:
-        # the DDP wrapper holds the process group: release it and let every process arrive before the
-        # group goes, or gloo's worker threads can outlive it and abort the interpreter at exit
+        # the DDP wrapper holds the process group: release it and let every process arrive before
+        # the group goes, or gloo's worker threads can outlive it and abort the interpreter at exit
         del step_fn
         gc.collect()
         torch.distributed.barrier()

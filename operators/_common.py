@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""What the operators share: finding the core and its dependencies, reading evaluated meshes, checking
-the topology, and writing result objects, shape keys, keyframes and mesh caches. bpy only; the core
-(``nit_addon``, which needs torch) is imported on first use, never at register time."""
+"""What the operators share: finding the core and its dependencies, reading evaluated meshes,
+checking the topology, and writing result objects, shape keys, keyframes and mesh caches. bpy only;
+the core (``nit_addon``, which needs torch) is imported on first use, never at register time."""
 
 from __future__ import annotations
 
@@ -17,16 +17,24 @@ from .._site import ROOT_PACKAGE, add_site_to_path, remove_site_from_path, site_
 
 try:
     import numpy as np
-except ImportError:  # Debian's Blender 3.4 has no numpy: it comes with the dependencies (see core())
+except (
+    ImportError
+):  # Debian's Blender 3.4 has no numpy: it comes with the dependencies (see core())
     np = None
 
 N_TEMPLATE = 13718  # nit_addon.template.N_VERTICES, repeated so that the check needs no torch
 N_BASE_MESH = 19158  # the MakeHuman / MPFB base mesh with helpers
-ACCEPTED_COUNTS = f"{N_TEMPLATE:,} (the NIT / anny template) or {N_BASE_MESH:,} (the MakeHuman / MPFB base mesh)"
+ACCEPTED_COUNTS = (
+    f"{N_TEMPLATE:,} (the NIT / anny template) or {N_BASE_MESH:,} (the MakeHuman / MPFB base mesh)"
+)
 DEPENDENCIES = ("numpy", "torch", "scipy", "safetensors")
 PRIOR_DEPENDENCIES = ("numpy",)  # the geometric prior runs on Blender's own numpy
 METHOD_ITEMS = [
-    ("NETWORK", "Neural (NIT)", "The trained network on the geometric prior, with test-time fine-tuning"),
+    (
+        "NETWORK",
+        "Neural (NIT)",
+        "The trained network on the geometric prior, with test-time fine-tuning",
+    ),
     ("PRIOR", "Geometric prior", "Rotation-only deformation transfer: no network, no weights file"),
 ]
 
@@ -41,6 +49,7 @@ class NitError(Exception):
 def missing_dependencies(method: str = "NETWORK") -> list[str]:
     """The dependencies of a method ("NETWORK" or "PRIOR") that cannot be imported (cheap: imported
     ones are not looked up again)."""
+
     def missing(m: str) -> bool:
         if sys.modules.get(m) is not None:
             return False
@@ -71,10 +80,16 @@ def core(method: str = "NETWORK"):
     geometric prior ("PRIOR") needs numpy alone; the network needs torch too."""
     missing = missing_dependencies(method)
     if missing:
-        hint = " (or choose the Geometric prior method, which needs only numpy)" if "numpy" not in missing else ""
-        raise NitError(f"NIT's {'geometric prior' if method == 'PRIOR' else 'network'} needs {', '.join(missing)}, "
-                       "which Blender's Python cannot import: use Install Dependencies in the NIT panel or the "
-                       f"add-on preferences{hint}")  # fmt: skip
+        hint = (
+            " (or choose the Geometric prior method, which needs only numpy)"
+            if "numpy" not in missing
+            else ""
+        )
+        raise NitError(
+            f"NIT's {'geometric prior' if method == 'PRIOR' else 'network'} needs "
+            f"{', '.join(missing)}, which Blender's Python cannot import: use Install Dependencies "
+            f"in the NIT panel or the add-on preferences{hint}"
+        )
     global np
     if np is None:
         import numpy as np
@@ -91,31 +106,40 @@ _MODELS: dict[tuple, object] = {}
 
 
 def load_network(context=None):
-    """The network named by the preferences (the shipped weights by default), loaded once per file."""
+    """The network named by the preferences (the shipped weights by default), loaded once per
+    file."""
     nit = core()
     prefs = preferences(context)
-    path = bpy.path.abspath(prefs.weights_path) if prefs is not None and prefs.weights_path else None
+    path = (
+        bpy.path.abspath(prefs.weights_path) if prefs is not None and prefs.weights_path else None
+    )
     device = (prefs.device if prefs is not None else "") or "cpu"
     if device == "cuda":
         import torch
 
         if not torch.cuda.is_available():
-            raise NitError("the preferences ask for CUDA, but torch sees no GPU: choose CPU in the preferences")
+            raise NitError(
+                "the preferences ask for CUDA, but torch sees no GPU: choose CPU in the preferences"
+            )
     stamp = os.stat(path).st_mtime_ns if path and os.path.exists(path) else 0
     key = (path, stamp, device)
     if key not in _MODELS:
         try:
             model = nit.load_model(path)
         except ValueError as e:  # WeightsError
-            raise NitError(f"{e}. Choose another weights file in the preferences, or use the Geometric prior "
-                           "method, which needs no weights") from e  # fmt: skip
+            raise NitError(
+                f"{e}. Choose another weights file in the preferences, or use the Geometric prior "
+                "method, which needs no weights"
+            ) from e
         _MODELS.clear()
         _MODELS[key] = model.to(device)
     return _MODELS[key]
 
 
-REFINE_DESCRIPTION = ("Combine four answers, weighted: the direct one, the mirrored one, and the reverse question "
-                      "through deformation transfer (about 0.2 s more a body; see the README)")
+REFINE_DESCRIPTION = (
+    "Combine four answers, weighted: the direct one, the mirrored one, and the reverse question "
+    "through deformation transfer (about 0.2 s more a body; see the README)"
+)
 
 
 def default_finetune_steps(context=None) -> int:
@@ -137,7 +161,9 @@ def find_object(name: str, role: str):
     if obj.type != "MESH":
         kind = obj.type.lower().replace("_", " ")
         article = "an" if kind[0] in "aeiou" else "a"
-        raise NitError(f"{role}: {obj.name!r} is {article} {kind}, not a mesh; pick the character's body mesh")
+        raise NitError(
+            f"{role}: {obj.name!r} is {article} {kind}, not a mesh; pick the character's body mesh"
+        )
     return obj
 
 
@@ -155,7 +181,8 @@ def count_problem(obj, role: str) -> str | None:
 
 
 def body_object(name: str, role: str):
-    """The mesh object called ``name``, checked for its vertex count before any work, or a NitError."""
+    """The mesh object called ``name``, checked for its vertex count before any work, or a
+    NitError."""
     obj = find_object(name, role)
     problem = count_problem(obj, role)
     if problem:
@@ -184,27 +211,40 @@ def pick_pair(context, pose_name: str, identity_name: str):
         if not pose_name and len(others) == 1:
             pose_name = others[0].name
     if not pose_name:
-        raise NitError("no pose source: set it in the NIT panel, or select it together with the identity (active)")
+        raise NitError(
+            "no pose source: set it in the NIT panel, or select it together with the identity "
+            "(active)"
+        )
     if not identity_name:
         raise NitError("no identity target: set it in the NIT panel, or make it the active object")
-    pose, ident = find_object(pose_name, "pose source"), find_object(identity_name, "identity target")
+    pose, ident = (
+        find_object(pose_name, "pose source"),
+        find_object(identity_name, "identity target"),
+    )
     if pose == ident:
-        raise NitError(f"{pose.name!r} is both the pose source and the identity target; pick two characters")
+        raise NitError(
+            f"{pose.name!r} is both the pose source and the identity target; pick two characters"
+        )
     return body_object(pose.name, "pose source"), body_object(ident.name, "identity target")
 
 
 def world_vertices(obj, depsgraph, role: str) -> np.ndarray:
-    """The evaluated mesh (armature, shape keys and modifiers applied) in world space, (V, 3) float64."""
+    """The evaluated mesh (armature, shape keys and modifiers applied) in world space, (V, 3)
+    float64."""
     ev = obj.evaluated_get(depsgraph)
     if not ev.is_evaluated:
-        raise NitError(f"{role} {obj.name!r} is disabled in the viewport or in an excluded collection, so Blender "
-                       "does not evaluate its deformation: enable it, then retry")  # fmt: skip
+        raise NitError(
+            f"{role} {obj.name!r} is disabled in the viewport or in an excluded collection, so "
+            "Blender does not evaluate its deformation: enable it, then retry"
+        )
     me = ev.to_mesh()
     try:
         n = len(me.vertices)
         if not is_body_count(n):
-            raise NitError(f"{role} {obj.name!r} has {n:,} vertices after its modifiers; NIT accepts "
-                           f"{ACCEPTED_COUNTS}. Disable the modifiers that add or remove vertices")  # fmt: skip
+            raise NitError(
+                f"{role} {obj.name!r} has {n:,} vertices after its modifiers; NIT accepts "
+                f"{ACCEPTED_COUNTS}. Disable the modifiers that add or remove vertices"
+            )
         out = np.empty((n, 3), dtype=np.float32)
         me.vertices.foreach_get("co", out.ravel())
     finally:
@@ -220,7 +260,8 @@ def read_body(nit, obj, depsgraph, role: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_body(nit, verts: np.ndarray, role: str, obj) -> np.ndarray:
-    """nit_addon's checks (NaNs, units) with a Blender-flavoured message; returns the (13718, 3) body."""
+    """nit_addon's checks (NaNs, units) with a Blender-flavoured message; returns the (13718, 3)
+    body."""
     try:
         return nit.validate.as_body(verts, f"{role} {obj.name!r}")
     except ValueError as e:
@@ -239,17 +280,20 @@ def to_local(world: np.ndarray, matrix) -> np.ndarray:
 
 
 def result_name(identity, pose, method: str) -> str:
-    """"Bruno in Ada"; a geometric-prior result says so: "Bruno in Ada (prior)"."""
+    """ "Bruno in Ada"; a geometric-prior result says so: "Bruno in Ada (prior)"."""
     return f"{identity.name} in {pose.name}" + (" (prior)" if method == "PRIOR" else "")
 
 
 def new_result_object(context, identity, name: str, placed_at, basis_world: np.ndarray):
     """A new object with a copy of the identity's mesh (UVs, materials, vertex groups kept, its own
-    shape keys dropped), at ``placed_at``'s world matrix, linked beside it; Basis = ``basis_world``."""
+    shape keys dropped), at ``placed_at``'s world matrix, linked beside it; Basis =
+    ``basis_world``."""
     if len(basis_world) != len(identity.data.vertices):
-        raise NitError(f"identity target {identity.name!r} has {len(identity.data.vertices):,} vertices but "
-                       f"{len(basis_world):,} after its modifiers; the result copies its mesh, so the two must "
-                       "match: disable the modifiers that add or remove vertices")  # fmt: skip
+        raise NitError(
+            f"identity target {identity.name!r} has {len(identity.data.vertices):,} vertices but "
+            f"{len(basis_world):,} after its modifiers; the result copies its mesh, so the two "
+            "must match: disable the modifiers that add or remove vertices"
+        )
     me = identity.data.copy()
     me.name = name
     obj = bpy.data.objects.new(name, me)
@@ -260,7 +304,9 @@ def new_result_object(context, identity, name: str, placed_at, basis_world: np.n
             if g.name not in obj.vertex_groups:
                 obj.vertex_groups.new(name=g.name)
         obj.matrix_world = placed_at.matrix_world.copy()
-        me.vertices.foreach_set("co", to_local(basis_world, obj.matrix_world).astype(np.float32).ravel())
+        me.vertices.foreach_set(
+            "co", to_local(basis_world, obj.matrix_world).astype(np.float32).ravel()
+        )
         me.update()
         collections = placed_at.users_collection or (context.scene.collection,)
         collections[0].objects.link(obj)
@@ -272,8 +318,16 @@ def new_result_object(context, identity, name: str, placed_at, basis_world: np.n
 
 
 PLACEMENT_ITEMS = [
-    ("AT_SOURCE", "At Pose Source", "The result stands where the pose source stands (it replaces it in the shot)"),
-    ("BESIDE", "Beside Pose Source", "The result stands one body width to the side of the pose source"),
+    (
+        "AT_SOURCE",
+        "At Pose Source",
+        "The result stands where the pose source stands (it replaces it in the shot)",
+    ),
+    (
+        "BESIDE",
+        "Beside Pose Source",
+        "The result stands one body width to the side of the pose source",
+    ),
 ]
 
 
@@ -281,7 +335,9 @@ def place(obj, pose, placement: str) -> None:
     """Move a finished result beside the pose source if asked (its shape keys are already local)."""
     if placement != "BESIDE":
         return
-    corners = np.array([pose.matrix_world @ __import__("mathutils").Vector(c) for c in pose.bound_box])
+    corners = np.array(
+        [pose.matrix_world @ __import__("mathutils").Vector(c) for c in pose.bound_box]
+    )
     width = float(np.ptp(corners[:, 0])) if len(corners) else 1.0
     obj.location.x += 1.5 * max(width, 0.6)  # results have no parent: location is world space
 
@@ -311,8 +367,9 @@ _FOLLOWERS: dict[bytes, object] = {}
 
 
 def result_to_mesh(nit, result: np.ndarray, identity_world: np.ndarray) -> np.ndarray:
-    """A (13718, 3) result in the vertex count of the identity's mesh: 19,158-vertex MakeHuman meshes
-    get their helpers back, following the body (the helper map is built once per identity)."""
+    """A (13718, 3) result in the vertex count of the identity's mesh: 19,158-vertex MakeHuman
+    meshes get their helpers back, following the body (the helper map is built once per
+    identity)."""
     if len(identity_world) == N_TEMPLATE:
         return result
     key = identity_world.tobytes()
@@ -337,7 +394,9 @@ def key_shape_frames(obj, names: list[str], frames: list[int]) -> None:
     between, so sub-frames blend two neighbours), every F-curve filled in bulk."""
     key = obj.data.shape_keys
     first = key.key_blocks[names[0]]
-    first.keyframe_insert("value", frame=frames[0])  # creates the action, and in 5.0 its layer, strip and slot
+    first.keyframe_insert(
+        "value", frame=frames[0]
+    )  # creates the action, and in 5.0 its layer, strip and slot
     fcurves = _fcurves(key, key.animation_data.action)
     for k, (name, f) in enumerate(zip(names, frames, strict=True)):
         path = f'key_blocks["{bpy.utils.escape_identifier(name)}"].value'
@@ -357,8 +416,17 @@ def key_shape_frames(obj, names: list[str], frames: list[int]) -> None:
 def write_pc2(path: str, frames_local: np.ndarray, start: float, rate: float = 1.0) -> None:
     """A PC2 point cache ((T, V, 3) object-space frames), atomically: all of it or nothing."""
     t, v, _ = frames_local.shape
-    header = np.zeros(1, dtype=[("magic", "S12"), ("version", "<i4"), ("points", "<i4"), ("start", "<f4"),
-                                ("rate", "<f4"), ("samples", "<i4")])  # fmt: skip
+    header = np.zeros(
+        1,
+        dtype=[
+            ("magic", "S12"),
+            ("version", "<i4"),
+            ("points", "<i4"),
+            ("start", "<f4"),
+            ("rate", "<f4"),
+            ("samples", "<i4"),
+        ],
+    )
     header[0] = (b"POINTCACHE2\0", 1, v, start, rate, t)
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     tmp = f"{path}.tmp{os.getpid()}"
@@ -391,7 +459,9 @@ class Progress:
 
     def text(self, phase: str, done: int) -> str:
         eta = self.eta(done)
-        return f"{self.label}: {phase} {done}/{self.total}" + (f", about {eta:.0f} s left" if eta == eta else "")
+        return f"{self.label}: {phase} {done}/{self.total}" + (
+            f", about {eta:.0f} s left" if eta == eta else ""
+        )
 
     def update(self, phase: str, done: int) -> None:
         msg = self.text(phase, done)

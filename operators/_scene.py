@@ -14,7 +14,9 @@ if TYPE_CHECKING:
     import numpy as np
 
 
-def body_object(name: str, verts: np.ndarray, faces: np.ndarray, location=(0.0, 0.0, 0.0), collection=None):
+def body_object(
+    name: str, verts: np.ndarray, faces: np.ndarray, location=(0.0, 0.0, 0.0), collection=None
+):
     """A mesh object from (V, 3) object-space vertices and (F, 3) triangles, smooth shaded."""
     import numpy as np
 

@@ -25,9 +25,21 @@ from . import _common as C
 CPU_INDEX = "https://download.pytorch.org/whl/cpu"
 
 
-def pip_command(target: str, packages: list[str], constraints: str | None, index_url: str | None) -> list[str]:
-    cmd = [sys.executable, "-m", "pip", "install", "--target", target, "--no-input",
-           "--disable-pip-version-check", "--progress-bar", "off"]  # fmt: skip
+def pip_command(
+    target: str, packages: list[str], constraints: str | None, index_url: str | None
+) -> list[str]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "pip",
+        "install",
+        "--target",
+        target,
+        "--no-input",
+        "--disable-pip-version-check",
+        "--progress-bar",
+        "off",
+    ]
     if constraints:
         cmd += ["--constraint", constraints]
     if index_url:
@@ -37,7 +49,8 @@ def pip_command(target: str, packages: list[str], constraints: str | None, index
 
 def blender_has_numpy() -> bool:
     return importlib.util.find_spec("numpy") is not None and not os.path.dirname(
-        importlib.util.find_spec("numpy").origin or "").startswith(C.site_folder())
+        importlib.util.find_spec("numpy").origin or ""
+    ).startswith(C.site_folder())
 
 
 def numpy_constraint_file() -> str | None:
@@ -55,31 +68,51 @@ def numpy_constraint_file() -> str | None:
 def drop_copied_numpy(target: str, keep: bool) -> None:
     if keep:
         return
-    for p in glob.glob(os.path.join(target, "numpy")) + glob.glob(os.path.join(target, "numpy-*.dist-info")):
+    for p in glob.glob(os.path.join(target, "numpy")) + glob.glob(
+        os.path.join(target, "numpy-*.dist-info")
+    ):
         shutil.rmtree(p, ignore_errors=True)
     for p in glob.glob(os.path.join(target, "numpy.libs")):
         shutil.rmtree(p, ignore_errors=True)
 
 
-def start_pip(target: str, packages: list[str], index_url: str | None) -> tuple[subprocess.Popen, str]:
-    """Start pip (making sure Blender's Python has it); returns the process and its constraints file."""
+def start_pip(
+    target: str, packages: list[str], index_url: str | None
+) -> tuple[subprocess.Popen, str]:
+    """Start pip (making sure Blender's Python has it); returns the process and its constraints
+    file."""
     env = dict(os.environ, PYTHONNOUSERSITE="1")
-    if subprocess.run([sys.executable, "-m", "pip", "--version"], env=env, capture_output=True).returncode:
-        r = subprocess.run([sys.executable, "-m", "ensurepip", "--upgrade"], env=env, capture_output=True, text=True)
+    if subprocess.run(
+        [sys.executable, "-m", "pip", "--version"], env=env, capture_output=True
+    ).returncode:
+        r = subprocess.run(
+            [sys.executable, "-m", "ensurepip", "--upgrade"],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         if r.returncode:
-            raise C.NitError(f"Blender's Python ({sys.executable}) has no pip and ensurepip failed; install pip "
-                             "for it (Debian: apt install python3-pip) or use an official Blender build")  # fmt: skip
+            raise C.NitError(
+                f"Blender's Python ({sys.executable}) has no pip and ensurepip failed; install pip "
+                "for it (Debian: apt install python3-pip) or use an official Blender build"
+            )
     constraints = numpy_constraint_file()
     if constraints is None and "numpy" not in packages:
         packages = [*packages, "numpy<2"]
-    proc = subprocess.Popen(pip_command(target, packages, constraints, index_url), env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, bufsize=1)  # fmt: skip
+    proc = subprocess.Popen(
+        pip_command(target, packages, constraints, index_url),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        bufsize=1,
+    )
     return proc, constraints
 
 
 class NIT_OT_install_dependencies(bpy.types.Operator):
-    """Download and install PyTorch, SciPy and safetensors (and NumPy where Blender has none) for NIT
-    into this add-on's own folder"""
+    """Download and install PyTorch, SciPy and safetensors (and NumPy where Blender has none) for
+    NIT into this add-on's own folder"""
 
     bl_idname = "nit.install_dependencies"
     bl_label = "Install Dependencies"
@@ -95,11 +128,18 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
         missing = C.missing_dependencies()
         if not missing:
             version = C.torch_version()
-            self.report({"INFO"}, f"PyTorch {version}, SciPy and safetensors are already importable: nothing to do")
+            self.report(
+                {"INFO"},
+                f"PyTorch {version}, SciPy and safetensors are already importable: nothing to do",
+            )
             return None
-        if not getattr(bpy.app, "online_access", True):  # Blender 4.2+; older ones have no such switch
-            raise C.NitError("Blender's online access is off: allow it in Preferences > System > Network, "
-                             "or start Blender without --offline-mode, then install again")  # fmt: skip
+        if not getattr(
+            bpy.app, "online_access", True
+        ):  # Blender 4.2+; older ones have no such switch
+            raise C.NitError(
+                "Blender's online access is off: allow it in Preferences > System > Network, "
+                "or start Blender without --offline-mode, then install again"
+            )
         return missing
 
     def index_url(self, context) -> str | None:
@@ -128,19 +168,23 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
             return report_failure(self, e, "dependency install")
 
     def invoke(self, context, event):
-        """In the UI pip runs in the background; the status bar shows its last line, Esc stops it."""
+        """In the UI pip runs in the background; the status bar shows its last line, Esc stops
+        it."""
         try:
             if self.check_start() is None:
                 return {"FINISHED"}
             self.target = C.site_folder(create=True)
-            self.proc, self.constraints = start_pip(self.target, self.to_install(), self.index_url(context))
+            self.proc, self.constraints = start_pip(
+                self.target, self.to_install(), self.index_url(context)
+            )
         except Exception as e:
             from .transfer import report_failure
 
             return report_failure(self, e, "dependency install")
         self.lines: list[str] = []
-        self.reader = threading.Thread(target=lambda: self.lines.extend(ln.rstrip() for ln in self.proc.stdout),
-                                       daemon=True)  # fmt: skip
+        self.reader = threading.Thread(
+            target=lambda: self.lines.extend(ln.rstrip() for ln in self.proc.stdout), daemon=True
+        )
         self.reader.start()
         self.report({"INFO"}, self.download_note(context))
         wm = context.window_manager
@@ -163,7 +207,9 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
             return {"RUNNING_MODAL"}
         self.reader.join(timeout=5)
         self.stop(context)
-        return self.done(self.proc.returncode, self.lines, self.target, keep_numpy=self.constraints is None)
+        return self.done(
+            self.proc.returncode, self.lines, self.target, keep_numpy=self.constraints is None
+        )
 
     def cancel(self, context):
         """Blender ends the modal install (quitting): stop pip too."""
@@ -179,8 +225,14 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
 
     def download_note(self, context) -> str:
         if self.index_url(context):
-            return "Downloads the CPU build of PyTorch (about 200 MB) with SciPy and safetensors from PyPI"
-        return "Downloads PyPI's PyTorch: with CUDA on Linux (several GB of NVIDIA libraries), CPU-only elsewhere"
+            return (
+                "Downloads the CPU build of PyTorch (about 200 MB) with SciPy and safetensors "
+                "from PyPI"
+            )
+        return (
+            "Downloads PyPI's PyTorch: with CUDA on Linux (several GB of NVIDIA libraries), "
+            "CPU-only elsewhere"
+        )
 
     def done(self, returncode: int, lines: list[str], target: str, keep_numpy: bool):
         drop_copied_numpy(target, keep=keep_numpy)
@@ -192,8 +244,11 @@ class NIT_OT_install_dependencies(bpy.types.Operator):
             return {"CANCELLED"}
         missing = C.missing_dependencies()
         if missing:
-            self.report({"ERROR"}, f"pip finished but {', '.join(missing)} still cannot be imported; "
-                                   f"see the console, or restart Blender and try again")  # fmt: skip
+            self.report(
+                {"ERROR"},
+                f"pip finished but {', '.join(missing)} still cannot be imported; "
+                f"see the console, or restart Blender and try again",
+            )
             return {"CANCELLED"}
         self.report({"INFO"}, f"Installed PyTorch {C.torch_version()} into {target}")
         return {"FINISHED"}

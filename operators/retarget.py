@@ -1,10 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """nit.retarget_animation: an animated pose source onto one identity, frame by frame.
 
-The work is one generator (read the frames, transfer them, write the result) that ``execute`` runs to
-the end, printing progress lines in background mode, and that the modal UI wrapper advances a little
-per timer tick so that the progress, the ETA and Esc work. A cancel or a failure at any point removes
-everything made so far and puts the scene back on its frame.
+The work is one generator (read the frames, transfer them, write the result) that ``execute`` runs
+to the end, printing progress lines in background mode, and that the modal UI wrapper advances a
+little per timer tick so that the progress, the ETA and Esc work. A cancel or a failure at any point
+removes everything made so far and puts the scene back on its frame.
 """
 
 from __future__ import annotations
@@ -20,23 +20,44 @@ from .transfer import finish, identity_basis, report_failure
 
 SHAPE_KEY_FRAME_LIMIT = 250  # longer clips go to a PC2 mesh cache in "AUTO" mode
 FINETUNE_ITEMS = [
-    ("identity", "Once per Identity", "Fine-tune once on a few frames of the clip, then every frame feed-forward"),
+    (
+        "identity",
+        "Once per Identity",
+        "Fine-tune once on a few frames of the clip, then every frame feed-forward",
+    ),
     ("frame", "Every Frame", "Fine-tune for every frame (the paper's setting; slow)"),
     ("none", "None", "Feed-forward only (fastest)"),
 ]
 OUTPUT_ITEMS = [
-    ("AUTO", "Automatic", f"Shape keys up to {SHAPE_KEY_FRAME_LIMIT} frames, a PC2 mesh cache beyond"),
+    (
+        "AUTO",
+        "Automatic",
+        f"Shape keys up to {SHAPE_KEY_FRAME_LIMIT} frames, a PC2 mesh cache beyond",
+    ),
     ("SHAPE_KEYS", "Shape Keys", "One shape key per frame, keyed 0/1: all inside the .blend"),
-    ("PC2", "Mesh Cache (PC2)", "A PC2 file in <blend name>_nit/ beside the .blend, read by a Mesh Cache "
-     "modifier: light for long clips"),
+    (
+        "PC2",
+        "Mesh Cache (PC2)",
+        "A PC2 file in <blend name>_nit/ beside the .blend, read by a Mesh Cache "
+        "modifier: light for long clips",
+    ),
 ]
 TIMER_BUDGET_S = 0.08  # work per UI timer tick, so that the window stays responsive
-VIEW_EVENTS = {"MIDDLEMOUSE", "WHEELUPMOUSE", "WHEELDOWNMOUSE", "TRACKPADPAN", "TRACKPADZOOM", "MOUSEMOVE",
-               "INBETWEEN_MOUSEMOVE", "NDOF_MOTION"}  # the viewport may still be turned during a bake
+VIEW_EVENTS = {
+    "MIDDLEMOUSE",
+    "WHEELUPMOUSE",
+    "WHEELDOWNMOUSE",
+    "TRACKPADPAN",
+    "TRACKPADZOOM",
+    "MOUSEMOVE",
+    "INBETWEEN_MOUSEMOVE",
+    "NDOF_MOTION",
+}  # the viewport may still be turned during a bake
 
 
 def pc2_path(obj_name: str) -> str:
-    """<blend folder>/<blend name>_nit/<object name>.pc2, numbered rather than overwrite another cache."""
+    """<blend folder>/<blend name>_nit/<object name>.pc2, numbered rather than overwrite another
+    cache."""
     blend = bpy.data.filepath
     stem = os.path.splitext(os.path.basename(blend))[0]
     safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in obj_name)
@@ -49,21 +70,34 @@ def pc2_path(obj_name: str) -> str:
 
 
 class NIT_OT_retarget_animation(bpy.types.Operator):
-    """Retarget the pose source's animation onto the identity target: one new object that plays it"""
+    """Retarget the pose source's animation onto the identity target: one new object that plays
+    it"""
 
     bl_idname = "nit.retarget_animation"
     bl_label = "Retarget Animation"
     bl_options = {"REGISTER", "UNDO"}
 
-    pose_object: StringProperty(name="Pose Source", description="Animated object (empty: the panel's picker)")
-    identity_object: StringProperty(name="Identity Target", description="Body to animate (empty: the panel's)")
+    pose_object: StringProperty(
+        name="Pose Source", description="Animated object (empty: the panel's picker)"
+    )
+    identity_object: StringProperty(
+        name="Identity Target", description="Body to animate (empty: the panel's)"
+    )
     frame_start: IntProperty(name="Start", description="First frame (not set: the scene's)")
     frame_end: IntProperty(name="End", description="Last frame (not set: the scene's)")
     finetune: EnumProperty(name="Fine-tune", items=FINETUNE_ITEMS, default="identity")
-    finetune_steps: IntProperty(name="Fine-tune Steps", default=-1, min=-1, soft_max=200,
-                                description="-1: the add-on preferences' default")  # fmt: skip
-    refine: BoolProperty(name="Refine", default=False,
-                         description=C.REFINE_DESCRIPTION + "; off by default for animations, for speed")
+    finetune_steps: IntProperty(
+        name="Fine-tune Steps",
+        default=-1,
+        min=-1,
+        soft_max=200,
+        description="-1: the add-on preferences' default",
+    )
+    refine: BoolProperty(
+        name="Refine",
+        default=False,
+        description=C.REFINE_DESCRIPTION + "; off by default for animations, for speed",
+    )
     output: EnumProperty(name="Output", items=OUTPUT_ITEMS, default="AUTO")
     method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
     placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
@@ -71,10 +105,16 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
     # --- the work ---------------------------------------------------------------------------------
 
     def frame_range(self, scene) -> list[int]:
-        start = self.frame_start if self.properties.is_property_set("frame_start") else scene.frame_start
+        start = (
+            self.frame_start
+            if self.properties.is_property_set("frame_start")
+            else scene.frame_start
+        )
         end = self.frame_end if self.properties.is_property_set("frame_end") else scene.frame_end
         if end < start:
-            raise C.NitError(f"the frame range {start}-{end} is empty: the end comes before the start")
+            raise C.NitError(
+                f"the frame range {start}-{end} is empty: the end comes before the start"
+            )
         return list(range(start, end + 1))
 
     def choose_output(self, n_frames: int) -> str:
@@ -82,14 +122,18 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
         if out == "AUTO":
             out = "SHAPE_KEYS" if n_frames <= SHAPE_KEY_FRAME_LIMIT else "PC2"
             if out == "PC2" and not bpy.data.filepath:
-                self.report({"WARNING"}, f"{n_frames} frames as shape keys: save the .blend to get a PC2 cache")
+                self.report(
+                    {"WARNING"},
+                    f"{n_frames} frames as shape keys: save the .blend to get a PC2 cache",
+                )
                 out = "SHAPE_KEYS"
         elif out == "PC2" and not bpy.data.filepath:
             raise C.NitError("the PC2 cache is written beside the .blend: save the file first")
         return out
 
     def job(self, context):
-        """Yields (phase, done, total) after each piece of work; the result object is self.result."""
+        """Yields (phase, done, total) after each piece of work; the result object is
+        self.result."""
         self.result = None
         scene = context.scene
         pose, ident = C.pick_pair(context, self.pose_object, self.identity_object)
@@ -131,8 +175,15 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
                     yield
             else:
                 done = 0
-                for s, chunk in nit.api.iter_transfer_sequence(bodies, ident_b, finetune=self.finetune, model=model,
-                                                               chunk=4, refine=self.refine, _steps=steps):  # fmt: skip
+                for s, chunk in nit.api.iter_transfer_sequence(
+                    bodies,
+                    ident_b,
+                    finetune=self.finetune,
+                    model=model,
+                    chunk=4,
+                    refine=self.refine,
+                    _steps=steps,
+                ):
                     if s is None:  # a fine-tune step: (done, total)
                         prog.update(f"fine-tuning, step {chunk[0]} of {chunk[1]}; frames", n + done)
                         yield
@@ -146,7 +197,9 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
 
             t0 = time.perf_counter()
             name = C.result_name(ident, pose, self.method)
-            obj = self.result = C.new_result_object(context, ident, name, pose, identity_basis(ident_w, ident, pose))
+            obj = self.result = C.new_result_object(
+                context, ident, name, pose, identity_basis(ident_w, ident, pose)
+            )
             if output == "SHAPE_KEYS":
                 names = []
                 for k, f in enumerate(frames):
@@ -157,7 +210,9 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
                 C.key_shape_frames(obj, names, frames)
             else:
                 path = pc2_path(obj.name)
-                local = np.stack([C.to_local(r, obj.matrix_world) for r in results]).astype(np.float32)
+                local = np.stack([C.to_local(r, obj.matrix_world) for r in results]).astype(
+                    np.float32
+                )
                 C.write_pc2(path, local, start=float(frames[0]))
                 made_file = path
                 mod = obj.modifiers.new("NIT cache", "MESH_CACHE")
@@ -165,14 +220,25 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
                 mod.filepath = bpy.path.relpath(path)
                 mod.frame_start = float(frames[0])
             prog.update("written", 3 * n)
-            finish(context, obj, pose, self.placement, pose_source=pose.name, identity=ident.name,
-                   method=self.method, frames=f"{frames[0]}-{frames[-1]}",
-                   finetune=self.finetune if self.method == "NETWORK" else "none", output=output,
-                   refine=self.refine and self.method == "NETWORK")  # fmt: skip
+            finish(
+                context,
+                obj,
+                pose,
+                self.placement,
+                pose_source=pose.name,
+                identity=ident.name,
+                method=self.method,
+                frames=f"{frames[0]}-{frames[-1]}",
+                finetune=self.finetune if self.method == "NETWORK" else "none",
+                output=output,
+                refine=self.refine and self.method == "NETWORK",
+            )
             t["write"] = time.perf_counter() - t0
             self.timings = t
             obj["nit_seconds"] = {k: round(v, 3) for k, v in t.items()}  # how long each stage took
-        except BaseException:  # a failure, or the generator closed by a cancel: leave nothing behind
+        except (
+            BaseException
+        ):  # a failure, or the generator closed by a cancel: leave nothing behind
             C.remove_object(self.result)
             self.result = None
             if made_file and os.path.exists(made_file):
@@ -182,7 +248,9 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             try:
                 if scene.frame_current != here:
                     scene.frame_set(here)
-            except ReferenceError:  # Blender is quitting mid-bake and has freed the scene: nothing to restore
+            except (
+                ReferenceError
+            ):  # Blender is quitting mid-bake and has freed the scene: nothing to restore
                 pass
             prog.end()
 
@@ -196,18 +264,24 @@ class NIT_OT_retarget_animation(bpy.types.Operator):
             return report_failure(self, e, "retarget")
         t = self.timings
         stage = "prior" if self.method == "PRIOR" else "network"
-        self.report({"INFO"}, f"NIT: made {self.result.name!r} (reading {t['evaluate']:.1f} s, "
-                              f"{stage} {t['network']:.1f} s, writing {t['write']:.1f} s)")  # fmt: skip
+        self.report(
+            {"INFO"},
+            f"NIT: made {self.result.name!r} (reading {t['evaluate']:.1f} s, "
+            f"{stage} {t['network']:.1f} s, writing {t['write']:.1f} s)",
+        )
         return {"FINISHED"}
 
-    # --- the UI: a modal wrapper with progress, ETA and Esc -----------------------------------------
+    # --- the UI: a modal wrapper with progress, ETA and Esc
+    # -----------------------------------------
 
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
         self._work = self.job(context)
         try:
-            next(self._work)  # the input checks run here: a bad input is reported before anything starts
+            next(
+                self._work
+            )  # the input checks run here: a bad input is reported before anything starts
         except StopIteration:
             return self.finish(context)
         except Exception as e:

@@ -18,7 +18,8 @@ MORPH_PROPERTY = "nit_morph"
 
 
 def report_failure(op, e: Exception, what: str) -> set[str]:
-    """Report a failure as one readable line; unexpected ones also print their traceback to the console."""
+    """Report a failure as one readable line; unexpected ones also print their traceback to the
+    console."""
     if isinstance(e, C.NitError):
         op.report({"ERROR"}, str(e))
     else:
@@ -61,13 +62,22 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
     bl_label = "Transfer Identity"
     bl_options = {"REGISTER", "UNDO"}
 
-    pose_object: StringProperty(name="Pose Source", description="Object whose pose is copied (empty: the "
-                                "panel's picker, else the selected object that is not active)")  # fmt: skip
-    identity_object: StringProperty(name="Identity Target", description="Object whose body is kept (empty: the "
-                                    "panel's picker, else the active object)")  # fmt: skip
-    finetune_steps: IntProperty(name="Fine-tune Steps", default=-1, min=-1, soft_max=200,
-                                description="Test-time fine-tuning steps; -1: the add-on preferences' default; "
-                                "0: none")  # fmt: skip
+    pose_object: StringProperty(
+        name="Pose Source",
+        description="Object whose pose is copied (empty: the "
+        "panel's picker, else the selected object that is not active)",
+    )
+    identity_object: StringProperty(
+        name="Identity Target",
+        description="Object whose body is kept (empty: the panel's picker, else the active object)",
+    )
+    finetune_steps: IntProperty(
+        name="Fine-tune Steps",
+        default=-1,
+        min=-1,
+        soft_max=200,
+        description="Test-time fine-tuning steps; -1: the add-on preferences' default; 0: none",
+    )
     refine: BoolProperty(name="Refine", default=True, description=C.REFINE_DESCRIPTION)
     method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
     placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
@@ -90,16 +100,34 @@ class NIT_OT_transfer_identity(bpy.types.Operator):
         if self.method == "PRIOR":
             result = nit.prior_transfer(pose_b, ident_b)
         else:
-            result = nit.transfer(pose_b, ident_b, finetune_steps=steps, model=C.load_network(context),
-                                  refine=self.refine)  # fmt: skip
+            result = nit.transfer(
+                pose_b,
+                ident_b,
+                finetune_steps=steps,
+                model=C.load_network(context),
+                refine=self.refine,
+            )
         result = C.result_to_mesh(nit, result, ident_w)
-        obj = C.new_result_object(context, ident, C.result_name(ident, pose, self.method), pose,
-                                  identity_basis(ident_w, ident, pose))  # fmt: skip
+        obj = C.new_result_object(
+            context,
+            ident,
+            C.result_name(ident, pose, self.method),
+            pose,
+            identity_basis(ident_w, ident, pose),
+        )
         try:
             C.add_shape_key(obj, "NIT transfer", result, 1.0)
-            finish(context, obj, pose, self.placement, pose_source=pose.name, identity=ident.name,
-                   method=self.method, finetune_steps=steps if self.method == "NETWORK" else 0,
-                   refine=self.refine and self.method == "NETWORK")  # fmt: skip
+            finish(
+                context,
+                obj,
+                pose,
+                self.placement,
+                pose_source=pose.name,
+                identity=ident.name,
+                method=self.method,
+                finetune_steps=steps if self.method == "NETWORK" else 0,
+                refine=self.refine and self.method == "NETWORK",
+            )
         except Exception:
             C.remove_object(obj)
             raise
@@ -114,11 +142,22 @@ class NIT_OT_morph_identity(bpy.types.Operator):
     bl_label = "Morph Identities"
     bl_options = {"REGISTER", "UNDO"}
 
-    identity_a: StringProperty(name="Identity A", description="Body at 0 (empty: the panel's identity target)")
-    identity_b: StringProperty(name="Identity B", description="Body at 1 (empty: the panel's second identity)")
-    pose_object: StringProperty(name="Pose Source", description="Pose of every body (empty: the panel's)")
-    samples: IntProperty(name="Samples", default=9, min=2, max=33,
-                         description="Bodies decoded between A and B; the slider blends neighbours")  # fmt: skip
+    identity_a: StringProperty(
+        name="Identity A", description="Body at 0 (empty: the panel's identity target)"
+    )
+    identity_b: StringProperty(
+        name="Identity B", description="Body at 1 (empty: the panel's second identity)"
+    )
+    pose_object: StringProperty(
+        name="Pose Source", description="Pose of every body (empty: the panel's)"
+    )
+    samples: IntProperty(
+        name="Samples",
+        default=9,
+        min=2,
+        max=33,
+        description="Bodies decoded between A and B; the slider blends neighbours",
+    )
     placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
 
     def execute(self, context):
@@ -126,7 +165,9 @@ class NIT_OT_morph_identity(bpy.types.Operator):
             obj = self.run(context)
         except Exception as e:
             return report_failure(self, e, "morph")
-        self.report({"INFO"}, f"NIT: made {obj.name!r}; animate its {MORPH_PROPERTY!r} property from 0 to 1")
+        self.report(
+            {"INFO"}, f"NIT: made {obj.name!r}; animate its {MORPH_PROPERTY!r} property from 0 to 1"
+        )
         return {"FINISHED"}
 
     def run(self, context):
@@ -145,17 +186,29 @@ class NIT_OT_morph_identity(bpy.types.Operator):
         objs = [C.body_object(o.name, r) for o, r in zip(objs, roles, strict=True)]
         nit = C.core()
         dg = context.evaluated_depsgraph_get()
-        worlds, bodies = zip(*(C.read_body(nit, o, dg, r) for o, r in zip(objs, roles, strict=True)), strict=True)
+        worlds, bodies = zip(
+            *(C.read_body(nit, o, dg, r) for o, r in zip(objs, roles, strict=True)), strict=True
+        )
         import numpy as np
 
         weights = np.linspace(0.0, 1.0, self.samples)
-        morphs = nit.api.morph(bodies[0], bodies[1], bodies[2], weights, model=C.load_network(context))
+        morphs = nit.api.morph(
+            bodies[0], bodies[1], bodies[2], weights, model=C.load_network(context)
+        )
         morphs = [C.result_to_mesh(nit, m, worlds[1]) for m in morphs]
-        obj = C.new_result_object(context, ida, f"{ida.name} to {idb.name} in {pose.name}", pose, morphs[0])
+        obj = C.new_result_object(
+            context, ida, f"{ida.name} to {idb.name} in {pose.name}", pose, morphs[0]
+        )
         try:
             obj[MORPH_PROPERTY] = 0.0
             ui = obj.id_properties_ui(MORPH_PROPERTY)
-            ui.update(min=0.0, max=1.0, soft_min=0.0, soft_max=1.0, description=f"0: {ida.name}, 1: {idb.name}")
+            ui.update(
+                min=0.0,
+                max=1.0,
+                soft_min=0.0,
+                soft_max=1.0,
+                description=f"0: {ida.name}, 1: {idb.name}",
+            )
             last = self.samples - 1
             for k in range(1, self.samples):
                 kb = C.add_shape_key(obj, f"NIT morph {weights[k]:.3f}", morphs[k], 0.0)
@@ -168,9 +221,18 @@ class NIT_OT_morph_identity(bpy.types.Operator):
                 var.targets[0].id_type = "OBJECT"
                 var.targets[0].id = obj
                 var.targets[0].data_path = f'["{MORPH_PROPERTY}"]'
-                drv.expression = f"max(0.0, 1.0 - abs(w * {last} - {k}))"  # a tent: neighbours blend linearly
-            finish(context, obj, pose, self.placement, pose_source=pose.name, identity=ida.name,
-                   identity_b=idb.name, method="NETWORK")  # fmt: skip
+                # a tent: neighbours blend linearly
+                drv.expression = f"max(0.0, 1.0 - abs(w * {last} - {k}))"
+            finish(
+                context,
+                obj,
+                pose,
+                self.placement,
+                pose_source=pose.name,
+                identity=ida.name,
+                identity_b=idb.name,
+                method="NETWORK",
+            )
         except Exception:
             C.remove_object(obj)
             raise

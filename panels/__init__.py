@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The NIT tab of the 3D viewport's sidebar, the scene settings it edits, and the add-on preferences."""
+"""The NIT tab of the 3D viewport's sidebar, the scene settings it edits, and the add-on
+preferences."""
 
 from __future__ import annotations
 
@@ -16,7 +17,9 @@ def _is_mesh(_self, obj) -> bool:
     return obj.type == "MESH"
 
 
-_DEVICE_ITEMS = [("cpu", "CPU", "Run the network on the processor")]  # kept alive: Blender needs the strings
+_DEVICE_ITEMS = [
+    ("cpu", "CPU", "Run the network on the processor")
+]  # kept alive: Blender needs the strings
 
 
 def _devices(_self, _context):
@@ -24,31 +27,57 @@ def _devices(_self, _context):
         import torch
 
         if torch.cuda.is_available():
-            _DEVICE_ITEMS.append(("cuda", "CUDA", f"Run the network on {torch.cuda.get_device_name(0)}"))
+            _DEVICE_ITEMS.append(
+                ("cuda", "CUDA", f"Run the network on {torch.cuda.get_device_name(0)}")
+            )
     return _DEVICE_ITEMS
 
 
 class NITSettings(bpy.types.PropertyGroup):
     """The panel's inputs, stored in the scene (``scene.nit``)."""
 
-    pose_object: PointerProperty(name="Pose Source", type=bpy.types.Object, poll=_is_mesh,
-                                 description="The character whose pose (or animation) is copied")  # fmt: skip
-    identity_object: PointerProperty(name="Identity", type=bpy.types.Object, poll=_is_mesh,
-                                     description="The character whose body shape is kept")  # fmt: skip
-    identity_b: PointerProperty(name="Morph To", type=bpy.types.Object, poll=_is_mesh,
-                                description="Second identity for Morph Identities (the slider's 1 end)")  # fmt: skip
+    pose_object: PointerProperty(
+        name="Pose Source",
+        type=bpy.types.Object,
+        poll=_is_mesh,
+        description="The character whose pose (or animation) is copied",
+    )
+    identity_object: PointerProperty(
+        name="Identity",
+        type=bpy.types.Object,
+        poll=_is_mesh,
+        description="The character whose body shape is kept",
+    )
+    identity_b: PointerProperty(
+        name="Morph To",
+        type=bpy.types.Object,
+        poll=_is_mesh,
+        description="Second identity for Morph Identities (the slider's 1 end)",
+    )
     method: EnumProperty(name="Method", items=C.METHOD_ITEMS, default="NETWORK")
     placement: EnumProperty(name="Place Result", items=C.PLACEMENT_ITEMS, default="AT_SOURCE")
-    finetune_steps: IntProperty(name="Fine-tune Steps", default=-1, min=-1, soft_max=200,
-                                description="Test-time fine-tuning steps; -1: the preferences' default")  # fmt: skip
+    finetune_steps: IntProperty(
+        name="Fine-tune Steps",
+        default=-1,
+        min=-1,
+        soft_max=200,
+        description="Test-time fine-tuning steps; -1: the preferences' default",
+    )
     finetune: EnumProperty(name="Fine-tune", items=FINETUNE_ITEMS, default="identity")
-    refine: BoolProperty(name="Refine", default=True,
-                         description="Transfer: average four answers (direct, mirrored, reverse), ~0.2 s more")
-    refine_animation: BoolProperty(name="Refine Frames", default=False,
-                                   description="Retarget: refine every frame (~0.2 s a frame more)")  # fmt: skip
+    refine: BoolProperty(
+        name="Refine",
+        default=True,
+        description="Transfer: average four answers (direct, mirrored, reverse), ~0.2 s more",
+    )
+    refine_animation: BoolProperty(
+        name="Refine Frames",
+        default=False,
+        description="Retarget: refine every frame (~0.2 s a frame more)",
+    )
     output: EnumProperty(name="Output", items=OUTPUT_ITEMS, default="AUTO")
-    use_scene_range: BoolProperty(name="Scene Frame Range", default=True,
-                                  description="Retarget the scene's frame range")  # fmt: skip
+    use_scene_range: BoolProperty(
+        name="Scene Frame Range", default=True, description="Retarget the scene's frame range"
+    )
     frame_start: IntProperty(name="Start", default=1)
     frame_end: IntProperty(name="End", default=250)
 
@@ -80,8 +109,13 @@ def has_animation(obj) -> bool:
     """Whether anything animates the object's mesh: its own action, shape-key animation, an animated
     armature, or a mesh cache."""
     key = obj.data.shape_keys
-    if obj.animation_data and obj.animation_data.action or key and key.animation_data and (
-            key.animation_data.action or key.animation_data.drivers):  # fmt: skip
+    if (
+        obj.animation_data
+        and obj.animation_data.action
+        or key
+        and key.animation_data
+        and (key.animation_data.action or key.animation_data.drivers)
+    ):
         return True
     for mod in obj.modifiers:
         if mod.type == "MESH_CACHE":
@@ -144,9 +178,20 @@ class NIT_PT_sidebar(bpy.types.Panel):
         row.enabled = s.method == "NETWORK"
         row.prop(s, "refine")
 
-        need = "Install, or pick Geometric prior" if s.method == "NETWORK" else "Install dependencies first"
+        need = (
+            "Install, or pick Geometric prior"
+            if s.method == "NETWORK"
+            else "Install dependencies first"
+        )
         problem = pair_problem(s) or (need if missing else None)
-        op = _button(layout, problem is None, problem, "nit.transfer_identity", "Transfer Identity", "MOD_ARMATURE")
+        op = _button(
+            layout,
+            problem is None,
+            problem,
+            "nit.transfer_identity",
+            "Transfer Identity",
+            "MOD_ARMATURE",
+        )
         op.pose_object = s.pose_object.name if s.pose_object else ""
         op.identity_object = s.identity_object.name if s.identity_object else ""
         op.finetune_steps, op.method, op.placement = s.finetune_steps, s.method, s.placement
@@ -170,13 +215,30 @@ class NIT_PT_sidebar(bpy.types.Panel):
         else:
             row.prop(s, "frame_start")
             row.prop(s, "frame_end")
-        start, end = (scene.frame_start, scene.frame_end) if s.use_scene_range else (s.frame_start, s.frame_end)
-        anim_problem = problem or (f"End frame {end} is before start {start}" if end < start else None)
-        op = _button(box, anim_problem is None, anim_problem, "nit.retarget_animation", "Retarget Animation",
-                     "RENDER_ANIMATION")  # fmt: skip
+        start, end = (
+            (scene.frame_start, scene.frame_end)
+            if s.use_scene_range
+            else (s.frame_start, s.frame_end)
+        )
+        anim_problem = problem or (
+            f"End frame {end} is before start {start}" if end < start else None
+        )
+        op = _button(
+            box,
+            anim_problem is None,
+            anim_problem,
+            "nit.retarget_animation",
+            "Retarget Animation",
+            "RENDER_ANIMATION",
+        )
         op.pose_object = s.pose_object.name if s.pose_object else ""
         op.identity_object = s.identity_object.name if s.identity_object else ""
-        op.finetune, op.output, op.method, op.finetune_steps = s.finetune, s.output, s.method, s.finetune_steps
+        op.finetune, op.output, op.method, op.finetune_steps = (
+            s.finetune,
+            s.output,
+            s.method,
+            s.finetune_steps,
+        )
         op.placement, op.refine = s.placement, s.refine_animation
         if not s.use_scene_range:
             op.frame_start, op.frame_end = s.frame_start, s.frame_end
@@ -185,11 +247,19 @@ class NIT_PT_sidebar(bpy.types.Panel):
         box.label(text="Morph", icon="SHAPEKEY_DATA")
         box.label(text="Morph To (second identity):")
         box.prop(s, "identity_b", text="", icon="USER")
-        morph_problem = pair_problem(s, "morph") or ("Install dependencies first" if missing_network else None)
+        morph_problem = pair_problem(s, "morph") or (
+            "Install dependencies first" if missing_network else None
+        )
         if morph_problem is None and s.method != "NETWORK":
             morph_problem = "Needs the Neural method"
-        op = _button(box, morph_problem is None, morph_problem, "nit.morph_identity", "Morph Identities",
-                     "SHAPEKEY_DATA")  # fmt: skip
+        op = _button(
+            box,
+            morph_problem is None,
+            morph_problem,
+            "nit.morph_identity",
+            "Morph Identities",
+            "SHAPEKEY_DATA",
+        )
         op.identity_a = s.identity_object.name if s.identity_object else ""
         op.identity_b = s.identity_b.name if s.identity_b else ""
         op.pose_object = s.pose_object.name if s.pose_object else ""
@@ -200,14 +270,31 @@ class NITPreferences(bpy.types.AddonPreferences):
     bl_idname = C.ROOT_PACKAGE
 
     device: EnumProperty(name="Device", items=_devices, description="Where the network runs")
-    finetune_steps: IntProperty(name="Default Fine-tune Steps", default=50, min=0, soft_max=200,
-                                description="Used where an operator's fine-tune steps are -1 (paper: 50)")  # fmt: skip
-    weights_path: StringProperty(name="Weights", subtype="FILE_PATH", default="",
-                                 description="A NIT .safetensors weights file; empty: the shipped weights")  # fmt: skip
-    torch_variant: EnumProperty(name="PyTorch Build", default="CPU", items=[
-        ("CPU", "CPU only (about 200 MB)", "PyTorch's CPU wheels"),
-        ("DEFAULT", "PyPI default (CUDA on Linux, GBs)",
-         "PyPI's torch: CUDA on Linux, CPU-only elsewhere")])  # fmt: skip
+    finetune_steps: IntProperty(
+        name="Default Fine-tune Steps",
+        default=50,
+        min=0,
+        soft_max=200,
+        description="Used where an operator's fine-tune steps are -1 (paper: 50)",
+    )
+    weights_path: StringProperty(
+        name="Weights",
+        subtype="FILE_PATH",
+        default="",
+        description="A NIT .safetensors weights file; empty: the shipped weights",
+    )
+    torch_variant: EnumProperty(
+        name="PyTorch Build",
+        default="CPU",
+        items=[
+            ("CPU", "CPU only (about 200 MB)", "PyTorch's CPU wheels"),
+            (
+                "DEFAULT",
+                "PyPI default (CUDA on Linux, GBs)",
+                "PyPI's torch: CUDA on Linux, CPU-only elsewhere",
+            ),
+        ],
+    )
 
     def draw(self, context):
         DRAWN["preferences"] += 1

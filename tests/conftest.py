@@ -22,14 +22,26 @@ def random_rigid(rng, translate=1.0):
 
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory):
-    """A small real ExtAnny, generated once per test session with anny (slow on a cold anny cache)."""
+    """A small real ExtAnny, generated once per test session with anny (slow on a cold anny
+    cache)."""
     pytest.importorskip("anny")
     from nit_addon.dataset import load_dataset, make_dataset
 
     out = tmp_path_factory.mktemp("extanny") / "tiny"
-    make_dataset(out, identities=4, poses=5, weak_identities=2, weak_poses_per_identity=3, seed=7,
-                 test_identities=2, test_poses=1, extreme_identities=1, dressed_identities=2, motion_frames=4,
-                 progress=False)
+    make_dataset(
+        out,
+        identities=4,
+        poses=5,
+        weak_identities=2,
+        weak_poses_per_identity=3,
+        seed=7,
+        test_identities=2,
+        test_poses=1,
+        extreme_identities=1,
+        dressed_identities=2,
+        motion_frames=4,
+        progress=False,
+    )
     return load_dataset(out)
 
 
@@ -45,7 +57,11 @@ def tiny_model(tiny_dataset, tmp_path_factory):
     from nit_addon.train import TrainConfig, train
 
     run = tmp_path_factory.mktemp("run")
-    train(TrainConfig(dataset=str(tiny_dataset.path), batch_size=4, max_steps=4, lr=1e-2), run, progress=False)
+    train(
+        TrainConfig(dataset=str(tiny_dataset.path), batch_size=4, max_steps=4, lr=1e-2),
+        run,
+        progress=False,
+    )
     from nit_addon.model import NIT
 
     model = NIT()

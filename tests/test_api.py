@@ -2,7 +2,14 @@ import numpy as np
 import pytest
 import torch
 
-from nit_addon.api import WeightsError, load_model, model_card, save_model, transfer, transfer_sequence
+from nit_addon.api import (
+    WeightsError,
+    load_model,
+    model_card,
+    save_model,
+    transfer,
+    transfer_sequence,
+)
 from nit_addon.model import NIT, ModelConfig
 from nit_addon.train import _checksum
 
@@ -73,7 +80,8 @@ def test_result_follows_a_moved_and_turned_source(tiny_dataset, tiny_model, refi
 
 def test_refinement_is_the_consensus_of_its_four_answers(tiny_dataset, tiny_model):
     """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
-    answers (the source's body in the identity's pose) to the source, the last weighted by the gate."""
+    answers (the source's body in the identity's pose) to the source, the last weighted by the
+    gate."""
     from nit_addon.api import _canonical
     from nit_addon.geometry import mean_vertex_error_mm
     from nit_addon.prior import deformation_transfer
@@ -92,18 +100,22 @@ def test_refinement_is_the_consensus_of_its_four_answers(tiny_dataset, tiny_mode
     direct, mirrored = ff(src, ident), t.reflect(ff(t.reflect(src), t.reflect(ident)))
     src_in_ident = 0.5 * (ff(ident, src) + t.reflect(ff(t.reflect(ident), t.reflect(src))))
     answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
-    w = 0.5 * min(1.0, (GATE_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)  # the cycle's share
+    w = 0.5 * min(
+        1.0, (GATE_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER
+    )  # the cycle's share
     by_hand = (1 - w) * answer + w * cycle
     refined = transfer(src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True)
     refined = (refined - pelvis) @ back  # back to the canonical frame
     err = np.linalg.norm(refined - by_hand, axis=1)
-    assert err.mean() < 2e-3  # the API reflects M_init rather than re-solving it for the mirror images
+    assert (
+        err.mean() < 2e-3
+    )  # the API reflects M_init rather than re-solving it for the mirror images
     assert np.linalg.norm(refined - direct, axis=1).mean() > 5 * err.mean()
 
 
 def test_the_gate_turns_down_a_cycle_that_disagrees():
-    """The cycle keeps half the weight while it agrees with the network's answer within GATE_MM, less
-    at twice that, and a rigid motion between the two does not count as disagreement."""
+    """The cycle keeps half the weight while it agrees with the network's answer within GATE_MM,
+    less at twice that, and a rigid motion between the two does not count as disagreement."""
     from nit_addon.geometry import mean_vertex_error_mm
     from nit_addon.refine import CYCLE_WEIGHT, GATE_MM, GATE_POWER, cycle_weight
 
@@ -111,12 +123,17 @@ def test_the_gate_turns_down_a_cycle_that_disagrees():
     answer = rng.normal(size=(1, 500, 3))
     noise = rng.normal(size=(1, 500, 3))
     rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    for target, expect in ((0.5 * GATE_MM, CYCLE_WEIGHT), (2 * GATE_MM, CYCLE_WEIGHT / 2**GATE_POWER)):
+    for target, expect in (
+        (0.5 * GATE_MM, CYCLE_WEIGHT),
+        (2 * GATE_MM, CYCLE_WEIGHT / 2**GATE_POWER),
+    ):
         scale = target / mean_vertex_error_mm(answer + noise, answer)
         cycle = (answer + scale * noise) @ rz.T + 3.0  # turned and moved: only the shape counts
         d = mean_vertex_error_mm(cycle[0], answer[0])
         assert abs(d - target) < 0.05 * target
-        assert cycle_weight(answer, cycle)[0] == pytest.approx(CYCLE_WEIGHT * min(1.0, (GATE_MM / d) ** GATE_POWER))
+        assert cycle_weight(answer, cycle)[0] == pytest.approx(
+            CYCLE_WEIGHT * min(1.0, (GATE_MM / d) ** GATE_POWER)
+        )
         assert cycle_weight(answer, cycle)[0] == pytest.approx(expect, rel=0.15)
 
 
@@ -127,21 +144,40 @@ def test_sequence_modes(tiny_dataset, tiny_model):
     ident = np.asarray(ds.vertices[ds.find(1, 0)])
     none = transfer_sequence(poses, ident, finetune="none", model=model)
     assert none.shape == poses.shape
-    assert np.allclose(none[1], transfer(poses[1], ident, finetune_steps=0, model=model, refine=False), atol=1e-5)
+    assert np.allclose(
+        none[1], transfer(poses[1], ident, finetune_steps=0, model=model, refine=False), atol=1e-5
+    )
     refined = transfer_sequence(poses[:2], ident, finetune="none", model=model, refine=True)
-    assert np.allclose(refined[1], transfer(poses[1], ident, finetune_steps=0, model=model), atol=1e-5)
-    assert transfer_sequence(poses, ident, finetune="identity", model=model, _steps=3).shape == poses.shape
+    assert np.allclose(
+        refined[1], transfer(poses[1], ident, finetune_steps=0, model=model), atol=1e-5
+    )
+    assert (
+        transfer_sequence(poses, ident, finetune="identity", model=model, _steps=3).shape
+        == poses.shape
+    )
     with pytest.raises(ValueError, match="finetune must be one of"):
         transfer_sequence(poses, ident, finetune="sometimes", model=model)
 
 
-@pytest.mark.parametrize("what, message", [("empty", "empty"), ("short", "100 vertices"), ("nan", "NaN"),
-                                           ("cm", "centimetres"), ("frames", "frames")])  # fmt: skip
+@pytest.mark.parametrize(
+    "what, message",
+    [
+        ("empty", "empty"),
+        ("short", "100 vertices"),
+        ("nan", "NaN"),
+        ("cm", "centimetres"),
+        ("frames", "frames"),
+    ],
+)
 def test_bad_input_is_named(tiny_dataset, tiny_model, what, message):
     model, _ = tiny_model
     src, ident = _pair(tiny_dataset)
-    bad = {"empty": np.zeros((0, 3)), "short": np.zeros((100, 3)), "cm": src * 100,
-           "nan": np.where(np.arange(13718)[:, None] == 5, np.nan, src)}.get(what)  # fmt: skip
+    bad = {
+        "empty": np.zeros((0, 3)),
+        "short": np.zeros((100, 3)),
+        "cm": src * 100,
+        "nan": np.where(np.arange(13718)[:, None] == 5, np.nan, src),
+    }.get(what)
     with pytest.raises(ValueError, match=message):
         if what == "frames":
             transfer_sequence(src, ident, model=model)
@@ -150,8 +186,8 @@ def test_bad_input_is_named(tiny_dataset, tiny_model, what, message):
 
 
 def test_fine_tuning_to_the_consensus_moves_the_answer_towards_it(tiny_dataset, tiny_model):
-    """The default fine-tune (reference "consensus") teaches the network its refined result: the tuned
-    copy's own answer ends nearer the consensus than the untuned answer was."""
+    """The default fine-tune (reference "consensus") teaches the network its refined result: the
+    tuned copy's own answer ends nearer the consensus than the untuned answer was."""
     model, _ = tiny_model
     src, ident = _pair(tiny_dataset)
     ff = transfer(src, ident, finetune_steps=0, model=model, refine=False)
@@ -171,5 +207,12 @@ def test_fine_tuning_references_are_checked(tiny_dataset, tiny_model):
     with pytest.raises(ValueError, match="needs the refined results"):
         finetune(model, src[None], ident, None, FinetuneConfig(steps=1))
     for reference in ("prior", "identity"):
-        out = transfer(src.numpy(), ident.numpy(), finetune_steps=2, model=model, refine=False, _reference=reference)
+        out = transfer(
+            src.numpy(),
+            ident.numpy(),
+            finetune_steps=2,
+            model=model,
+            refine=False,
+            _reference=reference,
+        )
         assert np.isfinite(out).all()

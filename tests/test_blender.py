@@ -16,22 +16,38 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 USER_DIR = tempfile.mkdtemp(prefix="nit-blender-user-")
-os.environ["BLENDER_USER_RESOURCES"] = USER_DIR  # before bpy is imported: nothing touches the real profile
+# before bpy is imported: nothing touches the real profile
+os.environ["BLENDER_USER_RESOURCES"] = USER_DIR
 bpy = pytest.importorskip("bpy")
 ADDON = "bl_ext.user_default.nit"
 
 
 def blender_ext() -> str:
-    return os.path.join(bpy.utils.system_resource("SCRIPTS"), "addons_core", "bl_pkg", "cli", "blender_ext.py")
+    return os.path.join(
+        bpy.utils.system_resource("SCRIPTS"), "addons_core", "bl_pkg", "cli", "blender_ext.py"
+    )
 
 
 @pytest.fixture(scope="module")
 def zip_path(tmp_path_factory):
     out = tmp_path_factory.mktemp("zip")
-    v = subprocess.run([sys.executable, blender_ext(), "validate", str(ROOT)], capture_output=True, text=True)
+    v = subprocess.run(
+        [sys.executable, blender_ext(), "validate", str(ROOT)], capture_output=True, text=True
+    )
     assert v.returncode == 0, v.stdout + v.stderr
-    b = subprocess.run([sys.executable, blender_ext(), "build", "--source-dir", str(ROOT), "--output-dir", str(out)],
-                       capture_output=True, text=True)  # fmt: skip
+    b = subprocess.run(
+        [
+            sys.executable,
+            blender_ext(),
+            "build",
+            "--source-dir",
+            str(ROOT),
+            "--output-dir",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert b.returncode == 0, b.stdout + b.stderr
     (z,) = out.glob("nit-*.zip")
     return z
@@ -39,7 +55,9 @@ def zip_path(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def addon(zip_path):
-    r = bpy.ops.extensions.package_install_files(filepath=str(zip_path), repo="user_default", enable_on_install=True)
+    r = bpy.ops.extensions.package_install_files(
+        filepath=str(zip_path), repo="user_default", enable_on_install=True
+    )
     assert r == {"FINISHED"}
     assert ADDON in bpy.context.preferences.addons
     import importlib
@@ -90,11 +108,19 @@ def rot_z(deg: float) -> np.ndarray:
 
 def test_zip_carries_the_assets_and_not_the_repository(zip_path):
     names = zipfile.ZipFile(zip_path).namelist()
-    for need in ("blender_manifest.toml", "__init__.py", "nit_addon/assets/nit_weights.safetensors",
-                 "nit_addon/assets/template.npz", "operators/retarget.py", "panels/__init__.py",
-                 "nit_batch.py"):  # fmt: skip
+    for need in (
+        "blender_manifest.toml",
+        "__init__.py",
+        "nit_addon/assets/nit_weights.safetensors",
+        "nit_addon/assets/template.npz",
+        "operators/retarget.py",
+        "panels/__init__.py",
+        "nit_batch.py",
+    ):
         assert need in names
-    assert not [n for n in names if n.startswith(("tests/", "data/", "runs/", ".venv/", "docs/", ".git"))]
+    assert not [
+        n for n in names if n.startswith(("tests/", "data/", "runs/", ".venv/", "docs/", ".git"))
+    ]
     assert zip_path.stat().st_size < 4_000_000  # recorded in the README: about 2.4 MB
 
 
@@ -141,10 +167,14 @@ def test_the_result_can_stand_beside_the_source(scene, addon, core):
     nit, s, t = core
     body(addon, "Ada", s["walk"][1], t.faces, location=(0.5, 0.0, 0.0))
     body(addon, "Bruno", s["rest"]["Bruno"], t.faces)
-    r = bpy.ops.nit.transfer_identity(pose_object="Ada", identity_object="Bruno", finetune_steps=0, placement="BESIDE")
+    r = bpy.ops.nit.transfer_identity(
+        pose_object="Ada", identity_object="Bruno", finetune_steps=0, placement="BESIDE"
+    )
     assert r == {"FINISHED"}
     got = evaluated_world(bpy.data.objects["Bruno in Ada"])
-    want = nit.transfer(s["walk"][1] + np.float32([0.5, 0.0, 0.0]), s["rest"]["Bruno"], finetune_steps=0)
+    want = nit.transfer(
+        s["walk"][1] + np.float32([0.5, 0.0, 0.0]), s["rest"]["Bruno"], finetune_steps=0
+    )
     shift = got - want
     assert np.abs(shift - shift.mean(0)).max() < 1e-4  # the same body, moved as a whole
     assert shift.mean(0)[0] > 0.8 and np.abs(shift.mean(0)[1:]).max() < 1e-6
@@ -154,7 +184,9 @@ def test_transfer_prior_method_needs_no_network(scene, addon, core):
     nit, s, t = core
     body(addon, "Ada", s["walk"][0], t.faces, location=(1.0, 0.0, 0.0))
     body(addon, "Chloe", s["rest"]["Chloe"], t.faces)
-    assert bpy.ops.nit.transfer_identity(pose_object="Ada", identity_object="Chloe", method="PRIOR") == {"FINISHED"}
+    assert bpy.ops.nit.transfer_identity(
+        pose_object="Ada", identity_object="Chloe", method="PRIOR"
+    ) == {"FINISHED"}
     want = nit.prior_transfer(s["walk"][0] + np.float32([1.0, 0.0, 0.0]), s["rest"]["Chloe"])
     assert np.abs(evaluated_world(bpy.data.objects["Chloe in Ada (prior)"]) - want).max() < 1e-4
 
@@ -177,11 +209,15 @@ def test_makehuman_base_mesh_gets_all_its_vertices_back(scene, addon, core):
     base = np.zeros((19158, 3), dtype=np.float32)
     base[t.base_mesh_vertex_indices] = ident_body
     helpers = np.setdiff1d(np.arange(19158), t.base_mesh_vertex_indices)
-    base[helpers] = ident_body[rng.integers(0, 13718, len(helpers))] + rng.normal(0, 0.01, (len(helpers), 3))
+    base[helpers] = ident_body[rng.integers(0, 13718, len(helpers))] + rng.normal(
+        0, 0.01, (len(helpers), 3)
+    )
     pose = body(addon, "Ada", s["walk"][4], t.faces)
     ident = body(addon, "MH", base, np.zeros((0, 3), dtype=np.int32))
     assert pose and ident
-    assert bpy.ops.nit.transfer_identity(pose_object="Ada", identity_object="MH", finetune_steps=0) == {"FINISHED"}
+    assert bpy.ops.nit.transfer_identity(
+        pose_object="Ada", identity_object="MH", finetune_steps=0
+    ) == {"FINISHED"}
     got = evaluated_world(bpy.data.objects["MH in Ada"])
     assert got.shape == (19158, 3)
     want = nit.transfer(s["walk"][4], ident_body, finetune_steps=0)
@@ -207,7 +243,9 @@ def test_bad_inputs_are_refused_and_make_nothing(scene, addon, core):
     bpy.context.active_object.name = "Cube"
     cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
     scene.collection.objects.link(cam)
-    _refused("'Cube' has 8 vertices; NIT accepts 13,718", pose_object="Cube", identity_object="Bruno")
+    _refused(
+        "'Cube' has 8 vertices; NIT accepts 13,718", pose_object="Cube", identity_object="Bruno"
+    )
     _refused("'Cam' is a camera, not a mesh", pose_object="Cam", identity_object="Bruno")
     arm = bpy.data.objects.new("Rig", bpy.data.armatures.new("Rig"))
     scene.collection.objects.link(arm)
@@ -218,7 +256,11 @@ def test_bad_inputs_are_refused_and_make_nothing(scene, addon, core):
     big.scale = (100.0, 100.0, 100.0)
     _refused("centimetres", pose_object="Ada", identity_object="Giant")
     broken = body(addon, "Broken", s["rest"]["Chloe"], t.faces)
-    broken.data.vertices[7].co = (float("nan"), 0.0, 0.0)  # after creation: mesh.validate() would zero it
+    broken.data.vertices[7].co = (
+        float("nan"),
+        0.0,
+        0.0,
+    )  # after creation: mesh.validate() would zero it
     _refused("NaN", pose_object="Broken", identity_object="Bruno")
     hidden = body(addon, "Hidden", s["rest"]["Chloe"], t.faces)
     hidden.hide_viewport = True
@@ -237,15 +279,21 @@ def test_a_corrupt_weights_file_is_reported_and_makes_nothing(scene, addon, core
     prefs = bpy.context.preferences.addons[ADDON].preferences
     prefs.weights_path = str(bad)
     try:
-        _refused("not a readable safetensors weights file.*Geometric prior", pose_object="Ada", identity_object="Bruno")
+        _refused(
+            "not a readable safetensors weights file.*Geometric prior",
+            pose_object="Ada",
+            identity_object="Bruno",
+        )
     finally:
         prefs.weights_path = ""
 
 
-def test_without_torch_and_scipy_the_network_is_refused_and_the_prior_works(zip_path, tmp_path, core):
-    """A fresh Blender process where torch and scipy cannot be imported (Blender as shipped has numpy
-    only): the network is refused with what to do, creating nothing; the geometric prior runs, in
-    one transfer and in a retarget, and gives the core's prior."""
+def test_without_torch_and_scipy_the_network_is_refused_and_the_prior_works(
+    zip_path, tmp_path, core
+):
+    """A fresh Blender process where torch and scipy cannot be imported (Blender as shipped has
+    numpy only): the network is refused with what to do, creating nothing; the geometric prior runs,
+    in one transfer and in a retarget, and gives the core's prior."""
     nit, s, _ = core
     out = tmp_path / "prior.npy"
     script = f"""
@@ -254,7 +302,9 @@ sys.modules["torch"] = None
 sys.modules["scipy"] = None
 os.environ["BLENDER_USER_RESOURCES"] = {str(tmp_path)!r}
 import bpy
-bpy.ops.extensions.package_install_files(filepath={str(zip_path)!r}, repo="user_default", enable_on_install=True)
+bpy.ops.extensions.package_install_files(
+    filepath={str(zip_path)!r}, repo="user_default", enable_on_install=True
+)
 import numpy as np
 z = np.load({str(ROOT / "nit_addon" / "assets" / "samples.npz")!r})
 for name, verts in (("A", z["walk"][5]), ("B", z["rest_Bruno"])):
@@ -270,7 +320,8 @@ print("OBJECTS", len(bpy.data.objects) - n)
 import importlib
 c = importlib.import_module("bl_ext.user_default.nit.operators._common")
 print("MISSING", c.missing_dependencies(), c.missing_dependencies("PRIOR"))
-assert bpy.ops.nit.transfer_identity(pose_object="A", identity_object="B", method="PRIOR") == {{"FINISHED"}}
+r = bpy.ops.nit.transfer_identity(pose_object="A", identity_object="B", method="PRIOR")
+assert r == {{"FINISHED"}}
 obj = bpy.context.active_object
 print("METHOD", obj["nit_method"], obj.name)
 key = obj.data.shape_keys.key_blocks["NIT transfer"]
@@ -278,16 +329,24 @@ co = np.empty(3 * len(key.data), dtype=np.float32)
 key.data.foreach_get("co", co)
 np.save({str(out)!r}, co.reshape(-1, 3) + np.float32(obj.matrix_world.translation))
 bpy.context.scene.frame_start, bpy.context.scene.frame_end = 1, 3
-assert bpy.ops.nit.retarget_animation(pose_object="A", identity_object="B", method="PRIOR") == {{"FINISHED"}}
+r = bpy.ops.nit.retarget_animation(pose_object="A", identity_object="B", method="PRIOR")
+assert r == {{"FINISHED"}}
 print("FRAMES", len(bpy.context.active_object.data.shape_keys.key_blocks) - 1)
 print("TORCH", "torch" in {{k for k, v in sys.modules.items() if v is not None}})
 """
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     log = r.stdout + r.stderr
     assert "MISSING ['torch', 'scipy'] []" in r.stdout, log
-    assert "REPORT Error: NIT's network needs torch, scipy" in r.stdout and "Install Dependencies" in r.stdout, log
+    assert (
+        "REPORT Error: NIT's network needs torch, scipy" in r.stdout
+        and "Install Dependencies" in r.stdout
+    ), log
     assert "Geometric prior" in r.stdout and "OBJECTS 0" in r.stdout, log
-    assert "METHOD PRIOR B in A (prior)" in r.stdout and "FRAMES 3" in r.stdout and "TORCH False" in r.stdout, log
+    assert (
+        "METHOD PRIOR B in A (prior)" in r.stdout
+        and "FRAMES 3" in r.stdout
+        and "TORCH False" in r.stdout
+    ), log
     assert "Traceback" not in log, log
     want = nit.prior_transfer(s["walk"][5], s["rest"]["Bruno"])
     assert np.abs(np.load(out) - want).max() < 1e-4  # 0.1 mm
@@ -302,7 +361,8 @@ def test_install_dependencies_does_nothing_when_torch_is_importable(addon):
 
 
 def test_pip_into_a_target_folder_for_real(addon, tmp_path):
-    """The installer's pip step, run for real on a small package (the one the network tests cost)."""
+    """The installer's pip step, run for real on a small package (the one the network tests
+    cost)."""
     from importlib import import_module
 
     deps = import_module(f"{ADDON}.operators.deps")
@@ -320,7 +380,8 @@ def test_pip_into_a_target_folder_for_real(addon, tmp_path):
 
 
 def keyed_pose_source(addon, s, t, n: int, location):
-    """A pose source animated by shape keys, keyed frame by frame with keyframe_insert (the plain way)."""
+    """A pose source animated by shape keys, keyed frame by frame with keyframe_insert (the plain
+    way)."""
     pose = body(addon, "Walker", s["walk"][0], t.faces, location=location)
     pose.shape_key_add(name="Basis", from_mix=False)
     for k in range(n):
@@ -338,12 +399,16 @@ def test_retarget_shape_key_animation_matches_the_core(scene, addon, core):
     keyed_pose_source(addon, s, t, n, location=(2.0, 1.0, 0.0))
     body(addon, "Chloe", s["rest"]["Chloe"], t.faces)
     scene.frame_set(1)
-    r = bpy.ops.nit.retarget_animation(pose_object="Walker", identity_object="Chloe", frame_start=1, frame_end=n)
+    r = bpy.ops.nit.retarget_animation(
+        pose_object="Walker", identity_object="Chloe", frame_start=1, frame_end=n
+    )
     assert r == {"FINISHED"}
     assert scene.frame_current == 1
     out = bpy.data.objects["Chloe in Walker"]
     assert len(out.data.shape_keys.key_blocks) == n + 1
-    want = nit.transfer_sequence(s["walk"][:n] + np.float32([2.0, 1.0, 0.0]), s["rest"]["Chloe"], finetune="identity")
+    want = nit.transfer_sequence(
+        s["walk"][:n] + np.float32([2.0, 1.0, 0.0]), s["rest"]["Chloe"], finetune="identity"
+    )
     for k in range(n):
         scene.frame_set(k + 1)
         assert np.abs(evaluated_world(out) - want[k]).max() < 1e-4, f"frame {k + 1}"
@@ -377,10 +442,13 @@ def test_retarget_an_armature_animation(scene, addon, core):
         scene.frame_set(f)
         frames.append(evaluated_world(pose))
     assert np.abs(frames[2] - frames[0]).max() > 0.2  # the rig moves the body
-    r = bpy.ops.nit.retarget_animation(pose_object="Rigged", identity_object="Bruno", frame_start=1, frame_end=3,
-                                       finetune="none")  # fmt: skip
+    r = bpy.ops.nit.retarget_animation(
+        pose_object="Rigged", identity_object="Bruno", frame_start=1, frame_end=3, finetune="none"
+    )
     assert r == {"FINISHED"}
-    want = nit.transfer_sequence(np.stack(frames).astype(np.float32), s["rest"]["Bruno"], finetune="none")
+    want = nit.transfer_sequence(
+        np.stack(frames).astype(np.float32), s["rest"]["Bruno"], finetune="none"
+    )
     out = bpy.data.objects["Bruno in Rigged"]
     for k, f in enumerate((1, 2, 3)):
         scene.frame_set(f)
@@ -393,8 +461,14 @@ def test_retarget_to_a_pc2_cache(scene, addon, core, tmp_path):
     keyed_pose_source(addon, s, t, n, location=(0.0, 0.0, 0.0))
     body(addon, "Bruno", s["rest"]["Bruno"], t.faces)
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "shot.blend"))
-    r = bpy.ops.nit.retarget_animation(pose_object="Walker", identity_object="Bruno", frame_start=1, frame_end=n,
-                                       finetune="none", output="PC2")  # fmt: skip
+    r = bpy.ops.nit.retarget_animation(
+        pose_object="Walker",
+        identity_object="Bruno",
+        frame_start=1,
+        frame_end=n,
+        finetune="none",
+        output="PC2",
+    )
     assert r == {"FINISHED"}
     out = bpy.data.objects["Bruno in Walker"]
     assert out.modifiers[0].type == "MESH_CACHE"
@@ -416,8 +490,14 @@ def test_retarget_failure_part_way_leaves_nothing(scene, addon, core):
     body(addon, "Bruno", s["rest"]["Bruno"], t.faces)
     before = set(bpy.data.objects.keys()), set(bpy.data.meshes.keys()), set(bpy.data.actions.keys())
     with pytest.raises(RuntimeError, match="frame 3.*NaN"):
-        bpy.ops.nit.retarget_animation(pose_object="Walker", identity_object="Bruno", frame_start=1, frame_end=4)
-    assert (set(bpy.data.objects.keys()), set(bpy.data.meshes.keys()), set(bpy.data.actions.keys())) == before
+        bpy.ops.nit.retarget_animation(
+            pose_object="Walker", identity_object="Bruno", frame_start=1, frame_end=4
+        )
+    assert (
+        set(bpy.data.objects.keys()),
+        set(bpy.data.meshes.keys()),
+        set(bpy.data.actions.keys()),
+    ) == before
     assert bpy.context.scene.frame_current == 1
 
 
@@ -429,16 +509,27 @@ def test_morph_slider_decodes_between_the_identities(scene, addon, core):
     body(addon, "Ada", s["walk"][7], t.faces, location=(0.0, 1.0, 0.0))
     body(addon, "Bruno", s["rest"]["Bruno"], t.faces)
     body(addon, "Chloe", s["rest"]["Chloe"], t.faces)
-    assert bpy.ops.nit.morph_identity(identity_a="Bruno", identity_b="Chloe", pose_object="Ada", samples=5) == {
-        "FINISHED"
-    }
+    assert bpy.ops.nit.morph_identity(
+        identity_a="Bruno", identity_b="Chloe", pose_object="Ada", samples=5
+    ) == {"FINISHED"}
     out = bpy.data.objects["Bruno to Chloe in Ada"]
     drivers = out.data.shape_keys.animation_data.drivers
     assert len(drivers) == 4 and all(d.driver.is_simple_expression for d in drivers)
-    want = nit.api.morph(s["walk"][7] + np.float32([0.0, 1.0, 0.0]), s["rest"]["Bruno"], s["rest"]["Chloe"],
-                         [0.0, 0.5, 0.625, 1.0])  # fmt: skip
-    mid = 0.5 * (want[1] + nit.api.morph(s["walk"][7] + np.float32([0.0, 1.0, 0.0]), s["rest"]["Bruno"],
-                                         s["rest"]["Chloe"], [0.75])[0])  # fmt: skip
+    want = nit.api.morph(
+        s["walk"][7] + np.float32([0.0, 1.0, 0.0]),
+        s["rest"]["Bruno"],
+        s["rest"]["Chloe"],
+        [0.0, 0.5, 0.625, 1.0],
+    )
+    mid = 0.5 * (
+        want[1]
+        + nit.api.morph(
+            s["walk"][7] + np.float32([0.0, 1.0, 0.0]),
+            s["rest"]["Bruno"],
+            s["rest"]["Chloe"],
+            [0.75],
+        )[0]
+    )
     for w, expect in ((0.0, want[0]), (0.5, want[1]), (1.0, want[3]), (0.625, mid)):
         out["nit_morph"] = w
         out.data.shape_keys.update_tag()
@@ -457,20 +548,45 @@ def test_batch_script_round_trip(scene, addon, core, tmp_path):
     src = tmp_path / "in.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(src))
     out = tmp_path / "out.blend"
-    cmd = [sys.executable, str(ROOT / "nit_batch.py"), str(src), "--pose-object", "Walker", "--identity-object",
-           "Chloe", "--frames", "1-3", "--finetune", "none", "-o", str(out)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        str(ROOT / "nit_batch.py"),
+        str(src),
+        "--pose-object",
+        "Walker",
+        "--identity-object",
+        "Chloe",
+        "--frames",
+        "1-3",
+        "--finetune",
+        "none",
+        "-o",
+        str(out),
+    ]
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path))
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "wrote 'Chloe in Walker'" in r.stdout
     bpy.ops.wm.open_mainfile(filepath=str(out))
     res = bpy.data.objects["Chloe in Walker"]
-    want = nit.transfer_sequence(s["walk"][:3] + np.float32([1.0, 0.0, 0.0]), s["rest"]["Chloe"], finetune="none")
+    want = nit.transfer_sequence(
+        s["walk"][:3] + np.float32([1.0, 0.0, 0.0]), s["rest"]["Chloe"], finetune="none"
+    )
     for k in range(3):
         bpy.context.scene.frame_set(k + 1)
         assert np.abs(evaluated_world(res) - want[k]).max() < 1e-4
-    bad = subprocess.run(cmd[:4] + ["Nobody"] + cmd[5:] + ["--overwrite"], capture_output=True, text=True,
-                         timeout=600, env=env)  # fmt: skip
+    bad = subprocess.run(
+        cmd[:4] + ["Nobody"] + cmd[5:] + ["--overwrite"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+    )
     assert bad.returncode == 1 and "no object named 'Nobody'" in bad.stderr
     assert out.exists()  # the failed run left the earlier result alone
-    assert subprocess.run([sys.executable, str(ROOT / "nit_batch.py"), "--help"], capture_output=True).returncode == 0
+    assert (
+        subprocess.run(
+            [sys.executable, str(ROOT / "nit_batch.py"), "--help"], capture_output=True
+        ).returncode
+        == 0
+    )

@@ -60,13 +60,18 @@ def test_out_of_distribution_sets_have_ground_truth(tiny_dataset):
     assert ext.vertices.shape == (1 * 2, 13718, 3)  # rest + the one test pose
     assert all(i["kind"] == "extreme" for i in ext.meta["identities"])
     assert all(i["garments"] for i in dressed.meta["identities"])
-    assert [p["parent_pose"] for p in dressed.meta["poses"]] == [0, *tiny_dataset.meta["test_poses"]]
+    assert [p["parent_pose"] for p in dressed.meta["poses"]] == [
+        0,
+        *tiny_dataset.meta["test_poses"],
+    ]
 
 
 def test_motion_set_holds_gait_cycles_of_the_held_out_identities(tiny_dataset):
     motion = load_dataset(tiny_dataset.path / "motion")
     seqs = motion.meta["sequences"]
-    assert [s["family"] for s in seqs] == ["walk", "run"] and all(len(s["poses"]) == 4 for s in seqs)
+    assert [s["family"] for s in seqs] == ["walk", "run"] and all(
+        len(s["poses"]) == 4 for s in seqs
+    )
     assert motion.meta["parent_identities"] == tiny_dataset.meta["test_identities"]
     rest = motion.vertices[motion.find(0, 0)]
     parent_rest = tiny_dataset.vertices[tiny_dataset.find(motion.meta["parent_identities"][0], 0)]
@@ -76,8 +81,8 @@ def test_motion_set_holds_gait_cycles_of_the_held_out_identities(tiny_dataset):
 
 
 def test_garments_are_skinned_with_the_body():
-    """A dressed body minus the same body undressed is the garment layer, in the rest pose and, moved
-    with the skeleton, in any other pose: exact ground truth for the dressed set."""
+    """A dressed body minus the same body undressed is the garment layer, in the rest pose and,
+    moved with the skeleton, in any other pose: exact ground truth for the dressed set."""
     from nit_addon import poses as P
     from nit_addon import synth
 
@@ -89,7 +94,9 @@ def test_garments_are_skinned_with_the_body():
     v = body.generate([plain, dressed, plain, dressed], [rest, rest, walk, walk])
     moved_rest = np.linalg.norm(v[1] - v[0], axis=1)
     moved_walk = np.linalg.norm(v[3] - v[2], axis=1)
-    assert moved_rest.max() > 0.04 and (moved_rest > 1e-4).mean() < 0.5  # a layer, not the whole body
+    assert (
+        moved_rest.max() > 0.04 and (moved_rest > 1e-4).mean() < 0.5
+    )  # a layer, not the whole body
     assert np.allclose(moved_rest, moved_walk, atol=0.02)  # same thickness after skinning
 
 
@@ -98,8 +105,19 @@ def _digest(path):
 
 
 def test_same_seed_gives_byte_identical_files(tmp_path, tiny_dataset):
-    kw = dict(identities=4, poses=5, weak_identities=2, weak_poses_per_identity=3, seed=7, test_identities=2,
-              test_poses=1, extreme_identities=1, dressed_identities=2, motion_frames=4, progress=False)
+    kw = dict(
+        identities=4,
+        poses=5,
+        weak_identities=2,
+        weak_poses_per_identity=3,
+        seed=7,
+        test_identities=2,
+        test_poses=1,
+        extreme_identities=1,
+        dressed_identities=2,
+        motion_frames=4,
+        progress=False,
+    )
     again = make_dataset(tmp_path / "again", **kw)
     assert _digest(again) == _digest(tiny_dataset.path)
     assert _digest(again / "dressed") == _digest(tiny_dataset.path / "dressed")
@@ -122,11 +140,24 @@ def test_bad_counts_are_refused_before_any_work(tmp_path):
 
 def test_ctrl_c_leaves_nothing_behind(tmp_path):
     out = tmp_path / "big"
-    cmd = [sys.executable, "-m", "nit_addon.cli", "make-dataset", str(out), "--identities", "40", "--poses", "40",
-           "--weak-identities", "0"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "nit_addon.cli",
+        "make-dataset",
+        str(out),
+        "--identities",
+        "40",
+        "--poses",
+        "40",
+        "--weak-identities",
+        "0",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while time.time() < deadline and not any(p.name.startswith(".big.tmp") for p in tmp_path.iterdir()):
+    while time.time() < deadline and not any(
+        p.name.startswith(".big.tmp") for p in tmp_path.iterdir()
+    ):
         time.sleep(0.2)
     time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
@@ -138,8 +169,12 @@ def test_ctrl_c_leaves_nothing_behind(tmp_path):
 
 def test_cli_reports_errors_without_a_traceback(tiny_dataset):
     env = dict(os.environ)
-    r = subprocess.run([sys.executable, "-m", "nit_addon.cli", "make-dataset", str(tiny_dataset.path)],
-                       capture_output=True, text=True, env=env)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-m", "nit_addon.cli", "make-dataset", str(tiny_dataset.path)],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert r.returncode == 2
     assert "already exists" in r.stderr and "Traceback" not in r.stderr
 
@@ -158,5 +193,7 @@ def test_preview_draws_a_contact_sheet(tiny_dataset, tmp_path):
 def test_meta_records_every_parameter(tiny_dataset):
     meta = json.loads((tiny_dataset.path / "meta.json").read_text())
     assert all("phenotypes" in i and "local_changes" in i for i in meta["identities"])
-    assert all(len(p["dofs"]) == len(meta["poses"][0]["dofs"]) for p in meta["poses"] + meta["weak_poses"])
+    assert all(
+        len(p["dofs"]) == len(meta["poses"][0]["dofs"]) for p in meta["poses"] + meta["weak_poses"]
+    )
     assert meta["generator"].startswith("nit-extanny")

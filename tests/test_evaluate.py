@@ -25,7 +25,9 @@ def test_validation_triplets_share_no_body_with_the_test_sets(tiny_dataset):
     ids = [i for i in range(ds.meta["labelled_identities"]) if i not in tids]
     assert len(cases) == len(ids) * (len(ids) - 1) * len(tposes) > 0
     train = ds.vertices[ds.meta["splits"]["train"]]
-    tests = np.concatenate([ds.vertices[[ds.find(i, p) for p in range(len(ds.meta["poses"]))]] for i in tids])
+    tests = np.concatenate(
+        [ds.vertices[[ds.find(i, p) for p in range(len(ds.meta["poses"]))]] for i in tids]
+    )
     for c in cases:
         for body in (c.source, c.truth):
             assert not (np.abs(train - body).max(axis=(1, 2)) == 0).any()
@@ -50,9 +52,13 @@ def test_unknown_set_is_named(tiny_dataset):
 def test_baselines_rank_as_expected(tiny_dataset, tmp_path):
     """The oracle (given the source's rest pose) beats the prior, which beats copying the source."""
     res = evaluate(triplets(tiny_dataset, "id-test"), baseline_methods())
-    copy, oracle, prior = (res[k]["mean_mm"] for k in ("copy source", "oracle deformation transfer", "rotation prior"))
+    copy, oracle, prior = (
+        res[k]["mean_mm"] for k in ("copy source", "oracle deformation transfer", "rotation prior")
+    )
     assert oracle < prior < copy
-    assert res["rotation prior"]["per_vertex_mm"].shape[0] == res["rotation prior"]["triplets"] * 13718
+    assert (
+        res["rotation prior"]["per_vertex_mm"].shape[0] == res["rotation prior"]["triplets"] * 13718
+    )
     cumulative_plot(res, tmp_path / "curve.png")
     assert (tmp_path / "curve.png").stat().st_size > 10_000
     assert "rotation prior" in markdown_table({"id-test": res})

@@ -8,8 +8,9 @@ from nit_addon.losses import FinetuneWeights, Losses, LossWeights, rigidity_pair
 def _level1(template, batch=2, seed=0):
     rng = np.random.default_rng(seed)
     v = template.levels[1].vertices.astype(np.float64)
-    return torch.from_numpy(np.stack([v * (1 + 0.05 * k) + rng.normal(scale=0.002, size=v.shape)
-                                      for k in range(batch)]))  # fmt: skip
+    return torch.from_numpy(
+        np.stack([v * (1 + 0.05 * k) + rng.normal(scale=0.002, size=v.shape) for k in range(batch)])
+    )
 
 
 def test_identity_losses_ignore_rigid_motion_and_see_shape(template):

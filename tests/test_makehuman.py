@@ -5,7 +5,8 @@ from nit_addon.makehuman import HelperFollower
 
 
 def _base_mesh(template, rng):
-    """A 19,158-vertex mesh: the template where the map says, helpers floating 1-3 cm off the body."""
+    """A 19,158-vertex mesh: the template where the map says, helpers floating 1-3 cm off the
+    body."""
     base = np.zeros((19158, 3))
     base[template.base_mesh_vertex_indices] = template.neutral
     helpers = np.setdiff1d(np.arange(19158), template.base_mesh_vertex_indices)
@@ -41,9 +42,14 @@ def test_numpy_frames_and_neighbours_match_the_torch_and_scipy_ones(template):
     base, helpers = _base_mesh(template, rng)
     follower = HelperFollower(base)
     assert np.array_equal(follower._ref, reference_neighbors(template.faces, template.n_vertices))
-    verts = template.neutral.astype(np.float64) + rng.normal(scale=0.003, size=template.neutral.shape)
-    want = local_frames(torch.from_numpy(verts)[None], torch.as_tensor(template.faces),
-                        torch.as_tensor(_lowest_neighbour(template.faces, template.n_vertices)))[0].numpy()  # fmt: skip
+    verts = template.neutral.astype(np.float64) + rng.normal(
+        scale=0.003, size=template.neutral.shape
+    )
+    want = local_frames(
+        torch.from_numpy(verts)[None],
+        torch.as_tensor(template.faces),
+        torch.as_tensor(_lowest_neighbour(template.faces, template.n_vertices)),
+    )[0].numpy()
     assert np.abs(follower._frames(verts) - want).max() < 1e-9
     d, i = _nearest(template.neutral.astype(np.float64), base[helpers], 4)
     d_ref, i_ref = cKDTree(template.neutral).query(base[helpers], k=4)

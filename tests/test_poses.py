@@ -50,7 +50,9 @@ def test_joint_angles_bend_the_anny_skeleton_the_anatomical_way():
     d = joint(rest | {"hip.L.abd": 30}, "lowerleg01.L") - joint(rest, "lowerleg01.L")
     assert d[0] > 0.1
     for side in "LR":
-        d = joint(rest | {f"shoulder.{side}.abd": 90}, f"lowerarm01.{side}") - joint(rest, f"lowerarm01.{side}")
+        d = joint(rest | {f"shoulder.{side}.abd": 90}, f"lowerarm01.{side}") - joint(
+            rest, f"lowerarm01.{side}"
+        )
         assert d[2] > 0.2
     bent = joint(rest | {"elbow.L.flex": 90}, "wrist.L")
     shoulder = joint(rest, "upperarm01.L")

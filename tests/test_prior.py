@@ -24,7 +24,9 @@ def test_polar_rotation_matches_the_svd_polar_factor():
     assert np.allclose(r[proper], (u @ vt)[proper], atol=1e-9)  # the polar factor itself
     fix = np.ones((500, 3))
     fix[:, 2] = np.sign(np.linalg.det(u @ vt))
-    assert np.allclose(r[~proper], (u * fix[:, None, :] @ vt)[~proper], atol=1e-9)  # nearest rotation
+    assert np.allclose(
+        r[~proper], (u * fix[:, None, :] @ vt)[~proper], atol=1e-9
+    )  # nearest rotation
 
 
 def test_numpy_band_cholesky_solves_like_scipy(tiny_dataset):
@@ -53,8 +55,8 @@ def test_band_cholesky_on_a_random_spd_matrix():
 
 
 def test_prior_needs_neither_torch_nor_scipy(tmp_path, template):
-    """What Blender offers before its dependencies are installed: a fresh interpreter where importing
-    torch or scipy fails still runs prior_transfer, and gets the same bodies."""
+    """What Blender offers before its dependencies are installed: a fresh interpreter where
+    importing torch or scipy fails still runs prior_transfer, and gets the same bodies."""
     from nit_addon.samples import load_samples
 
     s = load_samples()
@@ -72,7 +74,9 @@ assert "torch" not in {{k for k, v in sys.modules.items() if v is not None}}
 print("OK scipy", nit_addon.prior._has_scipy())
 """
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0 and "OK scipy False" in r.stdout, r.stdout + r.stderr  # the numpy solver ran
+    assert r.returncode == 0 and "OK scipy False" in r.stdout, (
+        r.stdout + r.stderr
+    )  # the numpy solver ran
     assert np.abs(np.load(out) - prior_transfer(s["walk"][5], s["rest"]["Bruno"])).max() < 1e-6
 
 
@@ -89,7 +93,9 @@ def test_posed_identity_as_its_own_source_comes_back(tiny_dataset):
 
 def test_rigidly_moved_source_gives_a_rigidly_moved_result(tiny_dataset):
     ds = tiny_dataset
-    src, ident = (np.asarray(ds.vertices[ds.find(i, p)], dtype=np.float64) for i, p in ((0, 2), (1, 0)))
+    src, ident = (
+        np.asarray(ds.vertices[ds.find(i, p)], dtype=np.float64) for i, p in ((0, 2), (1, 0))
+    )
     r, t = random_rigid(np.random.default_rng(3), translate=4.0)
     prior = RotationPrior(ident)
     base = prior.pose_like(src)
@@ -104,7 +110,10 @@ def test_prior_transfers_identity_far_better_than_copying_the_source(tiny_datase
     ident = np.asarray(ds.vertices[ds.find(test_id, 0)])
     prior = RotationPrior(ident)
     for p in poses:
-        src, gt = np.asarray(ds.vertices[ds.find(other, p)]), np.asarray(ds.vertices[ds.find(test_id, p)])
+        src, gt = (
+            np.asarray(ds.vertices[ds.find(other, p)]),
+            np.asarray(ds.vertices[ds.find(test_id, p)]),
+        )
         copy_err = mean_vertex_error_mm(src, gt)
         prior_err = mean_vertex_error_mm(prior.pose_like(src), gt)
         assert prior_err < 0.6 * copy_err, (p, prior_err, copy_err)
@@ -141,6 +150,8 @@ def test_bad_input_is_named(template, bad, message):
 def test_deformation_transfer_of_no_deformation_returns_the_identity(tiny_dataset):
     """The source unchanged (its reference is itself): the identity comes back as it is."""
     ds = tiny_dataset
-    src, ident = (np.asarray(ds.vertices[ds.find(i, p)], dtype=np.float64) for i, p in ((0, 2), (1, 3)))
+    src, ident = (
+        np.asarray(ds.vertices[ds.find(i, p)], dtype=np.float64) for i, p in ((0, 2), (1, 3))
+    )
     out = RotationPrior(ident).deformation_transfer(src, src)
     assert mean_vertex_error_mm(out, ident) < 0.01

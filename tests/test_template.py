@@ -8,7 +8,8 @@ def test_full_resolution_template_is_anny_default_topology(template):
     assert template.faces.shape == (N_FACES, 3)
     assert template.faces.min() == 0 and template.faces.max() == N_VERTICES - 1
     assert template.meta["units"] == "metres"
-    # Z up, facing -Y: the head is the highest point, the nose is in front (-Y) of the back of the head
+    # Z up, facing -Y: the head is the highest point, the nose is in front (-Y) of the back of the
+    # head
     is_head = template.part_labels == template.part_names.index("head")
     head = template.neutral[is_head]
     assert is_head[template.neutral[:, 2].argmax()]
@@ -31,7 +32,9 @@ def test_hierarchy_levels_and_sampling_matrices(template):
         # up-sampling reproduces the kept vertices exactly and the rest closely
         assert np.allclose(coarse.down @ (coarse.up @ coarse.vertices), coarse.vertices, atol=1e-6)
         assert coarse.faces.max() < len(coarse.vertices)
-    err = np.linalg.norm(template.levels[1].up @ template.levels[1].vertices - template.neutral, axis=1)
+    err = np.linalg.norm(
+        template.levels[1].up @ template.levels[1].vertices - template.neutral, axis=1
+    )
     assert err.mean() < 0.002
 
 
@@ -63,7 +66,9 @@ def test_mirror_map_is_the_left_right_symmetry(template):
     assert np.array_equal(m[m], np.arange(N_VERTICES))  # an involution
     faces = {tuple(f) for f in np.sort(template.faces, axis=1).tolist()}
     assert all(tuple(f) in faces for f in np.sort(m[template.faces], axis=1).tolist())
-    assert np.abs(template.reflect(template.neutral) - template.neutral).max() < 5e-4  # symmetric to 0.5 mm
+    assert (
+        np.abs(template.reflect(template.neutral) - template.neutral).max() < 5e-4
+    )  # symmetric to 0.5 mm
     names = template.part_names
     left, right = names.index("hand.L"), names.index("hand.R")
     assert (template.part_labels[m][template.part_labels == left] == right).all()

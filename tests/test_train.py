@@ -21,11 +21,15 @@ def test_triplets_follow_section_3_4(tiny_dataset):
     trip = Triplets(ds, _cfg(ds))
     rows = trip.at_epoch(0)
     train_set = set(ds.split("train").tolist())
-    assert len(rows) == len(train_set) and set(rows[:, 1].tolist()) == train_set  # each mesh once a target
+    assert (
+        len(rows) == len(train_set) and set(rows[:, 1].tolist()) == train_set
+    )  # each mesh once a target
     for s, a, same, gt in rows:
         assert ds.identity[s] != ds.identity[a] and ds.identity[same] == ds.identity[a]
         if gt >= 0:  # labelled: the ground truth is the target's identity in the source's pose
-            assert ds.pose[gt] == ds.pose[s] and ds.identity[gt] == ds.identity[a] and gt in train_set
+            assert (
+                ds.pose[gt] == ds.pose[s] and ds.identity[gt] == ds.identity[a] and gt in train_set
+            )
     assert (rows[:, 3] >= 0).any() and (rows[:, 3] < 0).any()
     later = trip.at_epoch(5)
     changed = (later != rows).any(axis=1).mean()
@@ -50,13 +54,19 @@ def test_without_weak_triplets_every_target_is_labelled(tiny_dataset):
 @pytest.mark.parametrize("mirror", [False, True])
 def test_interrupted_training_resumes_with_no_loss_of_progress(tiny_dataset, tmp_path, mirror):
     cfg = TrainConfig(**{**_cfg(tiny_dataset).__dict__, "mirror": mirror})
-    straight = train(TrainConfig(**{**cfg.__dict__, "max_steps": 5}), tmp_path / "straight", progress=False)
+    straight = train(
+        TrainConfig(**{**cfg.__dict__, "max_steps": 5}), tmp_path / "straight", progress=False
+    )
     train(TrainConfig(**{**cfg.__dict__, "max_steps": 3}), tmp_path / "chunks", progress=False)
-    resumed = train(TrainConfig(**{**cfg.__dict__, "max_steps": 5}), tmp_path / "chunks", progress=False)
+    resumed = train(
+        TrainConfig(**{**cfg.__dict__, "max_steps": 5}), tmp_path / "chunks", progress=False
+    )
     assert resumed["global_step"] == straight["global_step"] == 5
     assert resumed["checksums"] == straight["checksums"]
     log = (tmp_path / "chunks" / "log.csv").read_text().splitlines()
-    assert log[0].startswith("step,epoch,lr,total") and len(log) == 6  # header + steps 1..5, none twice
+    assert (
+        log[0].startswith("step,epoch,lr,total") and len(log) == 6
+    )  # header + steps 1..5, none twice
     ck = torch.load(tmp_path / "chunks" / "checkpoint.pt", weights_only=True)
     assert ck["global_step"] == 5
 
@@ -65,7 +75,11 @@ def test_a_run_folder_refuses_another_configuration(tiny_dataset, tmp_path):
     cfg = _cfg(tiny_dataset)
     train(TrainConfig(**{**cfg.__dict__, "max_steps": 1}), tmp_path / "run", progress=False)
     with pytest.raises(ValueError, match="another configuration"):
-        train(TrainConfig(**{**cfg.__dict__, "max_steps": 2, "lr": 5e-4}), tmp_path / "run", progress=False)
+        train(
+            TrainConfig(**{**cfg.__dict__, "max_steps": 2, "lr": 5e-4}),
+            tmp_path / "run",
+            progress=False,
+        )
 
 
 def test_unknown_config_keys_are_named():
@@ -75,9 +89,25 @@ def test_unknown_config_keys_are_named():
 
 def test_two_process_ddp_keeps_replicas_identical(tiny_dataset, tmp_path):
     out = tmp_path / "ddp"
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", "-m",
-           "nit_addon.cli", "train", "--dataset", str(tiny_dataset.path), "--out", str(out), "--batch-size", "4",
-           "--max-steps", "3", "--quiet"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node=2",
+        "-m",
+        "nit_addon.cli",
+        "train",
+        "--dataset",
+        str(tiny_dataset.path),
+        "--out",
+        str(out),
+        "--batch-size",
+        "4",
+        "--max-steps",
+        "3",
+        "--quiet",
+    ]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -103,11 +133,15 @@ def test_init_weights_start_the_run(tiny_dataset, tmp_path):
 
 
 def test_aligned_truth_removes_the_placement_from_l_rec(tiny_dataset, tmp_path):
-    """A fresh network outputs its base exactly (zero-initialised last layer): on the first step l_rec is
-    then the truth's distance to the base, which rigid alignment can only shrink."""
+    """A fresh network outputs its base exactly (zero-initialised last layer): on the first step
+    l_rec is then the truth's distance to the base, which rigid alignment can only shrink."""
     rec = {}
     for align in (False, True):
-        train(_cfg(tiny_dataset, align_truth=align, max_steps=1), tmp_path / str(align), progress=False)
+        train(
+            _cfg(tiny_dataset, align_truth=align, max_steps=1),
+            tmp_path / str(align),
+            progress=False,
+        )
         row = (tmp_path / str(align) / "log.csv").read_text().splitlines()[1].split(",")
         rec[align] = float(row[5])
     assert rec[False] > 0 and rec[True] < 0.9 * rec[False]
@@ -115,7 +149,9 @@ def test_aligned_truth_removes_the_placement_from_l_rec(tiny_dataset, tmp_path):
 
 def test_mirrored_triplets_change_the_training(tiny_dataset, tmp_path):
     cfg = _cfg(tiny_dataset)
-    plain = train(TrainConfig(**{**cfg.__dict__, "max_steps": 2}), tmp_path / "plain", progress=False)
+    plain = train(
+        TrainConfig(**{**cfg.__dict__, "max_steps": 2}), tmp_path / "plain", progress=False
+    )
     mirrored_cfg = TrainConfig(**{**cfg.__dict__, "max_steps": 2, "mirror": True})
     mirrored = train(mirrored_cfg, tmp_path / "mirror", progress=False)
     assert plain["checksums"] != mirrored["checksums"]

@@ -14,5 +14,8 @@ def test_laplacian_upsampling_rebuilds_a_body_from_its_level1_vertices():
     truth = s["walk"][9].astype(np.float64)
     out = up(truth[up.kept], s["rest"][s["meta"]["walker"]])
     assert np.abs(out[up.kept] - truth[up.kept]).max() < 1e-6
-    err, bary = mean_vertex_error_mm(out, truth), mean_vertex_error_mm(up.up @ truth[up.kept], truth)
+    err, bary = (
+        mean_vertex_error_mm(out, truth),
+        mean_vertex_error_mm(up.up @ truth[up.kept], truth),
+    )
     assert err < 3.0 and err < bary, (err, bary)

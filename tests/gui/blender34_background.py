@@ -1,6 +1,6 @@
-"""Runs inside Debian's Blender 3.4.1 in background mode (tests/test_gui.py): builds a scene with the
-legacy add-on, runs the morph, saves IN.blend for the batch script, or reads a baked OUT.blend back.
-Args after "--": build IN.blend OUT.json | read OUT.blend OUT.npz FRAMES"""
+"""Runs inside Debian's Blender 3.4.1 in background mode (tests/test_gui.py): builds a scene with
+the legacy add-on, runs the morph, saves IN.blend for the batch script, or reads a baked OUT.blend
+back. Args after "--": build IN.blend OUT.json | read OUT.blend OUT.npz FRAMES"""
 
 import json
 import os
@@ -30,7 +30,9 @@ if mode == "build":
     from nit_addon.samples import load_samples
     from nit_addon.template import load_template
 
-    kit = sys.modules.get("nit.operators._scene") or __import__("nit.operators._scene", fromlist=["x"])
+    kit = sys.modules.get("nit.operators._scene") or __import__(
+        "nit.operators._scene", fromlist=["x"]
+    )
     bpy.ops.wm.read_homefile(use_empty=True)
     s, t = load_samples(), load_template()
     pose = kit.body_object("Walker", s["walk"][0], t.faces, location=(1.0, 0.0, 0.0))
@@ -38,7 +40,9 @@ if mode == "build":
     kit.body_object("Bruno", s["rest"]["Bruno"], t.faces)
     kit.body_object("Chloe", s["rest"]["Chloe"], t.faces)
     bpy.context.scene.frame_set(2)
-    bpy.ops.nit.morph_identity(identity_a="Bruno", identity_b="Chloe", pose_object="Walker", samples=3)
+    bpy.ops.nit.morph_identity(
+        identity_a="Bruno", identity_b="Chloe", pose_object="Walker", samples=3
+    )
     morph = bpy.data.objects["Bruno to Chloe in Walker"]
     morph["nit_morph"] = 0.5
     morph.update_tag()
@@ -52,7 +56,14 @@ if mode == "build":
     bpy.ops.wm.save_as_mainfile(filepath=path)
     np.save(out.replace(".json", "_morph.npy"), half)
     with open(out, "w") as f:
-        json.dump({"blender": bpy.app.version_string, "morph_drivers_simple": simple, "n_drivers": len(drivers)}, f)
+        json.dump(
+            {
+                "blender": bpy.app.version_string,
+                "morph_drivers_simple": simple,
+                "n_drivers": len(drivers),
+            },
+            f,
+        )
 else:
     bpy.ops.wm.open_mainfile(filepath=path)
     res = bpy.data.objects["Chloe in Walker"]
@@ -60,5 +71,9 @@ else:
     for f in range(1, int(rest[0]) + 1):
         bpy.context.scene.frame_set(f)
         frames.append(world(res))
-    np.savez(out, frames=np.stack(frames), keys=len(res.data.shape_keys.key_blocks),
-             version=bpy.app.version_string)
+    np.savez(
+        out,
+        frames=np.stack(frames),
+        keys=len(res.data.shape_keys.key_blocks),
+        version=bpy.app.version_string,
+    )

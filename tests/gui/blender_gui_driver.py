@@ -1,8 +1,9 @@
-"""Runs inside a real Blender window (Debian's Blender 3.4.1 under Xvfb, started by tests/test_gui.py
-with --enable-event-simulate): enables NIT as a legacy add-on, builds a scene with two sample
-characters, opens the sidebar's NIT tab with simulated Ctrl+Wheel events over the sidebar, sets the
-panel's pickers, runs the panel's transfer operator as its button does, takes a screenshot of the whole
-window and writes a JSON report. Args after "--": report.json screenshot.png extra-sys-path..."""
+"""Runs inside a real Blender window (Debian's Blender 3.4.1 under Xvfb, started by
+tests/test_gui.py with --enable-event-simulate): enables NIT as a legacy add-on, builds a scene with
+two sample characters, opens the sidebar's NIT tab with simulated Ctrl+Wheel events over the
+sidebar, sets the panel's pickers, runs the panel's transfer operator as its button does, takes a
+screenshot of the whole window and writes a JSON report. Args after "--": report.json screenshot.png
+extra-sys-path..."""
 
 import json
 import sys
@@ -28,7 +29,9 @@ def nit_module():
 
 
 def setup():
-    mod = addon_utils.enable("nit", default_set=True, handle_error=lambda e: state["report"]["errors"].append(repr(e)))
+    mod = addon_utils.enable(
+        "nit", default_set=True, handle_error=lambda e: state["report"]["errors"].append(repr(e))
+    )
     state["report"]["enabled"] = mod is not None
     import importlib
 
@@ -67,8 +70,9 @@ def close_splash():
 
 
 def open_nit_tab():
-    """Click down the sidebar's tab strip (its right edge), one spot per redraw, until the NIT panel's
-    draw counter moves: then the NIT tab is the one shown, found the way a person finds it."""
+    """Click down the sidebar's tab strip (its right edge), one spot per redraw, until the NIT
+    panel's draw counter moves: then the NIT tab is the one shown, found the way a person finds
+    it."""
     win, area, regions = area_and_regions()
     ui = regions["UI"]
     drawn = nit_module().DRAWN["panel"]
@@ -89,10 +93,15 @@ def transfer():
     s = bpy.context.scene.nit
     win, area, regions = area_and_regions()
     with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
-        r = bpy.ops.nit.transfer_identity("EXEC_DEFAULT", pose_object=s.pose_object.name,
-                                          identity_object=s.identity_object.name,
-                                          finetune_steps=s.finetune_steps, method=s.method, placement=s.placement,
-                                          refine=s.refine)
+        r = bpy.ops.nit.transfer_identity(
+            "EXEC_DEFAULT",
+            pose_object=s.pose_object.name,
+            identity_object=s.identity_object.name,
+            finetune_steps=s.finetune_steps,
+            method=s.method,
+            placement=s.placement,
+            refine=s.refine,
+        )
         for obj in bpy.data.objects:
             obj.select_set(obj.type == "MESH")
         bpy.ops.view3d.view_selected()
@@ -111,8 +120,12 @@ def start_modal_retarget(finetune="none"):
     win, area, regions = area_and_regions()
     state["objects_before"] = len(bpy.data.objects)
     with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
-        r = bpy.ops.nit.retarget_animation("INVOKE_DEFAULT", pose_object=s.pose_object.name,
-                                           identity_object=s.identity_object.name, finetune=finetune)
+        r = bpy.ops.nit.retarget_animation(
+            "INVOKE_DEFAULT",
+            pose_object=s.pose_object.name,
+            identity_object=s.identity_object.name,
+            finetune=finetune,
+        )
     return sorted(r)
 
 
@@ -129,7 +142,9 @@ def finish():
     rep = state["report"]
     rep["result"] = res is not None
     rep["objects"] = sorted(o.name for o in bpy.data.objects)
-    rep["shape_keys"] = [k.name for k in res.data.shape_keys.key_blocks] if res and res.data.shape_keys else []
+    rep["shape_keys"] = (
+        [k.name for k in res.data.shape_keys.key_blocks] if res and res.data.shape_keys else []
+    )
     rep["drawn"] = dict(nit_module().DRAWN)
     rep["tab_clicks"] = state["wheel"]
     rep["sidebar_width"] = area_and_regions()[2]["UI"].width
@@ -156,7 +171,9 @@ def tick():
             pass  # one more redraw with the result in view
         elif step == 4:
             screenshot()
-            rep["modal_start"] = start_modal_retarget("identity")  # its fine-tune runs step by step on the timer
+            rep["modal_start"] = start_modal_retarget(
+                "identity"
+            )  # its fine-tune runs step by step on the timer
         elif step == 5:
             press_esc()  # cancel the bake while it runs
         elif step == 6:
@@ -164,25 +181,33 @@ def tick():
             rep["frame_after_cancel"] = bpy.context.scene.frame_current
             win, area, regions = area_and_regions()
             with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
-                bpy.ops.ed.undo_push(message="before the bake")  # what a user's own clicks would have left
+                bpy.ops.ed.undo_push(
+                    message="before the bake"
+                )  # what a user's own clicks would have left
             rep["modal_restart"] = start_modal_retarget("identity")
             state["t_modal"] = __import__("time").time()
         elif step == 7:
             done = bpy.data.objects.get("Bruno in Ada.001")
-            if done is None and __import__("time").time() - state["t_modal"] < 300:  # 8 s on an idle 2-core box
+            if (
+                done is None and __import__("time").time() - state["t_modal"] < 300
+            ):  # 8 s on an idle 2-core box
                 return 0.5  # the modal bake runs on its timer meanwhile
             rep["modal_result_keys"] = len(done.data.shape_keys.key_blocks) if done else 0
         elif step == 8:
             win, area, regions = area_and_regions()
             with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
                 bpy.ops.ed.undo()  # one step: the bake goes, the earlier transfer stays
-            rep["after_undo"] = sorted(o.name for o in bpy.data.objects if o.name.startswith("Bruno in"))
+            rep["after_undo"] = sorted(
+                o.name for o in bpy.data.objects if o.name.startswith("Bruno in")
+            )
         else:
             finish()
             bpy.ops.wm.quit_blender()
             return None
         state["step"] += 1
-        return 1.0 if step != 4 else 1.5  # Esc 1.5 s in: during the identity fine-tune (about 4 s here)
+        return (
+            1.0 if step != 4 else 1.5
+        )  # Esc 1.5 s in: during the identity fine-tune (about 4 s here)
     except Exception:
         rep["errors"].append(traceback.format_exc())
         with open(REPORT, "w") as f:
