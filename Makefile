@@ -26,7 +26,7 @@ test: $(STAMP)
 
 # Rebuild the shipped template assets from anny (normally never needed: they are committed).
 assets: $(STAMP)
-	$(BIN)/python -m nit_addon.build_assets
+	$(BIN)/python -m nit_addon.lab.build_assets
 
 # The datasets (the default ExtAnny, whose test sets the README reports, the larger labelled set the
 # last run trains on, and a small one whose extreme identities validate the refinement's gate), and

@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""NIT as a Blender extension (4.2+, blender_manifest.toml) or a legacy add-on (3.4 - 4.1, bl_info):
-registers the classes that ``operators/`` and ``panels/`` define, and the scene settings.
+"""NIT as a Blender extension (4.2+, blender_manifest.toml) or a legacy add-on (3.4 - 4.1,
+bl_info): registers the classes that ``operators/`` and ``panels/`` define, and the scene settings.
 
-The core (``nit_addon``) never imports bpy; the operators and panels are thin adapters over it, and
-nothing here imports torch: without it the panel still draws and offers to install it.
+The core (``nit_addon``) never imports bpy; the operators and panels are thin adapters over its
+front door, with what they share in ``blender/``. Nothing here imports numpy or torch: without them
+the panel still draws and offers to install them.
 """
 
 bl_info = {
@@ -16,11 +17,13 @@ bl_info = {
     "category": "Animation",
 }
 
-from . import _site  # noqa: E402  (imports only bpy: puts the installed dependencies on sys.path)
+# imports only bpy: puts the installed dependencies on sys.path
+from .blender import site  # noqa: E402
 
-_site.add_site_to_path()  # before the operators import numpy, which Debian's Blender 3.4 lacks
-_site.keep_triton_out()
+site.add_site_to_path()  # before anything imports numpy, which Debian's Blender 3.4 lacks
+site.keep_triton_out()
 from . import operators, panels  # noqa: E402
+from .blender import scene  # noqa: E402, F401  (public: bodies and animations from arrays)
 
 CLASSES = (*operators.CLASSES, *panels.CLASSES)
 
@@ -28,7 +31,7 @@ CLASSES = (*operators.CLASSES, *panels.CLASSES)
 def register():
     import bpy
 
-    _site.add_site_to_path()
+    site.add_site_to_path()
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     bpy.types.Scene.nit = bpy.props.PointerProperty(type=panels.NITSettings)
@@ -40,4 +43,4 @@ def unregister():
     del bpy.types.Scene.nit
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)
-    _site.remove_site_from_path()
+    site.remove_site_from_path()

@@ -22,9 +22,12 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-INSIDE_BLENDER = (
-    "bpy" in sys.modules
-)  # run by `blender -P` (bpy is built in), not by `python nit_batch.py`
+if HERE not in sys.path:
+    sys.path.append(HERE)  # the core's front door sits beside this script
+import nit_addon as nit  # noqa: E402  (its names only: no numpy, torch or bpy at import)
+
+# run by `blender -P` (bpy is built in), not by `python nit_batch.py`
+INSIDE_BLENDER = "bpy" in sys.modules
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
@@ -46,7 +49,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     )
     p.add_argument(
         "--finetune",
-        choices=["identity", "frame", "none"],
+        choices=list(nit.FINETUNE_MODES),
         default="identity",
         help="retarget fine-tuning (default: once per identity)",
     )
@@ -58,7 +61,9 @@ def parse(argv: list[str]) -> argparse.Namespace:
         help="refine by consensus (default: on for one transfer, off for a retarget)",
     )
     p.add_argument("--output-mode", choices=["AUTO", "SHAPE_KEYS", "PC2"], default="AUTO")
-    p.add_argument("--method", choices=["NETWORK", "PRIOR"], default="NETWORK")
+    p.add_argument(
+        "--method", choices=[m.upper() for m in nit.METHODS], default=nit.DEFAULT_METHOD.upper()
+    )
     p.add_argument("-o", "--output", required=True, help="the .blend to write")
     p.add_argument("--overwrite", action="store_true", help="replace OUT.blend if it exists")
     return p.parse_args(argv)
@@ -74,11 +79,11 @@ def frames(text: str) -> tuple[int, int]:
     return start, end
 
 
-def ensure_operators(bpy) -> None:
+def ensure_operators(bpy):
     """The NIT operators: Blender's enabled extension, else the add-on that sits beside this
-    script."""
+    script. Returns the add-on's package (its ``scene`` builds bodies from arrays)."""
     if hasattr(bpy.types, "NIT_OT_transfer_identity"):
-        return
+        return _addon(bpy)
     import addon_utils
 
     for mod in addon_utils.modules():  # the extension (4.2+), or the legacy add-on (3.4 - 4.1)
@@ -87,7 +92,7 @@ def ensure_operators(bpy) -> None:
         ):
             addon_utils.enable(mod.__name__, default_set=True)
             if hasattr(bpy.types, "NIT_OT_transfer_identity"):
-                return
+                return _addon(bpy)
     spec = importlib.util.spec_from_file_location(
         "nit", os.path.join(HERE, "__init__.py"), submodule_search_locations=[HERE]
     )
@@ -95,6 +100,11 @@ def ensure_operators(bpy) -> None:
     sys.modules["nit"] = module
     spec.loader.exec_module(module)
     module.register()
+    return module
+
+
+def _addon(bpy):
+    return sys.modules[bpy.types.NIT_OT_transfer_identity.__module__.rpartition(".operators")[0]]
 
 
 def main(argv: list[str]) -> int:
@@ -115,7 +125,8 @@ def main(argv: list[str]) -> int:
     span = frames(a.frames) if a.frames else None
     # a PC2 cache is written beside the .blend: save as OUT first so that it lands beside OUT
     early = span is not None and (
-        a.output_mode == "PC2" or (a.output_mode == "AUTO" and span[1] - span[0] >= 250)
+        a.output_mode == "PC2"
+        or (a.output_mode == "AUTO" and span[1] - span[0] >= nit.SHAPE_KEY_FRAME_LIMIT)
     )
     backup, wrote_out, done = None, False, False
     t0 = time.perf_counter()
@@ -150,11 +161,10 @@ def main(argv: list[str]) -> int:
                 refine=a.refine is not False,
             )
         result = bpy.context.view_layer.objects.active
-        tmp = out + ".tmp.blend"
-        bpy.ops.wm.save_as_mainfile(
-            filepath=tmp, check_existing=False, relative_remap=True, copy=True
-        )
-        os.replace(tmp, out)
+        with nit.atomic_path(out) as tmp:
+            bpy.ops.wm.save_as_mainfile(
+                filepath=str(tmp), check_existing=False, relative_remap=True, copy=True
+            )
         done = True
     except RuntimeError as e:  # an operator's error report, or Blender refusing a file
         print(f"nit_batch: {str(e).strip()}", file=sys.stderr)

@@ -51,15 +51,12 @@ def label(bpy, text: str, x: float, z: float):
     return obj
 
 
-def build_scene(bpy, nit_pkg: str, finetune: str = "identity") -> dict:
-    import importlib
-
+def build_scene(bpy, scene_kit, finetune: str = "identity") -> dict:
+    """The demo's scene, built with the add-on's ``scene`` kit and run through its operators."""
     import numpy as np
 
-    from nit_addon.samples import load_samples
-    from nit_addon.template import load_template
+    from nit_addon import load_samples, load_template
 
-    scene_kit = importlib.import_module(f"{nit_pkg}.operators._scene")
     s, t = load_samples(), load_template()
     walk = s["walk"]
     floor_z = float(min(walk[:, :, 2].min(), *(r[:, 2].min() for r in s["rest"].values())))
@@ -71,9 +68,8 @@ def build_scene(bpy, nit_pkg: str, finetune: str = "identity") -> dict:
     objs = {}
     for name, x in xs.items():
         verts = walk[0] if name == walker else s["rest"][name]
-        lift = (
-            0.0 if name == walker else floor_z - float(verts[:, 2].min())
-        )  # rest bodies stand on the floor
+        # rest bodies stand on the floor
+        lift = 0.0 if name == walker else floor_z - float(verts[:, 2].min())
         obj = scene_kit.body_object(name, verts, t.faces, location=(x, 0.0, lift))
         obj.data.materials.append(
             material(bpy, name, COLOURS["source" if name == walker else "identity"])
@@ -155,23 +151,21 @@ def main(argv: list[str]) -> int:
     a = p.parse_args(argv)
     import bpy
 
+    from nit_addon import atomic_path
     from nit_batch import ensure_operators
 
-    ensure_operators(bpy)
-    nit_pkg = bpy.types.NIT_OT_transfer_identity.__module__.rpartition(".operators")[0]
+    addon = ensure_operators(bpy)
     t0 = time.perf_counter()
     try:
-        timings = build_scene(bpy, nit_pkg)
-    except (
-        Exception
-    ) as e:  # an operator's report (RuntimeError) or anything else: one line, status 1
+        timings = build_scene(bpy, addon.scene)
+    # an operator's report (RuntimeError) or anything else: one line, status 1
+    except Exception as e:
         print(f"nit_demo: {str(e).strip()}", file=sys.stderr)
         return 1
     out = os.path.abspath(a.output)
     os.makedirs(os.path.dirname(out), exist_ok=True)
-    tmp = out + ".tmp.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=tmp, check_existing=False, copy=True)
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), check_existing=False, copy=True)
     print(
         f"nit_demo: wrote {out} in {time.perf_counter() - t0:.1f} s "
         f"({', '.join(f'{k} {v:.1f}' for k, v in timings.items())})",

@@ -20,13 +20,10 @@ def main(frames: int = 100, finetune: str = "identity") -> dict:
     import bpy
     import numpy as np
 
-    from nit_addon.samples import load_samples
-    from nit_addon.template import load_template
+    from nit_addon import load_samples, load_template
     from nit_batch import ensure_operators
 
-    ensure_operators(bpy)
-    pkg = bpy.types.NIT_OT_transfer_identity.__module__.rpartition(".operators")[0]
-    kit = __import__(f"{pkg}.operators._scene", fromlist=["x"])
+    kit = ensure_operators(bpy).blender.scene
     s, t = load_samples(), load_template()
     walk = np.concatenate([s["walk"]] * (frames // len(s["walk"]) + 1))[:frames]
     out = {"frames": frames, "finetune": finetune}

@@ -14,15 +14,15 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main() -> None:
-    from nit_addon.dataset import load_dataset
-    from nit_addon.evaluate import evaluate, network_methods, triplets
-    from nit_addon.model import NIT
-    from nit_addon.train import TrainConfig
+    from nit_addon import new_model
+    from nit_addon.lab.dataset import load_dataset
+    from nit_addon.lab.evaluate import evaluate, network_methods, triplets
+    from nit_addon.lab.train import TrainConfig
 
     run, sets = sys.argv[1], sys.argv[2:] or ["pose-test", "id-test"]
     cfg = TrainConfig.from_dict(json.load(open(f"runs/{run}/config.json")))
     ck = torch.load(f"runs/{run}/checkpoint.pt", weights_only=True)
-    model = NIT(cfg.model)
+    model = new_model(cfg.model)
     model.load_state_dict(ck["model"])
     model.eval().requires_grad_(False)
     ds = load_dataset("data/extanny")

@@ -15,10 +15,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def main() -> None:
-    from nit_addon.api import load_model, transfer
-    from nit_addon.dataset import load_dataset
-    from nit_addon.evaluate import evaluate, triplets
+    from nit_addon import load_model, transfer
     from nit_addon.finetune import REFERENCES
+    from nit_addon.lab.dataset import load_dataset
+    from nit_addon.lab.evaluate import evaluate, triplets
 
     reference = sys.argv[1]
     if reference not in REFERENCES:
@@ -34,7 +34,7 @@ def main() -> None:
 
     def tuned(ident):
         return lambda src, _: transfer(
-            src, ident, finetune_steps=50, model=model, refine=False, _reference=reference
+            src, ident, finetune_steps=50, model=model, refine=False, finetune_reference=reference
         )
 
     methods = {"fine-tuned": tuned}

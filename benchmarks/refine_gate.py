@@ -25,10 +25,12 @@ POWERS = (1.0, 2.0, 4.0)
 def main() -> None:
     import numpy as np
 
-    from nit_addon.api import _canonical, _prior_for, load_model
-    from nit_addon.dataset import load_dataset
-    from nit_addon.evaluate import triplets
+    from nit_addon import load_model
     from nit_addon.geometry import mean_vertex_error_mm
+    from nit_addon.lab.dataset import load_dataset
+    from nit_addon.lab.evaluate import triplets
+    from nit_addon.placement import to_canonical
+    from nit_addon.prior import RotationPrior
     from nit_addon.refine import answers, cycle_weight
 
     p = argparse.ArgumentParser()
@@ -42,9 +44,9 @@ def main() -> None:
         path, which = name.rsplit(":", 1) if ":" in name else (a.dataset, name)
         routes, truths = [], []
         for c in triplets(load_dataset(path), which, a.max_triplets):
-            src = _canonical(np.asarray(c.source, dtype=np.float64))[0][None]
-            ident = _canonical(np.asarray(c.identity, dtype=np.float64))[0]
-            prior = _prior_for(ident)
+            src = to_canonical(np.asarray(c.source, dtype=np.float64))[0][None]
+            ident = to_canonical(np.asarray(c.identity, dtype=np.float64))[0]
+            prior = RotationPrior(ident)
             routes.append(
                 [r[0] for r in answers(model, src, ident, prior, prior.pose_like(src[0])[None])]
             )

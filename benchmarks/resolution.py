@@ -20,10 +20,10 @@ def main() -> None:
     p.add_argument("--max-triplets", type=int, default=40)
     p.add_argument("--json")
     a = p.parse_args()
-    from nit_addon.api import load_model, transfer
-    from nit_addon.dataset import load_dataset
-    from nit_addon.evaluate import evaluate, markdown_table, triplets
-    from nit_addon.upsample import LaplacianUpsampler
+    from nit_addon import load_model, transfer
+    from nit_addon.lab.dataset import load_dataset
+    from nit_addon.lab.evaluate import evaluate, markdown_table, triplets
+    from nit_addon.lab.upsample import LaplacianUpsampler
 
     ds, model, up = load_dataset(a.dataset), load_model(), LaplacianUpsampler()
 

@@ -1,50 +1,127 @@
-"""NIT core: neural identity transfer between human meshes on the anny/MakeHuman template.
+"""NIT's core: neural identity transfer between human meshes on the anny / MakeHuman template.
 
-torch + numpy + scipy only (no bpy, no anny at run time). The rotation prior, the template and mesh
-I/O need numpy alone: torch is imported on first use of the network, so that ``import nit_addon``
-and ``prior_transfer`` work where torch is not installed. The public surface, (13718, 3) float32
-arrays in metres in the template's vertex order:
+The front door. The Blender operators and panel, ``nit_batch.py``, ``nit_demo.py`` and the CLI
+use only the names below; the modules behind them are free to change. Bodies are (13718, 3) arrays
+in metres in the template's vertex order, or (19158, 3) MakeHuman / MPFB base meshes.
 
-- ``load_model(path=None)``: the network, the shipped weights by default.
-- ``transfer(pose, identity, *, finetune_steps=None, model=None, refine=True)``: one transfer (50
-  fine-tune steps by default, 0 for none; refined by the consensus of four answers unless
-  ``refine=False``, see ``nit_addon.refine``).
-- ``transfer_sequence(poses, identity, *, finetune="identity", model=None, refine=False)``: a
-  (T, 13718, 3) clip.
-- ``prior_transfer(pose, identity)``: rotation-only deformation transfer, no network.
-- ``load_template()``, ``read_template_mesh``, ``write_mesh``.
+Transfers:
+- ``transfer(pose, identity, *, method="network", finetune_steps=None, refine=True, ...)``
+- ``transfer_sequence(poses, identity, *, finetune="identity", refine=False, ...)`` -> (T, V, 3)
+- ``iter_transfer_sequence(...)``: the same as ``Frames`` and ``Progress`` events
+- ``prior_transfer(pose, identity)``: rotation-only deformation transfer, no network
+- ``morph(pose, identity_a, identity_b, weights)``: bodies between two identities
+- ``to_identity_mesh(result, identity)``: a result on a MakeHuman identity's 19,158 vertices
+
+Inputs and files: ``body`` (a checked body, so that nothing checks it twice), ``read_mesh``,
+``read_template_mesh``, ``write_mesh``, ``write_pc2``, ``atomic_path``, ``load_template``,
+``load_samples``. Weights: ``load_model``, ``save_model``, ``new_model``, ``model_card``.
+Errors: ``TopologyError``, ``UnitsError``, ``WeightsError`` (all ValueError). Constants:
+``nit_addon.defaults``, re-exported here.
+
+Importing this package needs nothing beyond the standard library; numpy is imported on first use of
+a function, torch on first use of the network, and nothing here ever imports bpy, anny, matplotlib
+or tqdm (the offline tools are in ``nit_addon.lab``).
 """
 
-from .prior import prior_transfer
-from .template import load_template
+from .defaults import (
+    ACCEPTED_COUNTS_TEXT,
+    ACCEPTED_VERTEX_COUNTS,
+    DEFAULT_FINETUNE_MODE,
+    DEFAULT_FINETUNE_STEPS,
+    DEFAULT_METHOD,
+    FINETUNE_MODES,
+    METHODS,
+    N_BASE_MESH_VERTICES,
+    N_TEMPLATE_VERTICES,
+    REFINE_DESCRIPTION,
+    REFINE_SEQUENCE,
+    REFINE_TRANSFER,
+    SHAPE_KEY_FRAME_LIMIT,
+)
 
+__version__ = "0.1.0"
+
+# public name -> the module behind the door that defines it, imported on first use
 _LAZY = {
-    "load_model": "api",
     "transfer": "api",
     "transfer_sequence": "api",
+    "iter_transfer_sequence": "api",
+    "prior_transfer": "api",
+    "morph": "api",
+    "to_identity_mesh": "api",
+    "Frames": "events",
+    "Progress": "events",
+    "body": "validate",
+    "Body": "validate",
+    "TopologyError": "validate",
+    "UnitsError": "validate",
+    "load_model": "weights",
+    "save_model": "weights",
+    "new_model": "weights",
+    "model_card": "weights",
+    "WeightsError": "weights",
+    "WEIGHTS_PATH": "weights",
+    "read_mesh": "mesh_io",
     "read_template_mesh": "mesh_io",
     "write_mesh": "mesh_io",
+    "write_pc2": "mesh_io",
+    "atomic_path": "files",
+    "load_template": "template",
+    "load_samples": "samples",
 }
 
 
 def __getattr__(name: str):
-    import importlib
-    from pathlib import Path
-
     if name in _LAZY:
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-    if (Path(__file__).parent / f"{name}.py").is_file():  # a submodule, such as nit_addon.api
-        return importlib.import_module(f".{name}", __name__)
+        from importlib import import_module
+
+        value = getattr(import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value  # the next lookup is a plain attribute
+        return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def __dir__():
+    return sorted([*globals(), *_LAZY])
+
+
 __all__ = [
+    "ACCEPTED_COUNTS_TEXT",
+    "ACCEPTED_VERTEX_COUNTS",
+    "Body",
+    "DEFAULT_FINETUNE_MODE",
+    "DEFAULT_FINETUNE_STEPS",
+    "DEFAULT_METHOD",
+    "FINETUNE_MODES",
+    "Frames",
+    "METHODS",
+    "N_BASE_MESH_VERTICES",
+    "N_TEMPLATE_VERTICES",
+    "Progress",
+    "REFINE_DESCRIPTION",
+    "REFINE_SEQUENCE",
+    "REFINE_TRANSFER",
+    "SHAPE_KEY_FRAME_LIMIT",
+    "TopologyError",
+    "UnitsError",
+    "WEIGHTS_PATH",
+    "WeightsError",
+    "atomic_path",
+    "body",
+    "iter_transfer_sequence",
     "load_model",
+    "load_samples",
     "load_template",
+    "model_card",
+    "morph",
+    "new_model",
     "prior_transfer",
+    "read_mesh",
     "read_template_mesh",
+    "save_model",
+    "to_identity_mesh",
     "transfer",
     "transfer_sequence",
     "write_mesh",
+    "write_pc2",
 ]
-__version__ = "0.1.0"

@@ -28,9 +28,8 @@ from .model import NIT
 class FinetuneConfig:
     steps: int = 50  # section 3.4
     lr: float = 1e-4  # section 3.4
-    weights: FinetuneWeights = field(
-        default_factory=FinetuneWeights
-    )  # α_lap 10, α_rig 1, α_reg 0.1
+    # α_lap 10, α_rig 1, α_reg 0.1
+    weights: FinetuneWeights = field(default_factory=FinetuneWeights)
     seed: int = 0
     # what l_lap and l_rig compare with: "consensus" (the refined result of ``refine.consensus``,
     # which then also stands for the initial result of l_reg; the caller computes it), "prior" (the
@@ -77,9 +76,8 @@ def iter_finetune(
     fine-tuned copy (as StopIteration's value), so that a UI can show progress and stop in
     between."""
     was_deterministic = torch.are_deterministic_algorithms_enabled()
-    torch.use_deterministic_algorithms(
-        True, warn_only=True
-    )  # scatter-adds in backward must not race
+    # scatter-adds in backward must not race
+    torch.use_deterministic_algorithms(True, warn_only=True)
     try:
         return (yield from _finetune(model, sources, identity, bases, cfg, consensus))
     finally:
@@ -102,7 +100,7 @@ def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig, consens
     for p in tuned.parameters():
         p.requires_grad_(True)
     losses = _losses(str(sources.device))
-    kept = tuned.down1.coalesce().indices()[1]
+    kept = tuned.down(1).coalesce().indices()[1]
     k = len(sources)
     ident = identity[None].expand(k, -1, -1)
     base_l1 = (sources if bases is None else bases)[:, kept]

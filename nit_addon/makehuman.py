@@ -62,9 +62,8 @@ class HelperFollower:
         out = np.empty_like(self.base)
         out[self.map] = r
         frames = self._frames(r)[self.nearest]
-        world = np.einsum(
-            "hkji,hkj->hki", frames, self.local
-        )  # frames are orthonormal: inverse = transpose
+        # frames are orthonormal: inverse = transpose
+        world = np.einsum("hkji,hkj->hki", frames, self.local)
         out[self.helpers] = ((r[self.nearest] + world) * self.weights[:, :, None]).sum(axis=1)
         return out.astype(np.float32)
 

@@ -3,15 +3,15 @@ the topology check every entry point runs before any work."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
+from .files import atomic_path
 from .template import load_template
 from .validate import TopologyError, as_body
 
-__all__ = ["TopologyError", "read_mesh", "read_template_mesh", "write_mesh"]
+__all__ = ["TopologyError", "read_mesh", "read_template_mesh", "write_mesh", "write_pc2"]
 
 FORMATS = (".obj", ".ply")
 
@@ -52,11 +52,32 @@ def write_mesh(path: str | Path, verts: np.ndarray, faces: np.ndarray | None = N
     faces = load_template().faces if faces is None else faces
     mesh = trimesh.Trimesh(np.asarray(verts, dtype=np.float64), np.asarray(faces), process=False)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}{suffix}")
-    try:
-        data = mesh.export(file_type=suffix[1:], **({"digits": 7} if suffix == ".obj" else {}))
+    data = mesh.export(file_type=suffix[1:], **({"digits": 7} if suffix == ".obj" else {}))
+    with atomic_path(path) as tmp:
         tmp.write_bytes(data if isinstance(data, bytes) else data.encode())
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    return path
+
+
+def write_pc2(path: str | Path, frames: np.ndarray, start: float, rate: float = 1.0) -> Path:
+    """A PC2 point cache of (T, V, 3) object-space frames (Blender's Mesh Cache modifier reads it),
+    whole or not at all: frame ``start`` first, ``rate`` frames per sample."""
+    frames = np.asarray(frames)
+    t, v, _ = frames.shape
+    header = np.zeros(
+        1,
+        dtype=[
+            ("magic", "S12"),
+            ("version", "<i4"),
+            ("points", "<i4"),
+            ("start", "<f4"),
+            ("rate", "<f4"),
+            ("samples", "<i4"),
+        ],
+    )
+    header[0] = (b"POINTCACHE2\0", 1, v, start, rate, t)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(header.tobytes())
+        f.write(np.ascontiguousarray(frames, dtype="<f4").tobytes())
     return path

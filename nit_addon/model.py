@@ -11,13 +11,14 @@ and carried to the 13,718 template vertices by the barycentric up-sampling matri
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
 
 from .geometry import scipy_to_torch, sparse_apply
-from .template import Template, load_template
+from .template import Level
 
 
 @dataclass(frozen=True)
@@ -43,26 +44,40 @@ class SpiralConv(nn.Module):
         return self.linear(x[:, self.spirals.reshape(-1)].reshape(b, v, -1))
 
 
+class Resample(nn.Module):
+    """The sparse matrices between one level of the hierarchy and the next finer one: ``down``
+    (V_l, V_l-1) keeps the coarser level's vertices, ``up`` (V_l-1, V_l) spreads back
+    barycentrically. Buffers, not weights: they come from the template, not from training."""
+
+    def __init__(self, down: torch.Tensor, up: torch.Tensor):
+        super().__init__()
+        self.register_buffer("down", down, persistent=False)
+        self.register_buffer("up", up, persistent=False)
+
+
 class NIT(nn.Module):
-    def __init__(self, config: ModelConfig = ModelConfig(), template: Template | None = None):
+    """The network on the hierarchy it is given: ``levels`` are the template's levels 0 (full
+    resolution) to at least ``len(config.channels)`` (``Template.levels``), each with its spirals
+    and its sampling matrices from the finer level."""
+
+    def __init__(self, config: ModelConfig, levels: Sequence[Level]):
         super().__init__()
         if config.base not in ("prior", "source"):
             raise ValueError(f"base must be 'prior' or 'source', got {config.base!r}")
-        t = template or load_template()
         self.config = config
-        lv = t.levels
         n_levels = len(config.channels)
-        if len(lv) < n_levels + 1:
+        if len(levels) < n_levels + 1:
             raise ValueError(
-                f"the template has {len(lv) - 1} coarse levels, the model needs {n_levels}"
+                f"the hierarchy has {len(levels) - 1} coarse levels, the model needs {n_levels}"
             )
-        # down[l] maps level l-1 -> l, up[l] level l -> l-1, for l = 1 .. n_levels
-        for lvl in range(1, n_levels + 1):
-            self.register_buffer(f"down{lvl}", scipy_to_torch(lv[lvl].down), persistent=False)
-            self.register_buffer(f"up{lvl}", scipy_to_torch(lv[lvl].up), persistent=False)
-        sp = [torch.from_numpy(lv[k].spirals) for k in range(n_levels + 1)]
+        # resample[l - 1] maps level l-1 -> l (down) and back (up), for l = 1 .. n_levels
+        self.resample = nn.ModuleList(
+            Resample(scipy_to_torch(levels[lvl].down), scipy_to_torch(levels[lvl].up))
+            for lvl in range(1, n_levels + 1)
+        )
+        sp = [torch.from_numpy(levels[k].spirals) for k in range(n_levels + 1)]
         ch = config.channels
-        n_last = len(lv[n_levels].vertices)
+        n_last = len(levels[n_levels].vertices)
 
         self.enc = nn.ModuleList(
             SpiralConv(c_in, c_out, sp[k + 1])
@@ -73,9 +88,8 @@ class NIT(nn.Module):
         # decoder convs from the coarsest level up; each sees its features plus the source's xyz
         dec_out = (*reversed(ch[:-1]), ch[0])
         dec_in = (ch[-1], *reversed(ch[:-1]))
-        cond = (
-            6 if config.base == "prior" else 3
-        )  # xyz of the source, and of M_init when it is the base
+        # xyz of the source, and of M_init when it is the base
+        cond = 6 if config.base == "prior" else 3
         self.dec = nn.ModuleList(
             SpiralConv(c_in + cond, c_out, sp[n_levels - k])
             for k, (c_in, c_out) in enumerate(
@@ -90,15 +104,20 @@ class NIT(nn.Module):
         self.n_levels = n_levels
         self.n_last = n_last
 
-    def _m(self, name: str, lvl: int) -> torch.Tensor:
-        return getattr(self, f"{name}{lvl}")
+    def down(self, lvl: int) -> torch.Tensor:
+        """The (V_lvl, V_lvl-1) down-sampling matrix onto level ``lvl``."""
+        return self.resample[lvl - 1].down
+
+    def up(self, lvl: int) -> torch.Tensor:
+        """The (V_lvl-1, V_lvl) up-sampling matrix from level ``lvl``."""
+        return self.resample[lvl - 1].up
 
     def pyramid(self, full: torch.Tensor) -> list[torch.Tensor]:
         """(B, 13718, 3) -> [level 1, ..., level n] vertex positions, each centred on its mean."""
         x = full - full.mean(dim=1, keepdim=True)
         out = []
         for lvl in range(1, self.n_levels + 1):
-            x = sparse_apply(self._m("down", lvl), x)
+            x = sparse_apply(self.down(lvl), x)
             out.append(x)
         return out
 
@@ -108,7 +127,7 @@ class NIT(nn.Module):
         for k, conv in enumerate(self.enc):
             x = self.act(conv(x))
             if k + 1 < self.n_levels:
-                x = sparse_apply(self._m("down", k + 2), x)
+                x = sparse_apply(self.down(k + 2), x)
         return self.to_z(x.reshape(len(x), -1))
 
     def decode_offsets(self, z: torch.Tensor, conditioning: list[torch.Tensor]) -> torch.Tensor:
@@ -118,7 +137,7 @@ class NIT(nn.Module):
         for k, conv in enumerate(self.dec):
             lvl = self.n_levels - k
             x = self.act(conv(torch.cat([x, conditioning[lvl - 1]], dim=-1)))
-            x = sparse_apply(self._m("up", lvl), x)
+            x = sparse_apply(self.up(lvl), x)
         x = self.act(self.dec_l1(torch.cat([x, conditioning[0]], dim=-1)))
         return self.out(torch.cat([x, conditioning[0]], dim=-1))
 
@@ -147,12 +166,12 @@ class NIT(nn.Module):
             raise ValueError("this model adds its offsets to the rotation prior: pass base=M_init")
         z = self.encode(identity) if z is None else z
         offsets = self.decode_offsets(z, self.condition(source, base))
-        return base + sparse_apply(self.up1, offsets)
+        return base + sparse_apply(self.up(1), offsets)
 
     def forward_level1(self, source, identity, base=None):
         """The same at level 1 only, for training: returns (prediction (B, V_1, 3), z). base is the
         full-resolution M_init for a prior-based model."""
         z = self.encode(identity)
         offsets = self.decode_offsets(z, self.condition(source, base))
-        base_l1 = sparse_apply(self.down1, source if self.config.base == "source" else base)
+        base_l1 = sparse_apply(self.down(1), source if self.config.base == "source" else base)
         return base_l1 + offsets, z

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .banded import BandedCholesky
+from .caches import LRUCache
 from .template import Template, load_template
-from .validate import as_body
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -124,18 +124,15 @@ class PoissonSolver:
             np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2)
             / (a * d - b * b)[:, None, None]
         )
-        pinv = np.einsum(
-            "fij,fkj->fik", inv_gram, e
-        )  # (F, 2, 3) = (EᵀE)⁻¹Eᵀ, the 2x2 inverse in closed form
+        # (F, 2, 3) = (EᵀE)⁻¹Eᵀ, the 2x2 inverse in closed form
+        pinv = np.einsum("fij,fkj->fik", inv_gram, e)
         proj = np.einsum("fik,fkj->fij", e, pinv)  # (F, 3, 3) tangent projection
-        self.grad = np.stack(
-            [-pinv[:, 0] - pinv[:, 1], pinv[:, 0], pinv[:, 1]], axis=1
-        )  # (F, 3 corners, 3 dims)
+        # (F, 3 corners, 3 dims)
+        self.grad = np.stack([-pinv[:, 0] - pinv[:, 1], pinv[:, 0], pinv[:, 1]], axis=1)
         self.area = 0.5 * np.linalg.norm(_cross(p2 - p1, p3 - p1), axis=1)
         # Gᵀ W b in one product per triangle: corner c collects area_t M_t P_t ∇φ_c
-        self.collect = self.area[:, None, None] * np.einsum(
-            "fjk,fck->fjc", proj, self.grad
-        )  # (F, 3, 3 corners)
+        # (F, 3, 3 corners)
+        self.collect = self.area[:, None, None] * np.einsum("fjk,fck->fjc", proj, self.grad)
         comps = np.asarray(components)
         self.pins = np.array([np.flatnonzero(comps == c)[0] for c in np.unique(comps)])
         self.free = np.setdiff1d(np.arange(nv), self.pins)
@@ -169,9 +166,8 @@ class PoissonSolver:
 
     def solve(self, targets: np.ndarray) -> np.ndarray:
         """targets (F, 3, 3) -> X (V, 3) float64, each piece at an arbitrary translation."""
-        contrib = (
-            np.asarray(targets, dtype=np.float64) @ self.collect
-        )  # (F, 3 coordinates, 3 corners)
+        # (F, 3 coordinates, 3 corners)
+        contrib = np.asarray(targets, dtype=np.float64) @ self.collect
         rhs = np.stack(
             [
                 np.bincount(self.faces.ravel(), contrib[:, i].ravel(), self.n_vertices)
@@ -206,7 +202,7 @@ class RotationPrior:
         self, identity: np.ndarray, template: Template | None = None, backend: str | None = None
     ):
         self.t = template or load_template()
-        self.neutral_inv32 = _neutral_frames_inv(self.t).astype(np.float32)
+        self.neutral_inv32 = neutral_frames_inv(self.t).astype(np.float32)
         self.identity = np.asarray(identity, dtype=np.float64)
         self.solver = PoissonSolver(self.identity, self.t.faces, self.t.components, backend)
         self.unrotate = np.swapaxes(self.rotations(self.identity), -1, -2)
@@ -241,22 +237,21 @@ class RotationPrior:
         )
 
 
-_ANCHORS: dict[int, list[_Anchor]] = {}
-_NEUTRAL_INV: dict[int, np.ndarray] = {}
+# derived from the template once (keyed by the template object, which load_template caches)
+_NEUTRAL_INV: LRUCache[np.ndarray] = LRUCache(2)
+_ANCHORS: LRUCache[list[_Anchor]] = LRUCache(2)
 
 
-def _neutral_frames_inv(t: Template) -> np.ndarray:
+def neutral_frames_inv(t: Template) -> np.ndarray:
     """(F, 3, 3) float64 inverses of the neutral body's triangle frames, computed once per
     template."""
-    if id(t) not in _NEUTRAL_INV:
-        _NEUTRAL_INV[id(t)] = np.linalg.inv(triangle_frames(t.neutral.astype(np.float64), t.faces))
-    return _NEUTRAL_INV[id(t)]
+    return _NEUTRAL_INV.get(
+        id(t), lambda: np.linalg.inv(triangle_frames(t.neutral.astype(np.float64), t.faces))
+    )
 
 
 def _piece_anchors(t: Template) -> list[_Anchor]:
-    if id(t) not in _ANCHORS:
-        _ANCHORS[id(t)] = _compute_piece_anchors(t)
-    return _ANCHORS[id(t)]
+    return _ANCHORS.get(id(t), lambda: _compute_piece_anchors(t))
 
 
 def _compute_piece_anchors(t: Template) -> list[_Anchor]:
@@ -296,13 +291,3 @@ def deformation_transfer(
     the source's rest mesh to its posed mesh, applied to the identity's rest mesh. An oracle
     baseline: it needs the source's rest pose, which NIT is never given."""
     return RotationPrior(identity_rest, template).deformation_transfer(source_rest, source_posed)
-
-
-def prior_transfer(pose, identity) -> np.ndarray:
-    """The identity's body in the pose source's pose, by rotation-only deformation transfer (no
-    network, no training). pose, identity: (13718, 3) arrays in metres on the template (the identity
-    in any pose). Returns (13718, 3) float32 placed where the pose source is: translate it or turn
-    it about Z and the result follows. Raises ValueError on bad input (see ``validate.as_body``)."""
-    src = as_body(pose, "pose source")
-    ident = as_body(identity, "identity target")
-    return RotationPrior(ident).pose_like(src).astype(np.float32)

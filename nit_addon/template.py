@@ -1,6 +1,6 @@
 """The shipped template: topology, neutral body, mesh hierarchy and body parts, loaded from
-``assets/template.npz`` (built by ``python -m nit_addon.build_assets``). Loading needs numpy only
-(the hierarchy, built on first use, needs scipy), never anny.
+``assets/template.npz`` (built by ``python -m nit_addon.lab.build_assets``). Loading needs numpy
+only (the hierarchy, built on first use, needs scipy), never anny.
 """
 
 from __future__ import annotations
@@ -13,14 +13,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .defaults import N_BASE_MESH_VERTICES, N_TEMPLATE_VERTICES
+
 if TYPE_CHECKING:
     import scipy.sparse as sp
 
 ASSETS = Path(__file__).parent / "assets"
 TEMPLATE_PATH = ASSETS / "template.npz"
-N_VERTICES = 13718
+N_VERTICES = N_TEMPLATE_VERTICES
 N_FACES = 27420
-N_BASE_MESH_VERTICES = 19158
+__all__ = ["N_BASE_MESH_VERTICES", "N_FACES", "N_VERTICES", "Level", "Template", "load_template"]
 
 
 @dataclass(frozen=True)
@@ -43,9 +45,8 @@ class Template:
     part_labels: np.ndarray  # (13718,) int index into part_names
     part_names: tuple[str, ...]
     base_mesh_vertex_indices: np.ndarray  # (13718,) int: template vertex i is base-mesh vertex [i]
-    pelvis_weights: (
-        np.ndarray
-    )  # (13718,) affine weights: pelvis_weights @ verts is the pelvis joint
+    # (13718,) affine weights: pelvis_weights @ verts is the pelvis joint
+    pelvis_weights: np.ndarray
     mirror: np.ndarray  # (13718,) int: the left-right permutation, vertex i's mirror image is [i]
     meta: dict
     arrays: dict = field(repr=False)  # the raw assets, from which ``levels`` is built on first use
@@ -81,7 +82,7 @@ def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
     if not path.is_file():
         raise FileNotFoundError(
             f"template assets not found at {path}; build them with "
-            "`python -m nit_addon.build_assets` (needs `pip install .[train]`)"
+            "`python -m nit_addon.lab.build_assets` (needs `pip install .[train]`)"
         )
     with np.load(path) as z:
         a = {k: z[k] for k in z.files}

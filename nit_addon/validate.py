@@ -1,6 +1,10 @@
-"""The checks every entry point runs on a body before any work: shape, topology, NaNs, units."""
+"""The checks every entry point runs on a body before any work: shape, topology, NaNs, units; and
+``Body``, a body that passed them, so that nothing checks it twice."""
 
 from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -11,6 +15,15 @@ MAX_BODY_EXTENT_M = 3.0  # the tallest anny body is about 2.1 m; anything over 3
 
 class TopologyError(ValueError):
     """A mesh that is not on the NIT template topology."""
+
+
+class UnitsError(ValueError):
+    """A body far too large or too small to be measured in metres; ``factor`` is the scale that
+    would fix it where that is clear (0.01 for centimetres), else None."""
+
+    def __init__(self, message: str, factor: float | None = None):
+        super().__init__(message)
+        self.factor = factor
 
 
 def as_body(verts, what: str = "mesh") -> np.ndarray:
@@ -45,13 +58,41 @@ def as_body(verts, what: str = "mesh") -> np.ndarray:
         )
     extent = float(np.ptp(v, axis=0).max())
     if extent > MAX_BODY_EXTENT_M:
-        raise ValueError(
+        raise UnitsError(
             f"{what} is {extent:.1f} units across; NIT works in metres and a human body is "
-            f"under {MAX_BODY_EXTENT_M:.0f} m. If it is in centimetres, multiply it by 0.01"
+            f"under {MAX_BODY_EXTENT_M:.0f} m. If it is in centimetres, multiply it by 0.01",
+            factor=0.01,
         )
     if extent < 0.3:
-        raise ValueError(
+        raise UnitsError(
             f"{what} is only {extent:.3f} units across: not a human body in metres "
             "(decimetres or a scaled-down object?)"
         )
     return v.astype(np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class Body:
+    """A checked body: ``vertices`` (13718, 3) float32 metres on the template, and ``given``, the
+    array it was made from as it was given (19,158 vertices for a MakeHuman base mesh, whose helpers
+    a result gets back from it). ``key`` names it in the caches of its derived work."""
+
+    vertices: np.ndarray
+    given: np.ndarray
+    name: str
+    key: bytes = field(repr=False)
+
+    @property
+    def is_base_mesh(self) -> bool:
+        return len(self.given) == N_BASE_MESH_VERTICES
+
+
+def body(verts, name: str = "mesh") -> Body:
+    """``verts`` checked once (``as_body``) as a Body; a Body is returned as it is. ``name`` is how
+    error messages call it, for example "pose source 'Ada'"."""
+    if isinstance(verts, Body):
+        return verts
+    given = np.asarray(verts)
+    checked = as_body(given, name)
+    key = hashlib.sha1(np.ascontiguousarray(given).tobytes()).digest()
+    return Body(checked, given, name, key + str(given.dtype).encode())

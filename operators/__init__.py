@@ -1,11 +1,13 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Blender operators over nit_addon: thin adapters that read meshes from the scene, call the core
-and write new objects. Every operator runs from Python and ``blender --background`` with its inputs
-as properties; ``execute`` is synchronous, and modal wrappers exist only for the UI."""
+"""Blender operators over nit_addon: thin adapters that read meshes from the scene, call the
+core's front door and write new objects (``blender/`` holds what they share). Every operator runs
+from Python and ``blender --background`` with its inputs as properties; ``execute`` is
+synchronous, and modal wrappers exist only for the UI."""
 
-from .deps import NIT_OT_install_dependencies
+from .install import NIT_OT_install_dependencies
+from .morph import NIT_OT_morph_identity
 from .retarget import NIT_OT_retarget_animation
-from .transfer import NIT_OT_morph_identity, NIT_OT_transfer_identity
+from .transfer import NIT_OT_transfer_identity
 
 CLASSES = (
     NIT_OT_transfer_identity,

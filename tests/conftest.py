@@ -25,7 +25,7 @@ def tiny_dataset(tmp_path_factory):
     """A small real ExtAnny, generated once per test session with anny (slow on a cold anny
     cache)."""
     pytest.importorskip("anny")
-    from nit_addon.dataset import load_dataset, make_dataset
+    from nit_addon.lab.dataset import load_dataset, make_dataset
 
     out = tmp_path_factory.mktemp("extanny") / "tiny"
     make_dataset(
@@ -53,8 +53,10 @@ os.environ.setdefault("PYTHONUNBUFFERED", "1")
 def tiny_model(tiny_dataset, tmp_path_factory):
     """A network trained for a few steps on the tiny dataset (its offsets are no longer zero), saved
     and loaded back through the safetensors path the shipped weights use."""
-    from nit_addon.api import load_model, save_model
-    from nit_addon.train import TrainConfig, train
+    import torch
+
+    from nit_addon import load_model, new_model, save_model
+    from nit_addon.lab.train import TrainConfig, train
 
     run = tmp_path_factory.mktemp("run")
     train(
@@ -62,11 +64,7 @@ def tiny_model(tiny_dataset, tmp_path_factory):
         run,
         progress=False,
     )
-    from nit_addon.model import NIT
-
-    model = NIT()
-    import torch
-
+    model = new_model()
     model.load_state_dict(torch.load(run / "checkpoint.pt", weights_only=True)["model"])
     path = save_model(model, run / "weights.safetensors", card={"note": "test"})
     return load_model(path), path

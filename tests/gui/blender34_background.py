@@ -27,12 +27,9 @@ def world(obj):
 
 
 if mode == "build":
-    from nit_addon.samples import load_samples
-    from nit_addon.template import load_template
+    from nit_addon import load_samples, load_template
 
-    kit = sys.modules.get("nit.operators._scene") or __import__(
-        "nit.operators._scene", fromlist=["x"]
-    )
+    kit = sys.modules["nit"].scene
     bpy.ops.wm.read_homefile(use_empty=True)
     s, t = load_samples(), load_template()
     pose = kit.body_object("Walker", s["walk"][0], t.faces, location=(1.0, 0.0, 0.0))

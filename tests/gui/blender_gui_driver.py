@@ -33,12 +33,9 @@ def setup():
         "nit", default_set=True, handle_error=lambda e: state["report"]["errors"].append(repr(e))
     )
     state["report"]["enabled"] = mod is not None
-    import importlib
+    from nit_addon import load_samples, load_template
 
-    from nit_addon.samples import load_samples
-    from nit_addon.template import load_template
-
-    scene_kit = importlib.import_module("nit.operators._scene")
+    scene_kit = sys.modules["nit"].scene
     for obj in list(bpy.data.objects):
         if obj.type == "MESH":
             bpy.data.objects.remove(obj)
@@ -171,9 +168,8 @@ def tick():
             pass  # one more redraw with the result in view
         elif step == 4:
             screenshot()
-            rep["modal_start"] = start_modal_retarget(
-                "identity"
-            )  # its fine-tune runs step by step on the timer
+            # its fine-tune runs step by step on the timer
+            rep["modal_start"] = start_modal_retarget("identity")
         elif step == 5:
             press_esc()  # cancel the bake while it runs
         elif step == 6:
@@ -181,16 +177,14 @@ def tick():
             rep["frame_after_cancel"] = bpy.context.scene.frame_current
             win, area, regions = area_and_regions()
             with bpy.context.temp_override(window=win, area=area, region=regions["WINDOW"]):
-                bpy.ops.ed.undo_push(
-                    message="before the bake"
-                )  # what a user's own clicks would have left
+                # what a user's own clicks would have left
+                bpy.ops.ed.undo_push(message="before the bake")
             rep["modal_restart"] = start_modal_retarget("identity")
             state["t_modal"] = __import__("time").time()
         elif step == 7:
             done = bpy.data.objects.get("Bruno in Ada.001")
-            if (
-                done is None and __import__("time").time() - state["t_modal"] < 300
-            ):  # 8 s on an idle 2-core box
+            # 8 s on an idle 2-core box
+            if done is None and __import__("time").time() - state["t_modal"] < 300:
                 return 0.5  # the modal bake runs on its timer meanwhile
             rep["modal_result_keys"] = len(done.data.shape_keys.key_blocks) if done else 0
         elif step == 8:
@@ -205,9 +199,8 @@ def tick():
             bpy.ops.wm.quit_blender()
             return None
         state["step"] += 1
-        return (
-            1.0 if step != 4 else 1.5
-        )  # Esc 1.5 s in: during the identity fine-tune (about 4 s here)
+        # Esc 1.5 s in: during the identity fine-tune (about 4 s here)
+        return 1.0 if step != 4 else 1.5
     except Exception:
         rep["errors"].append(traceback.format_exc())
         with open(REPORT, "w") as f:

@@ -1,0 +1,177 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Which objects an operator works on, and their bodies: the one resolver of the (pose source,
+identity) pair that the operators run and the panel's greying asks, and the evaluated mesh of an
+object read as a checked body of the core."""
+
+from __future__ import annotations
+
+import bpy
+
+from .. import nit_addon as nit
+from . import NitError
+
+
+def settings(context):
+    """The panel's inputs (``scene.nit``), or None before the add-on registered them."""
+    return getattr(context.scene, "nit", None)
+
+
+def _article(kind: str) -> str:
+    return "an" if kind[0] in "aeiou" else "a"
+
+
+def find_object(name: str, role: str):
+    """The mesh object called ``name``, or a NitError that says what it is instead."""
+    obj = bpy.data.objects.get(name)
+    if obj is None:
+        raise NitError(f"{role}: there is no object named {name!r}", short=f"No object {name!r}")
+    if obj.type != "MESH":
+        kind = obj.type.lower().replace("_", " ")
+        raise NitError(
+            f"{role}: {obj.name!r} is {_article(kind)} {kind}, not a mesh; pick the character's "
+            "body mesh",
+            short=f"{LABELS.get(role, role)} is not a mesh",
+        )
+    return obj
+
+
+def is_body_count(n: int) -> bool:
+    """Whether a mesh of n vertices can be a NIT body (the template, or the MakeHuman base mesh)."""
+    return n in nit.ACCEPTED_VERTEX_COUNTS
+
+
+# role in messages -> its name on the panel
+LABELS = {
+    "pose source": "Pose source",
+    "identity target": "Identity",
+    "identity A": "Identity",
+    "identity B": "Morph To",
+}
+
+
+def check_count(obj, role: str):
+    """``obj``, checked by its vertex count alone (no evaluation), or a NitError."""
+    n = len(obj.data.vertices)
+    if not is_body_count(n):
+        raise NitError(
+            f"{role} {obj.name!r} has {n:,} vertices; NIT accepts {nit.ACCEPTED_COUNTS_TEXT}",
+            short=f"{LABELS.get(role, role)}: {n:,} vertices, not a NIT body",
+        )
+    return obj
+
+
+def _picked(s, attr: str) -> str:
+    obj = getattr(s, attr, None) if s is not None else None
+    return obj.name if obj is not None else ""
+
+
+def pick_pair(context, pose: str = "", identity: str = "", use_selection: bool = True):
+    """(pose source, identity target) mesh objects, checked by vertex count: the named objects,
+    else the panel's pickers, else (``use_selection``) the selection, the active object being the
+    identity and the one other selected object the pose source."""
+    s = settings(context)
+    pose, identity = pose or _picked(s, "pose_object"), identity or _picked(s, "identity_object")
+    if use_selection and not (pose and identity):
+        active = context.view_layer.objects.active if context.view_layer else None
+        others = [o for o in context.selected_objects if o != active]
+        if not identity and active is not None:
+            identity = active.name
+        if not pose and len(others) == 1:
+            pose = others[0].name
+    where = " or pass its name"
+    if use_selection:
+        where = ", or select it together with the identity (active)"
+    if not pose:
+        raise NitError(
+            f"no pose source: set it in the NIT panel{where}", short="Pick a pose source"
+        )
+    if not identity:
+        where = ", or make it the active object" if use_selection else " or pass its name"
+        raise NitError(
+            f"no identity target: set it in the NIT panel{where}", short="Pick an identity"
+        )
+    pose_obj, ident_obj = find_object(pose, "pose source"), find_object(identity, "identity target")
+    if pose_obj == ident_obj:
+        raise NitError(
+            f"{pose_obj.name!r} is both the pose source and the identity target; pick two "
+            "characters",
+            short="Pick two different objects",
+        )
+    return check_count(pose_obj, "pose source"), check_count(ident_obj, "identity target")
+
+
+def pick_morph(context, identity_a: str = "", identity_b: str = "", pose: str = ""):
+    """(pose source, identity A, identity B) for a morph: the named objects, else the panel's
+    pose source, identity and Morph To; checked by vertex count."""
+    s = settings(context)
+    names = (
+        pose or _picked(s, "pose_object"),
+        identity_a or _picked(s, "identity_object"),
+        identity_b or _picked(s, "identity_b"),
+    )
+    roles = ("pose source", "identity A", "identity B")
+    shorts = ("Pick a pose source", "Pick an identity", "Set Morph To first")
+    for name, role, short in zip(names, roles, shorts, strict=True):
+        if not name:
+            raise NitError(f"no {role}: set it in the NIT panel or pass its name", short=short)
+    objs = [find_object(n, r) for n, r in zip(names, roles, strict=True)]
+    if objs[1] == objs[2]:
+        raise NitError(
+            f"{objs[1].name!r} is both identity A and identity B; pick two characters",
+            short="Morph To is the identity",
+        )
+    return tuple(check_count(o, r) for o, r in zip(objs, roles, strict=True))
+
+
+def problem(context, morph: bool = False) -> str | None:
+    """Why the panel's own inputs cannot run (the short reason beside a greyed-out button), or
+    None: the operators' own resolver, on the pickers alone."""
+    try:
+        pick_pair(context, use_selection=False)
+        if morph:
+            pick_morph(context)
+    except NitError as e:
+        return e.short
+    return None
+
+
+def world_vertices(obj, depsgraph, role: str):
+    """The evaluated mesh (armature, shape keys and modifiers applied) in world space, (V, 3)
+    float64."""
+    import numpy as np
+
+    ev = obj.evaluated_get(depsgraph)
+    if not ev.is_evaluated:
+        raise NitError(
+            f"{role} {obj.name!r} is disabled in the viewport or in an excluded collection, so "
+            "Blender does not evaluate its deformation: enable it, then retry"
+        )
+    me = ev.to_mesh()
+    try:
+        n = len(me.vertices)
+        if not is_body_count(n):
+            raise NitError(
+                f"{role} {obj.name!r} has {n:,} vertices after its modifiers; NIT accepts "
+                f"{nit.ACCEPTED_COUNTS_TEXT}. Disable the modifiers that add or remove vertices"
+            )
+        out = np.empty((n, 3), dtype=np.float32)
+        me.vertices.foreach_get("co", out.ravel())
+    finally:
+        ev.to_mesh_clear()
+    m = np.array(ev.matrix_world, dtype=np.float64)
+    return out.astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+def read_body(obj, depsgraph, role: str):
+    """The object's evaluated mesh in world space as a checked body of the core (``nit.Body``:
+    its template vertices, and the world mesh as read in ``given``)."""
+    world = world_vertices(obj, depsgraph, role)
+    try:
+        return nit.body(world, f"{role} {obj.name!r}")
+    except nit.UnitsError as e:
+        hint = (
+            f" (in Blender: give the object a scale of {e.factor}, then retry)" if e.factor else ""
+        )
+        raise NitError(f"{e}{hint}") from e
+    except ValueError as e:
+        raise NitError(str(e)) from e

@@ -1,0 +1,54 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Progress of one operator run: the window's progress cursor and status bar in the UI, a line per
+step in background mode, with an ETA from the average so far."""
+
+from __future__ import annotations
+
+import time
+
+import bpy
+
+
+class Progress:
+    """Progress for one operator run: the window's progress cursor and status bar in the UI, a line
+    per step in background mode, with an ETA from the average so far."""
+
+    def __init__(self, context, label: str, total: int):
+        self.context, self.label, self.total = context, label, max(int(total), 1)
+        self.t0 = time.perf_counter()
+        self.background = bpy.app.background
+        self.last_print = 0.0
+        wm = context.window_manager if not self.background else None
+        if wm is not None:
+            wm.progress_begin(0, self.total)
+
+    def eta(self, done: int) -> float:
+        el = time.perf_counter() - self.t0
+        return el / done * (self.total - done) if done else float("nan")
+
+    def text(self, phase: str, done: int) -> str:
+        eta = self.eta(done)
+        return f"{self.label}: {phase} {done}/{self.total}" + (
+            f", about {eta:.0f} s left" if eta == eta else ""
+        )
+
+    def update(self, phase: str, done: int) -> None:
+        msg = self.text(phase, done)
+        if self.background:
+            now = time.perf_counter()
+            if now - self.last_print > 1.0 or done >= self.total:
+                print(msg, flush=True)
+                self.last_print = now
+            return
+        self.context.window_manager.progress_update(done)
+        ws = getattr(self.context, "workspace", None)
+        if ws is not None:
+            ws.status_text_set(f"{msg}  (Esc cancels)")
+
+    def end(self) -> None:
+        if self.background:
+            return
+        self.context.window_manager.progress_end()
+        ws = getattr(self.context, "workspace", None)
+        if ws is not None:
+            ws.status_text_set(None)

@@ -1,0 +1,50 @@
+"""The names every front end shows or accepts, in one place: the vertex counts NIT reads, the
+methods and fine-tune modes with their labels, and the defaults. Plain Python, so that Blender's
+panel can draw them before numpy or torch is importable."""
+
+from __future__ import annotations
+
+N_TEMPLATE_VERTICES = 13718  # the anny / NIT template, in anny's vertex order
+N_BASE_MESH_VERTICES = 19158  # the MakeHuman / MPFB base mesh, helpers included
+ACCEPTED_VERTEX_COUNTS = (N_TEMPLATE_VERTICES, N_BASE_MESH_VERTICES)
+ACCEPTED_COUNTS_TEXT = (
+    f"{N_TEMPLATE_VERTICES:,} (the NIT / anny template) or {N_BASE_MESH_VERTICES:,} "
+    "(the MakeHuman / MPFB base mesh)"
+)
+
+# method name -> (label, description)
+METHODS = {
+    "network": (
+        "Neural (NIT)",
+        "The trained network on the geometric prior, with test-time fine-tuning",
+    ),
+    "prior": (
+        "Geometric prior",
+        "Rotation-only deformation transfer: no network, no weights file",
+    ),
+}
+DEFAULT_METHOD = "network"
+
+# fine-tune mode of a sequence -> (label, description)
+FINETUNE_MODES = {
+    "identity": (
+        "Once per Identity",
+        "Fine-tune once on a few frames of the clip, then every frame feed-forward",
+    ),
+    "frame": ("Every Frame", "Fine-tune for every frame (the paper's setting; slow)"),
+    "none": ("None", "Feed-forward only (fastest)"),
+}
+DEFAULT_FINETUNE_MODE = "identity"
+DEFAULT_FINETUNE_STEPS = 50  # section 3.4 of the paper
+KEYFRAMES_FOR_IDENTITY_FINETUNE = 4  # the frames of a clip that the "identity" mode tunes on
+
+# the consensus of ``refine``: on for one transfer, off for sequences (for speed)
+REFINE_TRANSFER = True
+REFINE_SEQUENCE = False
+REFINE_DESCRIPTION = (
+    "Combine four answers, weighted: the direct one, the mirrored one, and the reverse question "
+    "through deformation transfer (about 0.2 s more a body)"
+)
+
+# an animation longer than this is written as a mesh cache rather than a shape key per frame
+SHAPE_KEY_FRAME_LIMIT = 250

@@ -1,0 +1,305 @@
+"""Body poses for ExtAnny: a random sampler over the main body joints with anatomical limits, and
+named pose families (walk, run, squat, ...) at random strengths.
+
+A pose is a dict {joint degree of freedom: angle in degrees} in anatomical terms (flexion positive,
+abduction away from the body positive, ...), so that it is readable in meta.json and independent of
+anny's axis conventions. ``pose_matrices`` turns a batch of them into anny's 'local-ref' pose
+tensor.
+
+Axis conventions, checked on anny 0.6.2 joint positions (world axes at the reference A-pose, Z up,
+body facing -Y, +X the body's left):
+- hip flexion -X, knee flexion +X, ankle plantar-flexion +X, spine and neck forward bend +X;
+- abduction of the left limbs about -Y, of the right limbs about +Y; side bend about Y;
+- shoulder horizontal adduction (across the chest) about -Z on the left, +Z on the right;
+- elbow flexion about the elbow bone's own X axis; twists about each bone's own long (Y) axis.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+SIDES = ("L", "R")
+SPINE = ("spine05", "spine04", "spine03", "spine02", "spine01")
+SPINE_SHARE = (0.15, 0.2, 0.25, 0.2, 0.2)  # how a trunk bend spreads over the vertebrae
+
+# Degree of freedom -> (lower, upper) limit in degrees. The A-pose has the arms about 43° below the
+# horizontal, so shoulder abduction -45 puts the arms at the sides and +130 straight up.
+LIMITS: dict[str, tuple[float, float]] = {
+    "pelvis.tilt": (-20, 60),
+    "spine.flex": (-25, 80),
+    "spine.side": (-35, 35),
+    "spine.twist": (-45, 45),
+    "neck.flex": (-40, 45),
+    "neck.side": (-30, 30),
+    "neck.twist": (-60, 60),
+}
+for _s in SIDES:
+    LIMITS.update(
+        {
+            f"shoulder.{_s}.abd": (-45, 135),
+            f"shoulder.{_s}.flex": (-40, 160),
+            f"shoulder.{_s}.horiz": (-30, 90),
+            f"shoulder.{_s}.twist": (-60, 60),
+            f"elbow.{_s}.flex": (0, 145),
+            f"forearm.{_s}.twist": (-60, 60),
+            f"wrist.{_s}.flex": (-60, 60),
+            f"hip.{_s}.flex": (-25, 125),
+            f"hip.{_s}.abd": (-20, 45),
+            f"hip.{_s}.twist": (-35, 35),
+            f"knee.{_s}.flex": (0, 145),
+            f"ankle.{_s}.flex": (-30, 45),
+        }
+    )
+DOFS = tuple(LIMITS)
+
+FAMILIES = (
+    "walk",
+    "run",
+    "squat",
+    "sit",
+    "kneel",
+    "lunge",
+    "reach",
+    "arms_overhead",
+    "arms_crossed",
+    "kick",
+    "bend",
+    "twist",
+)
+
+
+def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
+    """(3,) rotation vector in radians -> (3, 3) matrix (Rodrigues)."""
+    theta = float(np.linalg.norm(v))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = v / theta
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * (kx @ kx)
+
+
+def clip_to_limits(pose: dict[str, float]) -> dict[str, float]:
+    return {k: float(np.clip(pose.get(k, 0.0), *LIMITS[k])) for k in DOFS}
+
+
+def pose_matrices(
+    poses: list[dict[str, float]], bone_labels: list[str], reference_orientations
+) -> torch.Tensor:
+    """Anatomical poses -> anny 'local-ref' pose tensor (B, n_bones, 4, 4) float32.
+
+    reference_orientations: anny's (n_bones, 3, 3) reference bone orientations (columns are the
+    bone's axes in world space), which give the elbow hinge and the twist axes.
+    """
+    ref = np.asarray(reference_orientations, dtype=np.float64)
+    idx = {b: i for i, b in enumerate(bone_labels)}
+    ex, ey, ez = np.eye(3)
+    out = np.tile(np.eye(4), (len(poses), len(bone_labels), 1, 1))
+
+    def axis(bone: str, k: int) -> np.ndarray:
+        return ref[idx[bone]][:, k]
+
+    for n, pose in enumerate(poses):
+        p = clip_to_limits(pose)
+        rot: dict[
+            str, list[np.ndarray]
+        ] = {}  # bone -> rotation vectors (radians), applied in order
+
+        def add(bone: str, ax: np.ndarray, deg: float, rot: dict = rot) -> None:
+            rot.setdefault(bone, []).append(np.radians(deg) * ax)
+
+        add("root", ex, p["pelvis.tilt"])  # tilts the whole body about the pelvis; legs follow
+        for bone, share in zip(SPINE, SPINE_SHARE, strict=True):
+            add(bone, ex, share * p["spine.flex"])
+            add(bone, ey, share * p["spine.side"])
+            add(bone, ez, share * p["spine.twist"])
+        for bone, share in (("neck01", 0.6), ("neck02", 0.4)):
+            add(bone, ex, share * p["neck.flex"])
+            add(bone, ey, share * p["neck.side"])
+            add(bone, ez, share * p["neck.twist"])
+        for s in SIDES:
+            out_sign = -1.0 if s == "L" else 1.0  # abduction axis sign: left limbs -Y, right +Y
+            add(f"upperarm01.{s}", ex, -p[f"shoulder.{s}.flex"])
+            add(f"upperarm01.{s}", ey, out_sign * p[f"shoulder.{s}.abd"])
+            add(f"upperarm01.{s}", ez, out_sign * p[f"shoulder.{s}.horiz"])
+            add(f"upperarm02.{s}", axis(f"upperarm02.{s}", 1), out_sign * p[f"shoulder.{s}.twist"])
+            add(f"lowerarm01.{s}", axis(f"lowerarm01.{s}", 0), p[f"elbow.{s}.flex"])
+            add(f"lowerarm02.{s}", axis(f"lowerarm02.{s}", 1), out_sign * p[f"forearm.{s}.twist"])
+            add(f"wrist.{s}", axis(f"wrist.{s}", 0), p[f"wrist.{s}.flex"])
+            add(f"upperleg01.{s}", ex, -p[f"hip.{s}.flex"])
+            add(f"upperleg01.{s}", ey, out_sign * p[f"hip.{s}.abd"])
+            add(f"upperleg02.{s}", axis(f"upperleg02.{s}", 1), out_sign * p[f"hip.{s}.twist"])
+            add(f"lowerleg01.{s}", ex, p[f"knee.{s}.flex"])
+            add(f"foot.{s}", ex, p[f"ankle.{s}.flex"])
+        for bone, vecs in rot.items():
+            r = np.eye(3)
+            for v in vecs:
+                r = r @ _rotvec_to_matrix(v)
+            out[n, idx[bone], :3, :3] = r
+    return torch.from_numpy(out.astype(np.float32))
+
+
+def random_pose(rng: np.random.Generator) -> dict[str, float]:
+    """Independent joint angles: a third of the joints anywhere in their range, the rest near
+    neutral."""
+    pose = {}
+    for k, (lo, hi) in LIMITS.items():
+        if rng.random() < 1 / 3:
+            pose[k] = rng.uniform(lo, hi)
+        else:
+            pose[k] = rng.normal(0.0, 0.12 * (hi - lo))
+    return clip_to_limits(pose)
+
+
+def _gait(phase: float, hip_amp: float, knee_amp: float, knee_base: float, arm_amp: float) -> dict:
+    """Left and right legs and arms of a walk or run cycle at a phase in radians."""
+    p = {}
+    for s, off in (("L", 0.0), ("R", np.pi)):
+        ph = phase + off
+        p[f"hip.{s}.flex"] = hip_amp * np.sin(ph)
+        # the knee bends most in the swing, a quarter cycle before the hip peaks forward
+        p[f"knee.{s}.flex"] = knee_base + knee_amp * max(0.0, np.sin(ph + np.pi / 2)) ** 2
+        p[f"ankle.{s}.flex"] = 10 * np.sin(ph - np.pi / 4)
+        p[f"shoulder.{s}.flex"] = -arm_amp * np.sin(ph)  # arms swing against the legs
+    return p
+
+
+def family_pose(
+    family: str, rng: np.random.Generator, strength: float | None = None, phase: float | None = None
+) -> dict[str, float]:
+    """A pose of a named family at a strength in [0.4, 1] (random if None), with a few degrees of
+    jitter on every joint. Walk and run take a gait phase in radians (random if None)."""
+    s = rng.uniform(0.4, 1.0) if strength is None else strength
+    ph = rng.uniform(0, 2 * np.pi) if phase is None else phase
+    side, other = ("L", "R") if rng.random() < 0.5 else ("R", "L")
+    sgn = 1.0 if side == "L" else -1.0
+    arms_down = {f"shoulder.{x}.abd": -35.0 for x in SIDES}
+    p: dict[str, float]
+    if family == "walk":
+        p = {**arms_down, **_gait(ph, 28 * s, 45 * s, 5, 22 * s), "spine.twist": 6 * s * np.sin(ph)}
+        p |= {f"elbow.{x}.flex": 15 + 10 * s for x in SIDES}
+    elif family == "run":
+        p = {
+            **_gait(ph, 50 * s, 95 * s, 15, 45 * s),
+            "spine.flex": 12 * s,
+            "spine.twist": 10 * s * np.sin(ph),
+        }
+        p |= {f"shoulder.{x}.abd": -30.0 for x in SIDES} | {
+            f"elbow.{x}.flex": 80 + 15 * s for x in SIDES
+        }
+    elif family == "squat":
+        p = {"spine.flex": 10 + 20 * s}
+        for x in SIDES:
+            p |= {
+                f"hip.{x}.flex": 40 + 70 * s,
+                f"knee.{x}.flex": 50 + 80 * s,
+                f"ankle.{x}.flex": -10 - 20 * s,
+                f"hip.{x}.abd": 10 + 10 * s,
+                f"shoulder.{x}.flex": 40 + 50 * s,
+                f"shoulder.{x}.abd": -30,
+                f"elbow.{x}.flex": 10,
+            }
+    elif family == "sit":
+        p = {"spine.flex": 5 * s}
+        for x in SIDES:
+            p |= {
+                f"hip.{x}.flex": 60 + 30 * s,
+                f"knee.{x}.flex": 60 + 35 * s,
+                f"shoulder.{x}.abd": -35,
+                f"shoulder.{x}.flex": 15 + 15 * s,
+                f"elbow.{x}.flex": 25 + 20 * s,
+                f"hip.{x}.abd": 5,
+            }
+    elif family == "kneel":
+        p = {
+            f"hip.{side}.flex": 60 + 30 * s,
+            f"knee.{side}.flex": 60 + 35 * s,
+            "pelvis.tilt": 5 * s,
+            f"hip.{other}.flex": -5 + 10 * s,
+            f"knee.{other}.flex": 60 + 45 * s,
+            f"ankle.{other}.flex": 35 * s,
+        }
+        p |= {f"shoulder.{x}.abd": -30 for x in SIDES} | {
+            f"shoulder.{x}.flex": 25 + 15 * s for x in SIDES
+        }
+        p |= {f"elbow.{x}.flex": 30 for x in SIDES}
+    elif family == "lunge":
+        p = {
+            f"hip.{side}.flex": 50 + 40 * s,
+            f"knee.{side}.flex": 50 + 45 * s,
+            f"hip.{other}.flex": -20 * s,
+            f"knee.{other}.flex": 15 + 35 * s,
+            f"ankle.{other}.flex": 20 * s,
+        }
+        # hands forward of the raised thigh, not through it
+        p |= {f"shoulder.{x}.abd": -25 for x in SIDES} | {
+            f"shoulder.{x}.flex": 20 + 10 * s for x in SIDES
+        }
+    elif family == "reach":
+        p = {
+            f"shoulder.{other}.abd": -20,
+            f"shoulder.{side}.flex": 70 + 80 * s,
+            f"shoulder.{side}.abd": 30 * s,
+            f"elbow.{side}.flex": 15 * (1 - s),
+            "spine.side": -sgn * 8 * s,
+            "spine.twist": -sgn * 15 * s,
+            "spine.flex": 15 * s,
+        }
+    elif family == "arms_overhead":
+        p = {"neck.flex": -10 * s}
+        p |= {f"shoulder.{x}.abd": 60 + 70 * s for x in SIDES} | {
+            f"shoulder.{x}.flex": 15 * s for x in SIDES
+        }
+        p |= {f"elbow.{x}.flex": 30 * (1 - s) for x in SIDES}
+    elif family == "arms_crossed":
+        p = {}
+        for x in SIDES:
+            # internal rotation of the upper arm swings the bent forearms across the chest; the arm
+            # on `side` reaches further forward so that its forearm lies over the other one
+            front = 15.0 if x == side else 0.0
+            p |= {
+                f"shoulder.{x}.abd": -30,
+                f"shoulder.{x}.flex": 25 + 10 * s + front,
+                f"shoulder.{x}.horiz": 10 + 5 * s,
+                f"elbow.{x}.flex": 85 + 10 * s - front / 2,
+                f"shoulder.{x}.twist": -(30 + 15 * s) + front,
+            }
+    elif family == "kick":
+        p = {
+            f"hip.{side}.flex": 40 + 60 * s,
+            f"knee.{side}.flex": 30 * (1 - s),
+            f"knee.{other}.flex": 10,
+            "spine.flex": -10 * s,
+            f"ankle.{side}.flex": 30 * s,
+        }
+        p |= {f"shoulder.{x}.abd": 10 + 30 * s for x in SIDES}
+    elif family == "bend":
+        # the pelvis tips forward and the hips extend back, so the legs stay upright
+        tilt = 15 + 35 * s
+        p = {
+            "pelvis.tilt": tilt,
+            "spine.flex": 20 + 30 * s,
+            "neck.flex": -20 * s,
+            "spine.side": rng.uniform(-10, 10),
+        }
+        for x in SIDES:
+            p |= {
+                f"hip.{x}.flex": tilt,
+                f"knee.{x}.flex": 10 * s,
+                f"shoulder.{x}.flex": 30 + 40 * s,
+                f"shoulder.{x}.abd": -35,
+            }
+    elif family == "twist":
+        d = 1.0 if rng.random() < 0.5 else -1.0
+        p = {
+            "spine.twist": d * (20 + 25 * s),
+            "neck.twist": d * (15 + 35 * s),
+            "spine.side": d * 5 * s,
+        }
+        p |= {f"shoulder.{x}.abd": -20 for x in SIDES}
+        p |= {"shoulder.L.flex": -d * 25 * s, "shoulder.R.flex": d * 25 * s}
+        p |= {f"elbow.{x}.flex": 30 + 30 * s for x in SIDES}
+    else:
+        raise ValueError(f"unknown pose family {family!r}; known: {', '.join(FAMILIES)}")
+    jitter = {k: rng.normal(0.0, 3.0) for k in DOFS}
+    return clip_to_limits({k: p.get(k, 0.0) + jitter[k] for k in DOFS})

@@ -1,0 +1,42 @@
+"""Where a body stands and which way it faces: the canonical frame that the network works in
+(facing -Y, pelvis at the origin), and the way back to the pose source's place. numpy only."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .prior import neutral_frames_inv, polar_rotation, triangle_frames
+from .template import load_template
+
+
+def rot_z(angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` radians about Z, for column vectors."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
+    """(yaw about Z in radians, pelvis joint (3,)) of a (13718, 3) body: where its pelvis faces,
+    from the mean rotation of the hip and belly triangles against the neutral body. Pitch and roll
+    do not disturb it."""
+    t = load_template()
+    names = t.part_names
+    parts = [names.index(p) for p in ("hips", "belly")]
+    tri = np.flatnonzero(np.isin(t.part_labels[t.faces[:, 0]], parts))
+    f = triangle_frames(np.asarray(verts, dtype=np.float64), t.faces[tri])
+    r = polar_rotation((f @ neutral_frames_inv(t)[tri]).mean(0, keepdims=True))[0]
+    fwd = r @ np.array([0.0, -1.0, 0.0])
+    return float(np.arctan2(fwd[0], -fwd[1])), t.pelvis(verts)
+
+
+def to_canonical(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(the body turned to face -Y with its pelvis at the origin, the rotation back (3, 3), the
+    pelvis (3,)) for one (13718, 3) float64 body; ``from_canonical`` undoes it."""
+    yaw, pelvis = facing(verts)
+    back = rot_z(yaw)  # canonical -> world, as column vectors
+    return (verts - pelvis) @ back, back, pelvis  # row vectors: x @ back == back.T @ x
+
+
+def from_canonical(verts: np.ndarray, back: np.ndarray, pelvis: np.ndarray) -> np.ndarray:
+    """(..., V, 3) canonical bodies placed back with ``to_canonical``'s rotation and pelvis."""
+    return verts @ back.T + pelvis

@@ -1,0 +1,43 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The operators' base class: ``execute`` runs ``run`` and turns a failure into one report."""
+
+from __future__ import annotations
+
+import traceback
+
+import bpy
+
+from ..blender import NitError
+
+
+class NitOperator(bpy.types.Operator):
+    """``run(context)`` does the work and returns the line to report; an error the user can fix
+    (NitError, or the core's ValueError) is reported as it is, anything else with its traceback in
+    the console, and either way the operator is cancelled with nothing made."""
+
+    bl_options = {"REGISTER", "UNDO"}
+    action = "run"  # "NIT <action> failed" names an unexpected failure
+
+    def run(self, context) -> str:
+        raise NotImplementedError
+
+    def execute(self, context):
+        try:
+            message = self.run(context)
+        except Exception as e:
+            return self.fail(e)
+        if message:
+            self.report({"INFO"}, message)
+        return {"FINISHED"}
+
+    def fail(self, e: Exception) -> set[str]:
+        """Report ``e`` as one readable line; unexpected errors also print their traceback."""
+        if isinstance(e, NitError | ValueError):
+            self.report({"ERROR"}, str(e))
+        else:
+            traceback.print_exc()
+            self.report(
+                {"ERROR"},
+                f"NIT {self.action} failed ({type(e).__name__}: {e}); nothing was created",
+            )
+        return {"CANCELLED"}

@@ -1,0 +1,219 @@
+import numpy as np
+import pytest
+import torch
+
+from nit_addon import (
+    WeightsError,
+    load_model,
+    model_card,
+    new_model,
+    save_model,
+    transfer,
+    transfer_sequence,
+)
+from nit_addon.lab.train import _checksum
+from nit_addon.model import ModelConfig
+
+pytestmark = pytest.mark.slow
+
+
+def _pair(ds, a=(0, 2), b=(1, 0)):
+    return np.asarray(ds.vertices[ds.find(*a)]), np.asarray(ds.vertices[ds.find(*b)])
+
+
+def test_weights_round_trip_with_their_card(tiny_model):
+    model, path = tiny_model
+    again = load_model(path)
+    assert _checksum(again) == _checksum(model)
+    assert model_card(path) == {"note": "test"}
+
+
+def test_missing_corrupt_and_foreign_weights_are_named(tmp_path, tiny_model):
+    with pytest.raises(WeightsError, match="no weights file"):
+        load_model(tmp_path / "absent.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x00\x01 definitely not safetensors" * 10)
+    with pytest.raises(WeightsError, match="not a readable safetensors"):
+        load_model(junk)
+    from safetensors.torch import save_file
+
+    save_file({"x": torch.zeros(3)}, str(tmp_path / "other.safetensors"))
+    with pytest.raises(WeightsError, match="not NIT weights"):
+        load_model(tmp_path / "other.safetensors")
+    wider = save_model(
+        new_model(ModelConfig(channels=(8, 16, 32, 32))), tmp_path / "wider.safetensors"
+    )
+    data = bytearray(wider.read_bytes())
+    data[data.find(b"[8, 16, 32, 32]") : data.find(b"[8, 16, 32, 32]") + 15] = b"[9, 16, 32, 32]"
+    (tmp_path / "mismatch.safetensors").write_bytes(bytes(data))
+    with pytest.raises(WeightsError, match="does not match"):
+        load_model(tmp_path / "mismatch.safetensors")
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_transfer_shape_feed_forward_and_refined(tiny_dataset, tiny_model, refine):
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    out = transfer(src, ident, finetune_steps=0, model=model, refine=refine)
+    assert out.shape == (13718, 3) and out.dtype == np.float32 and np.isfinite(out).all()
+
+
+def test_fine_tuning_is_private_and_deterministic(tiny_dataset, tiny_model):
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    before = _checksum(model)
+    a = transfer(src, ident, finetune_steps=5, model=model)
+    b = transfer(src, ident, finetune_steps=5, model=model)
+    assert _checksum(model) == before  # the loaded model is never changed
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, transfer(src, ident, finetune_steps=0, model=model))
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_result_follows_a_moved_and_turned_source(tiny_dataset, tiny_model, refine):
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    base = transfer(src, ident, finetune_steps=0, model=model, refine=refine).astype(np.float64)
+    c, s = np.cos(1.1), np.sin(1.1)
+    rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    shift = np.array([2.0, -3.0, 0.4])
+    moved = transfer(src @ rz.T + shift, ident, finetune_steps=0, model=model, refine=refine)
+    assert np.abs(moved - (base @ rz.T + shift)).max() < 1e-3
+
+
+def test_refinement_is_the_consensus_of_its_four_answers(tiny_dataset, tiny_model):
+    """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
+    answers (the source's body in the identity's pose) to the source, the last weighted by the
+    gate."""
+    from nit_addon.geometry import mean_vertex_error_mm
+    from nit_addon.placement import to_canonical
+    from nit_addon.prior import deformation_transfer
+    from nit_addon.refine import GATE_MM, GATE_POWER
+    from nit_addon.template import load_template
+
+    model, _ = tiny_model
+    t = load_template()
+    src, ident = _pair(tiny_dataset)
+    src, back, pelvis = to_canonical(src.astype(np.float64))  # mirror images are taken facing -Y
+    ident = to_canonical(ident.astype(np.float64))[0]
+
+    def ff(p, i):
+        return transfer(p, i, finetune_steps=0, model=model, refine=False).astype(np.float64)
+
+    direct, mirrored = ff(src, ident), t.reflect(ff(t.reflect(src), t.reflect(ident)))
+    src_in_ident = 0.5 * (ff(ident, src) + t.reflect(ff(t.reflect(ident), t.reflect(src))))
+    answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
+    # the cycle's share
+    w = 0.5 * min(1.0, (GATE_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
+    by_hand = (1 - w) * answer + w * cycle
+    refined = transfer(src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True)
+    refined = (refined - pelvis) @ back  # back to the canonical frame
+    err = np.linalg.norm(refined - by_hand, axis=1)
+    # the API reflects M_init rather than re-solving it for the mirror images
+    assert err.mean() < 2e-3
+    assert np.linalg.norm(refined - direct, axis=1).mean() > 5 * err.mean()
+
+
+def test_the_gate_turns_down_a_cycle_that_disagrees():
+    """The cycle keeps half the weight while it agrees with the network's answer within GATE_MM,
+    less at twice that, and a rigid motion between the two does not count as disagreement."""
+    from nit_addon.geometry import mean_vertex_error_mm
+    from nit_addon.refine import CYCLE_WEIGHT, GATE_MM, GATE_POWER, cycle_weight
+
+    rng = np.random.default_rng(0)
+    answer = rng.normal(size=(1, 500, 3))
+    noise = rng.normal(size=(1, 500, 3))
+    rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    for target, expect in (
+        (0.5 * GATE_MM, CYCLE_WEIGHT),
+        (2 * GATE_MM, CYCLE_WEIGHT / 2**GATE_POWER),
+    ):
+        scale = target / mean_vertex_error_mm(answer + noise, answer)
+        cycle = (answer + scale * noise) @ rz.T + 3.0  # turned and moved: only the shape counts
+        d = mean_vertex_error_mm(cycle[0], answer[0])
+        assert abs(d - target) < 0.05 * target
+        assert cycle_weight(answer, cycle)[0] == pytest.approx(
+            CYCLE_WEIGHT * min(1.0, (GATE_MM / d) ** GATE_POWER)
+        )
+        assert cycle_weight(answer, cycle)[0] == pytest.approx(expect, rel=0.15)
+
+
+def test_sequence_modes(tiny_dataset, tiny_model):
+    model, _ = tiny_model
+    ds = tiny_dataset
+    poses = np.stack([np.asarray(ds.vertices[ds.find(0, p)]) for p in (1, 2, 3)])
+    ident = np.asarray(ds.vertices[ds.find(1, 0)])
+    none = transfer_sequence(poses, ident, finetune="none", model=model)
+    assert none.shape == poses.shape
+    assert np.allclose(
+        none[1], transfer(poses[1], ident, finetune_steps=0, model=model, refine=False), atol=1e-5
+    )
+    refined = transfer_sequence(poses[:2], ident, finetune="none", model=model, refine=True)
+    assert np.allclose(
+        refined[1], transfer(poses[1], ident, finetune_steps=0, model=model), atol=1e-5
+    )
+    assert (
+        transfer_sequence(poses, ident, finetune="identity", model=model, finetune_steps=3).shape
+        == poses.shape
+    )
+    with pytest.raises(ValueError, match="finetune must be one of"):
+        transfer_sequence(poses, ident, finetune="sometimes", model=model)
+
+
+@pytest.mark.parametrize(
+    "what, message",
+    [
+        ("empty", "empty"),
+        ("short", "100 vertices"),
+        ("nan", "NaN"),
+        ("cm", "centimetres"),
+        ("frames", "frames"),
+    ],
+)
+def test_bad_input_is_named(tiny_dataset, tiny_model, what, message):
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    bad = {
+        "empty": np.zeros((0, 3)),
+        "short": np.zeros((100, 3)),
+        "cm": src * 100,
+        "nan": np.where(np.arange(13718)[:, None] == 5, np.nan, src),
+    }.get(what)
+    with pytest.raises(ValueError, match=message):
+        if what == "frames":
+            transfer_sequence(src, ident, model=model)
+        else:
+            transfer(bad, ident, finetune_steps=0, model=model)
+
+
+def test_fine_tuning_to_the_consensus_moves_the_answer_towards_it(tiny_dataset, tiny_model):
+    """The default fine-tune (reference "consensus") teaches the network its refined result: the
+    tuned copy's own answer ends nearer the consensus than the untuned answer was."""
+    model, _ = tiny_model
+    src, ident = _pair(tiny_dataset)
+    ff = transfer(src, ident, finetune_steps=0, model=model, refine=False)
+    target = transfer(src, ident, finetune_steps=0, model=model, refine=True)
+    tuned = transfer(src, ident, finetune_steps=20, model=model, refine=False)
+    before, after = (np.linalg.norm(x - target, axis=1).mean() for x in (ff, tuned))
+    assert after < 0.8 * before
+
+
+def test_fine_tuning_references_are_checked(tiny_dataset, tiny_model):
+    from nit_addon.finetune import FinetuneConfig, finetune
+
+    model, _ = tiny_model
+    src, ident = (torch.from_numpy(x.astype(np.float32)) for x in _pair(tiny_dataset))
+    with pytest.raises(ValueError, match="reference must be one of"):
+        finetune(model, src[None], ident, None, FinetuneConfig(steps=1, reference="truth"))
+    with pytest.raises(ValueError, match="needs the refined results"):
+        finetune(model, src[None], ident, None, FinetuneConfig(steps=1))
+    for reference in ("prior", "identity"):
+        out = transfer(
+            src.numpy(),
+            ident.numpy(),
+            finetune_steps=2,
+            model=model,
+            refine=False,
+            finetune_reference=reference,
+        )
+        assert np.isfinite(out).all()

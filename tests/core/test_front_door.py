@@ -1,0 +1,147 @@
+"""The core's front door: what it offers, what it needs, and that the adapters use nothing else."""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import nit_addon as nit
+
+ROOT = Path(__file__).resolve().parents[2]
+ADAPTERS = [
+    *sorted((ROOT / "operators").glob("*.py")),
+    *sorted((ROOT / "panels").glob("*.py")),
+    *sorted((ROOT / "blender").glob("*.py")),
+    ROOT / "__init__.py",
+    ROOT / "nit_batch.py",
+    ROOT / "nit_demo.py",
+]
+
+
+def _imports(path: Path) -> list[tuple[str, list[str]]]:
+    """(module, names) of every import in a file, relative ones with their dots."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            out.append(("." * node.level + (node.module or ""), [a.name for a in node.names]))
+        elif isinstance(node, ast.Import):
+            out += [(a.name, []) for a in node.names]
+    return out
+
+
+def _dynamic_imports(path: Path) -> list[str]:
+    """Calls that import a module by name at run time (import_module, __import__)."""
+    calls = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Call):
+            f = node.func
+            name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+            if name in ("import_module", "__import__"):
+                calls.append(ast.unparse(node))
+    return calls
+
+
+def test_the_adapters_reach_the_core_only_through_its_front_door():
+    for path in ADAPTERS:
+        assert not _dynamic_imports(path), f"{path.relative_to(ROOT)}: {_dynamic_imports(path)}"
+        for module, names in _imports(path):
+            where = f"{path.relative_to(ROOT)} imports {module} {names}"
+            assert not module.lstrip(".").startswith("nit_addon."), where
+            if module.endswith("nit_addon"):  # from nit_addon import X: X must be a door name
+                assert set(names) <= set(nit.__all__), where
+
+
+def test_run_time_modules_never_import_the_offline_tools():
+    for path in sorted((ROOT / "nit_addon").glob("*.py")):
+        for module, _ in _imports(path):
+            if path.name == "cli.py" and module in (".lab.commands", "tqdm"):
+                continue  # guarded: the offline commands and a progress bar, where installed
+            assert "lab" not in module.split("."), f"{path.name} imports {module}"
+            assert module.split(".")[0] not in {"anny", "matplotlib", "tqdm", "bpy"}, path.name
+
+
+def test_no_public_function_takes_a_private_keyword():
+    for name in nit.__all__:
+        obj = getattr(nit, name)
+        if inspect.isfunction(obj):
+            private = [p for p in inspect.signature(obj).parameters if p.startswith("_")]
+            assert not private, f"{name} takes {private}"
+
+
+def test_a_network_transfer_needs_none_of_the_offline_tools():
+    """A fresh interpreter where anny, matplotlib, tqdm and bpy cannot be imported transfers with
+    the shipped weights and gets the same body as here."""
+    s = nit.load_samples()
+    want = nit.transfer(s["walk"][3], s["rest"]["Bruno"], finetune_steps=0, refine=False)
+    script = f"""
+import sys
+for name in ("anny", "matplotlib", "tqdm", "bpy"):
+    sys.modules[name] = None
+sys.path.insert(0, {str(ROOT)!r})
+import numpy as np
+import nit_addon
+s = nit_addon.load_samples()
+out = nit_addon.transfer(s["walk"][3], s["rest"]["Bruno"], finetune_steps=0, refine=False)
+sys.stdout.buffer.write(out.tobytes())
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300)
+    assert r.returncode == 0, r.stderr.decode()[-3000:]
+    got = np.frombuffer(r.stdout, dtype=np.float32).reshape(want.shape)
+    assert np.array_equal(got, want)
+
+
+def test_prior_transfer_factorises_a_repeated_identity_once():
+    from nit_addon import api
+
+    s = nit.load_samples()
+    ident = s["rest"]["Chloe"] + np.float32(0.25)  # an identity no other test uses
+    first = nit.prior_transfer(s["walk"][0], ident)
+    cached = len(api._PRIORS)
+    entry = api._prior(nit.body(ident))
+    again = nit.prior_transfer(s["walk"][0], ident)
+    assert len(api._PRIORS) == cached and api._prior(nit.body(ident)) is entry
+    assert np.array_equal(first, again)
+
+
+def test_the_sequence_iterator_yields_progress_then_frames():
+    s = nit.load_samples()
+    events = list(
+        nit.iter_transfer_sequence(
+            s["walk"][:5], s["rest"]["Bruno"], finetune="identity", finetune_steps=3, chunk=2
+        )
+    )
+    progress = [e for e in events if isinstance(e, nit.Progress)]
+    frames = [e for e in events if isinstance(e, nit.Frames)]
+    assert [(p.stage, p.done, p.total) for p in progress] == [
+        ("fine-tune", k, 3) for k in (1, 2, 3)
+    ]
+    assert events[: len(progress)] == progress  # the fine-tune comes before any frame
+    assert [f.start for f in frames] == [0, 2, 4]
+    assert [len(f.vertices) for f in frames] == [2, 2, 1]
+    whole = nit.transfer_sequence(
+        s["walk"][:5], s["rest"]["Bruno"], finetune="identity", finetune_steps=3, chunk=2
+    )
+    assert np.array_equal(np.concatenate([f.vertices for f in frames]), whole)
+
+
+def test_the_prior_method_behind_transfer_is_prior_transfer():
+    s = nit.load_samples()
+    a = nit.transfer(s["walk"][2], s["rest"]["Bruno"], method="prior")
+    assert np.array_equal(a, nit.prior_transfer(s["walk"][2], s["rest"]["Bruno"]))
+    seq = nit.transfer_sequence(s["walk"][:3], s["rest"]["Bruno"], method="prior")
+    assert np.array_equal(seq[2], a)
+
+
+def test_a_body_is_checked_once_and_passes_through():
+    s = nit.load_samples()
+    b = nit.body(s["rest"]["Ada"], "identity 'Ada'")
+    assert nit.body(b) is b
+    assert b.vertices.dtype == np.float32 and b.vertices.shape == (13718, 3)
+    assert np.array_equal(
+        nit.prior_transfer(s["walk"][1], b), nit.prior_transfer(s["walk"][1], s["rest"]["Ada"])
+    )

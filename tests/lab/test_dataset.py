@@ -1,0 +1,198 @@
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from nit_addon.lab.dataset import load_dataset, make_dataset
+
+pytestmark = pytest.mark.slow
+FILES = ("vertices.npy", "identity.npy", "pose.npy", "faces.npy", "meta.json")
+
+
+def test_format(tiny_dataset):
+    ds = tiny_dataset
+    n_lab, n_weak = 4 * 5, 2 * 3
+    assert ds.vertices.shape == (n_lab + n_weak, 13718, 3) and ds.vertices.dtype == np.float32
+    assert ds.identity.dtype == np.int32 and ds.pose.dtype == np.int32
+    assert ds.faces.shape == (27420, 3)
+    assert (ds.pose[:n_lab] >= 0).all() and (ds.pose[n_lab:] == -1).all()  # labelled first
+    assert ds.meta["seed"] == 7 and len(ds.meta["identities"]) == 6 and len(ds.meta["poses"]) == 5
+    assert np.isfinite(ds.vertices).all()
+    heights = np.ptp(ds.vertices[:n_lab:5, :, 2], axis=1)  # identities in the rest pose
+    assert (heights > 0.9).all() and (heights < 2.3).all()  # metres, not centimetres
+
+
+def test_labels_mean_what_they_say(tiny_dataset, template):
+    """Same identity -> same rest shape up to pose; same pose label -> same joint angles for all."""
+    from nit_addon.geometry import mean_vertex_error_mm
+
+    ds = tiny_dataset
+    assert ds.meta["poses"][0]["family"] == "rest"
+    for i in range(4):
+        assert ds.identity[ds.find(i, 0)] == i
+    rest_a, rest_b = ds.vertices[ds.find(0, 0)], ds.vertices[ds.find(1, 0)]
+    assert mean_vertex_error_mm(rest_a, rest_b) > 5  # two identities differ
+    # pose 0 of identity 0 is anny's own rest body: pelvis-centred A-pose
+    assert np.abs(rest_a.mean(axis=0)).max() < 0.2
+
+
+def test_splits_hold_out_identities_and_poses(tiny_dataset):
+    ds = tiny_dataset
+    tid, tpose = set(ds.meta["test_identities"]), set(ds.meta["test_poses"])
+    train, pose_test, id_test = (ds.split(s) for s in ("train", "pose_test", "id_test"))
+    assert len(pose_test) and len(id_test)
+    assert not set(train) & (set(pose_test) | set(id_test))
+    assert not tid & set(ds.identity[train].tolist())
+    assert not tpose & set(ds.pose[train].tolist())
+    assert set(ds.identity[pose_test].tolist()) <= tid and set(ds.pose[pose_test].tolist()) <= tpose
+    assert set(ds.identity[id_test].tolist()) <= tid and not set(ds.pose[id_test].tolist()) & tpose
+
+
+def test_out_of_distribution_sets_have_ground_truth(tiny_dataset):
+    ext = load_dataset(tiny_dataset.path / "extreme")
+    dressed = load_dataset(tiny_dataset.path / "dressed")
+    assert ext.vertices.shape == (1 * 2, 13718, 3)  # rest + the one test pose
+    assert all(i["kind"] == "extreme" for i in ext.meta["identities"])
+    assert all(i["garments"] for i in dressed.meta["identities"])
+    assert [p["parent_pose"] for p in dressed.meta["poses"]] == [
+        0,
+        *tiny_dataset.meta["test_poses"],
+    ]
+
+
+def test_motion_set_holds_gait_cycles_of_the_held_out_identities(tiny_dataset):
+    motion = load_dataset(tiny_dataset.path / "motion")
+    seqs = motion.meta["sequences"]
+    assert [s["family"] for s in seqs] == ["walk", "run"] and all(
+        len(s["poses"]) == 4 for s in seqs
+    )
+    assert motion.meta["parent_identities"] == tiny_dataset.meta["test_identities"]
+    rest = motion.vertices[motion.find(0, 0)]
+    parent_rest = tiny_dataset.vertices[tiny_dataset.find(motion.meta["parent_identities"][0], 0)]
+    assert np.array_equal(rest, parent_rest)  # the same bodies as in the parent set
+    walk = np.stack([motion.vertices[motion.find(0, p)] for p in seqs[0]["poses"]])
+    assert np.abs(np.diff(walk, axis=0)).max() > 0.05  # the frames move
+
+
+def test_garments_are_skinned_with_the_body():
+    """A dressed body minus the same body undressed is the garment layer, in the rest pose and,
+    moved with the skeleton, in any other pose: exact ground truth for the dressed set."""
+    from nit_addon.lab import poses as P
+    from nit_addon.lab import synth
+
+    body = synth.BodyModel()
+    plain = synth.Identity({"weight": 0.7}, {})
+    dressed = synth.Identity({"weight": 0.7}, {}, garments=("hat", "skirt"))
+    walk = P.family_pose("walk", np.random.default_rng(0), strength=1.0, phase=1.0)
+    rest = dict.fromkeys(P.DOFS, 0.0)
+    v = body.generate([plain, dressed, plain, dressed], [rest, rest, walk, walk])
+    moved_rest = np.linalg.norm(v[1] - v[0], axis=1)
+    moved_walk = np.linalg.norm(v[3] - v[2], axis=1)
+    # a layer, not the whole body
+    assert moved_rest.max() > 0.04 and (moved_rest > 1e-4).mean() < 0.5
+    assert np.allclose(moved_rest, moved_walk, atol=0.02)  # same thickness after skinning
+
+
+def _digest(path):
+    return {f: hashlib.sha256((path / f).read_bytes()).hexdigest() for f in FILES}
+
+
+def test_same_seed_gives_byte_identical_files(tmp_path, tiny_dataset):
+    kw = dict(
+        identities=4,
+        poses=5,
+        weak_identities=2,
+        weak_poses_per_identity=3,
+        seed=7,
+        test_identities=2,
+        test_poses=1,
+        extreme_identities=1,
+        dressed_identities=2,
+        motion_frames=4,
+        progress=False,
+    )
+    again = make_dataset(tmp_path / "again", **kw)
+    assert _digest(again) == _digest(tiny_dataset.path)
+    assert _digest(again / "dressed") == _digest(tiny_dataset.path / "dressed")
+    other = make_dataset(tmp_path / "other", **(kw | {"seed": 8}))
+    assert _digest(other)["vertices.npy"] != _digest(again)["vertices.npy"]
+
+
+def test_existing_output_is_not_overwritten(tiny_dataset):
+    before = _digest(tiny_dataset.path)
+    with pytest.raises(FileExistsError, match="already exists"):
+        make_dataset(tiny_dataset.path, identities=3, poses=5, progress=False)
+    assert _digest(tiny_dataset.path) == before
+
+
+def test_bad_counts_are_refused_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="test poses"):
+        make_dataset(tmp_path / "x", identities=4, poses=2, progress=False)
+    assert not list(tmp_path.iterdir())
+
+
+def test_ctrl_c_leaves_nothing_behind(tmp_path):
+    out = tmp_path / "big"
+    cmd = [
+        sys.executable,
+        "-m",
+        "nit_addon.cli",
+        "make-dataset",
+        str(out),
+        "--identities",
+        "40",
+        "--poses",
+        "40",
+        "--weak-identities",
+        "0",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not any(
+        p.name.startswith(".big.tmp") for p in tmp_path.iterdir()
+    ):
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "nothing was written" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_reports_errors_without_a_traceback(tiny_dataset):
+    env = dict(os.environ)
+    r = subprocess.run(
+        [sys.executable, "-m", "nit_addon.cli", "make-dataset", str(tiny_dataset.path)],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert r.returncode == 2
+    assert "already exists" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_preview_draws_a_contact_sheet(tiny_dataset, tmp_path):
+    from PIL import Image
+
+    from nit_addon.lab.preview import preview_dataset
+
+    png = preview_dataset(tiny_dataset.path, tmp_path / "sheet.png")
+    img = np.asarray(Image.open(png).convert("L"), dtype=float)
+    assert img.shape[0] > 300 and img.shape[1] > 300
+    assert img.std() > 10  # bodies drawn, not a blank page
+
+
+def test_meta_records_every_parameter(tiny_dataset):
+    meta = json.loads((tiny_dataset.path / "meta.json").read_text())
+    assert all("phenotypes" in i and "local_changes" in i for i in meta["identities"])
+    assert all(
+        len(p["dofs"]) == len(meta["poses"][0]["dofs"]) for p in meta["poses"] + meta["weak_poses"]
+    )
+    assert meta["generator"].startswith("nit-extanny")

@@ -1,0 +1,78 @@
+import numpy as np
+import pytest
+
+from nit_addon.lab.evaluate import (
+    baseline_methods,
+    cumulative_plot,
+    evaluate,
+    markdown_table,
+    triplets,
+)
+
+pytestmark = pytest.mark.slow
+
+
+def test_pose_test_triplets_pair_distinct_held_out_identities(tiny_dataset):
+    ds = tiny_dataset
+    cases = triplets(ds, "pose-test")
+    tids, tposes = ds.meta["test_identities"], ds.meta["test_poses"]
+    assert len(cases) == len(tids) * (len(tids) - 1) * len(tposes)
+    for c in cases:
+        assert not np.array_equal(c.source_rest, c.identity)  # source and target differ
+        assert c.family == ds.meta["poses"][tposes[0]]["family"]
+
+
+def test_validation_triplets_share_no_body_with_the_test_sets(tiny_dataset):
+    """Training identities in the held-out poses: none of the test identities, and no mesh that the
+    train split holds (training never reads them)."""
+    ds = tiny_dataset
+    tids, tposes = ds.meta["test_identities"], ds.meta["test_poses"]
+    cases = triplets(ds, "validation")
+    ids = [i for i in range(ds.meta["labelled_identities"]) if i not in tids]
+    assert len(cases) == len(ids) * (len(ids) - 1) * len(tposes) > 0
+    train = ds.vertices[ds.meta["splits"]["train"]]
+    tests = np.concatenate(
+        [ds.vertices[[ds.find(i, p) for p in range(len(ds.meta["poses"]))]] for i in tids]
+    )
+    for c in cases:
+        for body in (c.source, c.truth):
+            assert not (np.abs(train - body).max(axis=(1, 2)) == 0).any()
+        for body in (c.source, c.identity, c.truth):
+            assert not (np.abs(tests - body).max(axis=(1, 2)) == 0).any()
+
+
+def test_ood_triplets_use_the_ood_identity_as_target(tiny_dataset):
+    from nit_addon.lab.dataset import load_dataset
+
+    sub = load_dataset(tiny_dataset.path / "dressed")
+    cases = triplets(tiny_dataset, "dressed")
+    assert len(cases) == len(sub.meta["identities"]) * 1 * len(tiny_dataset.meta["test_identities"])
+    assert any(np.array_equal(cases[0].identity, sub.vertices[k]) for k in range(len(sub.vertices)))
+
+
+def test_unknown_set_is_named(tiny_dataset):
+    with pytest.raises(ValueError, match="unknown evaluation set 'motion'"):
+        triplets(tiny_dataset, "motion")
+
+
+def test_baselines_rank_as_expected(tiny_dataset, tmp_path):
+    """The oracle (given the source's rest pose) beats the prior, which beats copying the source."""
+    res = evaluate(triplets(tiny_dataset, "id-test"), baseline_methods())
+    copy, oracle, prior = (
+        res[k]["mean_mm"] for k in ("copy source", "oracle deformation transfer", "rotation prior")
+    )
+    assert oracle < prior < copy
+    assert (
+        res["rotation prior"]["per_vertex_mm"].shape[0] == res["rotation prior"]["triplets"] * 13718
+    )
+    cumulative_plot(res, tmp_path / "curve.png")
+    assert (tmp_path / "curve.png").stat().st_size > 10_000
+    assert "rotation prior" in markdown_table({"id-test": res})
+
+
+def test_motion_evaluation_reports_error_and_jitter(tiny_dataset):
+    from nit_addon.lab.evaluate import motion_evaluation
+
+    res = motion_evaluation(tiny_dataset, model=None, max_cases=2)
+    assert set(res) == {"prior"}
+    assert 0 < res["prior"]["error_mm"] < 60 and res["prior"]["jitter_mm"] > 0

@@ -1,0 +1,154 @@
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from nit_addon.lab.train import TrainConfig, Triplets, train
+
+pytestmark = pytest.mark.slow
+
+
+def _cfg(ds, **kw):
+    return TrainConfig(dataset=str(ds.path), batch_size=4, checkpoint_every=2, epochs=3, **kw)
+
+
+def test_triplets_follow_section_3_4(tiny_dataset):
+    ds = tiny_dataset
+    trip = Triplets(ds, _cfg(ds))
+    rows = trip.at_epoch(0)
+    train_set = set(ds.split("train").tolist())
+    # each mesh once a target
+    assert len(rows) == len(train_set) and set(rows[:, 1].tolist()) == train_set
+    for s, a, same, gt in rows:
+        assert ds.identity[s] != ds.identity[a] and ds.identity[same] == ds.identity[a]
+        if gt >= 0:  # labelled: the ground truth is the target's identity in the source's pose
+            assert (
+                ds.pose[gt] == ds.pose[s] and ds.identity[gt] == ds.identity[a] and gt in train_set
+            )
+    assert (rows[:, 3] >= 0).any() and (rows[:, 3] < 0).any()
+    later = trip.at_epoch(5)
+    changed = (later != rows).any(axis=1).mean()
+    assert 0 < changed <= 0.1 + 1e-9  # a tenth re-sampled every 5 epochs
+    assert np.array_equal(trip.at_epoch(4), rows) and np.array_equal(trip.at_epoch(5), later)
+
+
+def test_no_labels_means_every_triplet_is_weak(tiny_dataset):
+    rows = Triplets(tiny_dataset, _cfg(tiny_dataset, labelled_fraction=0.0)).at_epoch(0)
+    assert (rows[:, 3] < 0).all()
+
+
+def test_without_weak_triplets_every_target_is_labelled(tiny_dataset):
+    ds = tiny_dataset
+    rows = Triplets(ds, _cfg(ds, weak_triplets=False)).at_epoch(0)
+    train_split = ds.split("train")
+    assert (rows[:, 3] >= 0).all() and len(rows) == int((ds.pose[train_split] >= 0).sum())
+    for s, a, _same, gt in rows:
+        assert ds.pose[gt] == ds.pose[s] and ds.identity[gt] == ds.identity[a] != ds.identity[s]
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_interrupted_training_resumes_with_no_loss_of_progress(tiny_dataset, tmp_path, mirror):
+    cfg = TrainConfig(**{**_cfg(tiny_dataset).__dict__, "mirror": mirror})
+    straight = train(
+        TrainConfig(**{**cfg.__dict__, "max_steps": 5}), tmp_path / "straight", progress=False
+    )
+    train(TrainConfig(**{**cfg.__dict__, "max_steps": 3}), tmp_path / "chunks", progress=False)
+    resumed = train(
+        TrainConfig(**{**cfg.__dict__, "max_steps": 5}), tmp_path / "chunks", progress=False
+    )
+    assert resumed["global_step"] == straight["global_step"] == 5
+    assert resumed["checksums"] == straight["checksums"]
+    log = (tmp_path / "chunks" / "log.csv").read_text().splitlines()
+    # header + steps 1..5, none twice
+    assert log[0].startswith("step,epoch,lr,total") and len(log) == 6
+    ck = torch.load(tmp_path / "chunks" / "checkpoint.pt", weights_only=True)
+    assert ck["global_step"] == 5
+
+
+def test_a_run_folder_refuses_another_configuration(tiny_dataset, tmp_path):
+    cfg = _cfg(tiny_dataset)
+    train(TrainConfig(**{**cfg.__dict__, "max_steps": 1}), tmp_path / "run", progress=False)
+    with pytest.raises(ValueError, match="another configuration"):
+        train(
+            TrainConfig(**{**cfg.__dict__, "max_steps": 2, "lr": 5e-4}),
+            tmp_path / "run",
+            progress=False,
+        )
+
+
+def test_unknown_config_keys_are_named():
+    with pytest.raises(ValueError, match="unknown training option.*learning_rate"):
+        TrainConfig.from_dict({"learning_rate": 1})
+
+
+def test_two_process_ddp_keeps_replicas_identical(tiny_dataset, tmp_path):
+    out = tmp_path / "ddp"
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node=2",
+        "-m",
+        "nit_addon.cli",
+        "train",
+        "--dataset",
+        str(tiny_dataset.path),
+        "--out",
+        str(out),
+        "--batch-size",
+        "4",
+        "--max-steps",
+        "3",
+        "--quiet",
+    ]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rep = json.loads((out / "replicas.json").read_text())
+    assert rep["world_size"] == 2 and len(set(rep["checksums"])) == 1
+    assert torch.load(out / "checkpoint.pt", weights_only=True)["global_step"] == 3
+
+
+def test_init_weights_start_the_run(tiny_dataset, tmp_path):
+    from nit_addon import new_model, save_model
+    from nit_addon.lab.train import _checksum
+
+    torch.manual_seed(7)
+    start = new_model()
+    torch.nn.init.normal_(start.out.linear.weight, std=1e-3)  # not what a fresh run would draw
+    save_model(start, tmp_path / "start.safetensors")
+    cfg = _cfg(tiny_dataset, init=str(tmp_path / "start.safetensors"), max_steps=0)
+    assert train(cfg, tmp_path / "run", progress=False)["checksums"] == [_checksum(start)]
+    with pytest.raises(ValueError, match="init weights"):
+        bad = TrainConfig(**{**cfg.__dict__, "model": type(cfg.model)(channels=(8, 16, 32, 32))})
+        train(bad, tmp_path / "other", progress=False)
+
+
+def test_aligned_truth_removes_the_placement_from_l_rec(tiny_dataset, tmp_path):
+    """A fresh network outputs its base exactly (zero-initialised last layer): on the first step
+    l_rec is then the truth's distance to the base, which rigid alignment can only shrink."""
+    rec = {}
+    for align in (False, True):
+        train(
+            _cfg(tiny_dataset, align_truth=align, max_steps=1),
+            tmp_path / str(align),
+            progress=False,
+        )
+        row = (tmp_path / str(align) / "log.csv").read_text().splitlines()[1].split(",")
+        rec[align] = float(row[5])
+    assert rec[False] > 0 and rec[True] < 0.9 * rec[False]
+
+
+def test_mirrored_triplets_change_the_training(tiny_dataset, tmp_path):
+    cfg = _cfg(tiny_dataset)
+    plain = train(
+        TrainConfig(**{**cfg.__dict__, "max_steps": 2}), tmp_path / "plain", progress=False
+    )
+    mirrored_cfg = TrainConfig(**{**cfg.__dict__, "max_steps": 2, "mirror": True})
+    mirrored = train(mirrored_cfg, tmp_path / "mirror", progress=False)
+    assert plain["checksums"] != mirrored["checksums"]
