@@ -30,6 +30,18 @@ class NitOperator(bpy.types.Operator):
             self.report({"INFO"}, message)
         return {"FINISHED"}
 
+    def start_modal(self, context, interval: float) -> set[str]:
+        """Run ``modal`` on a timer of ``interval`` seconds (the UI paths of long jobs)."""
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(interval, window=context.window)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def stop_timer(self, context) -> None:
+        if getattr(self, "_timer", None) is not None:
+            context.window_manager.event_timer_remove(self._timer)
+            self._timer = None
+
     def fail(self, e: Exception) -> set[str]:
         """Report ``e`` as one readable line; unexpected errors also print their traceback."""
         if isinstance(e, NitError | ValueError):

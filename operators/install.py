@@ -187,10 +187,7 @@ class NIT_OT_install_dependencies(NitOperator):
         )
         self.reader.start()
         self.report({"INFO"}, self.download_note(context))
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.5, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        return self.start_modal(context, 0.5)
 
     def modal(self, context, event):
         if event.type == "ESC" and event.value == "PRESS":
@@ -223,7 +220,7 @@ class NIT_OT_install_dependencies(NitOperator):
         self.stop(context)
 
     def stop(self, context):
-        context.window_manager.event_timer_remove(self._timer)
+        self.stop_timer(context)
         context.workspace.status_text_set(None)
         if self.constraints and os.path.exists(self.constraints):
             os.remove(self.constraints)

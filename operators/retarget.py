@@ -226,10 +226,7 @@ class NIT_OT_retarget_animation(NitOperator):
             return self.finish(context)
         except Exception as e:
             return self.fail(e)
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.01, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        return self.start_modal(context, 0.01)
 
     def modal(self, context, event):
         if event.type == "ESC" and event.value == "PRESS":
@@ -257,11 +254,6 @@ class NIT_OT_retarget_animation(NitOperator):
         """Blender ends the modal bake (a closed window, quitting): clean up as for Esc."""
         self.stop_timer(context)
         self._work.close()
-
-    def stop_timer(self, context):
-        if getattr(self, "_timer", None) is not None:
-            context.window_manager.event_timer_remove(self._timer)
-            self._timer = None
 
     def finish(self, context):
         self.report({"INFO"}, f"NIT: made {self.result.name!r}")

@@ -1,7 +1,6 @@
 import os
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from nit_addon.template import load_template
@@ -10,14 +9,6 @@ from nit_addon.template import load_template
 @pytest.fixture(scope="session")
 def template():
     return load_template()
-
-
-def random_rigid(rng, translate=1.0):
-    """(3, 3) proper rotation as applied to row vectors, and a (3,) translation."""
-    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    if np.linalg.det(q) < 0:
-        q[:, 0] *= -1
-    return q, rng.normal(size=3) * translate
 
 
 @pytest.fixture(scope="session")

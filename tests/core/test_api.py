@@ -14,21 +14,20 @@ from nit_addon import (
 from nit_addon.lab.train import _checksum
 from nit_addon.model import ModelConfig
 
-pytestmark = pytest.mark.slow
+
+def _pair(s):
+    """A pose source (Ada walking) and another identity at rest (Bruno)."""
+    return np.asarray(s["walk"][2]), np.asarray(s["rest"]["Bruno"])
 
 
-def _pair(ds, a=(0, 2), b=(1, 0)):
-    return np.asarray(ds.vertices[ds.find(*a)]), np.asarray(ds.vertices[ds.find(*b)])
-
-
-def test_weights_round_trip_with_their_card(tiny_model):
-    model, path = tiny_model
+def test_weights_round_trip_with_their_card(shipped_model):
+    model, path = shipped_model
     again = load_model(path)
     assert _checksum(again) == _checksum(model)
     assert model_card(path) == {"note": "test"}
 
 
-def test_missing_corrupt_and_foreign_weights_are_named(tmp_path, tiny_model):
+def test_missing_corrupt_and_foreign_weights_are_named(tmp_path, shipped_model):
     with pytest.raises(WeightsError, match="no weights file"):
         load_model(tmp_path / "absent.safetensors")
     junk = tmp_path / "junk.safetensors"
@@ -51,16 +50,16 @@ def test_missing_corrupt_and_foreign_weights_are_named(tmp_path, tiny_model):
 
 
 @pytest.mark.parametrize("refine", [False, True])
-def test_transfer_shape_feed_forward_and_refined(tiny_dataset, tiny_model, refine):
-    model, _ = tiny_model
-    src, ident = _pair(tiny_dataset)
+def test_transfer_shape_feed_forward_and_refined(samples, shipped_model, refine):
+    model, _ = shipped_model
+    src, ident = _pair(samples)
     out = transfer(src, ident, finetune_steps=0, model=model, refine=refine)
     assert out.shape == (13718, 3) and out.dtype == np.float32 and np.isfinite(out).all()
 
 
-def test_fine_tuning_is_private_and_deterministic(tiny_dataset, tiny_model):
-    model, _ = tiny_model
-    src, ident = _pair(tiny_dataset)
+def test_fine_tuning_is_private_and_deterministic(samples, shipped_model):
+    model, _ = shipped_model
+    src, ident = _pair(samples)
     before = _checksum(model)
     a = transfer(src, ident, finetune_steps=5, model=model)
     b = transfer(src, ident, finetune_steps=5, model=model)
@@ -70,9 +69,9 @@ def test_fine_tuning_is_private_and_deterministic(tiny_dataset, tiny_model):
 
 
 @pytest.mark.parametrize("refine", [False, True])
-def test_result_follows_a_moved_and_turned_source(tiny_dataset, tiny_model, refine):
-    model, _ = tiny_model
-    src, ident = _pair(tiny_dataset)
+def test_result_follows_a_moved_and_turned_source(samples, shipped_model, refine):
+    model, _ = shipped_model
+    src, ident = _pair(samples)
     base = transfer(src, ident, finetune_steps=0, model=model, refine=refine).astype(np.float64)
     c, s = np.cos(1.1), np.sin(1.1)
     rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
@@ -81,7 +80,7 @@ def test_result_follows_a_moved_and_turned_source(tiny_dataset, tiny_model, refi
     assert np.abs(moved - (base @ rz.T + shift)).max() < 1e-3
 
 
-def test_refinement_is_the_consensus_of_its_four_answers(tiny_dataset, tiny_model):
+def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model):
     """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
     answers (the source's body in the identity's pose) to the source, the last weighted by the
     gate."""
@@ -91,9 +90,9 @@ def test_refinement_is_the_consensus_of_its_four_answers(tiny_dataset, tiny_mode
     from nit_addon.refine import GATE_MM, GATE_POWER
     from nit_addon.template import load_template
 
-    model, _ = tiny_model
+    model, _ = shipped_model
     t = load_template()
-    src, ident = _pair(tiny_dataset)
+    src, ident = _pair(samples)
     src, back, pelvis = to_canonical(src.astype(np.float64))  # mirror images are taken facing -Y
     ident = to_canonical(ident.astype(np.float64))[0]
 
@@ -138,11 +137,10 @@ def test_the_gate_turns_down_a_cycle_that_disagrees():
         assert cycle_weight(answer, cycle)[0] == pytest.approx(expect, rel=0.15)
 
 
-def test_sequence_modes(tiny_dataset, tiny_model):
-    model, _ = tiny_model
-    ds = tiny_dataset
-    poses = np.stack([np.asarray(ds.vertices[ds.find(0, p)]) for p in (1, 2, 3)])
-    ident = np.asarray(ds.vertices[ds.find(1, 0)])
+def test_sequence_modes(samples, shipped_model):
+    model, _ = shipped_model
+    poses = np.asarray(samples["walk"][1:4])
+    ident = np.asarray(samples["rest"]["Bruno"])
     none = transfer_sequence(poses, ident, finetune="none", model=model)
     assert none.shape == poses.shape
     assert np.allclose(
@@ -170,9 +168,9 @@ def test_sequence_modes(tiny_dataset, tiny_model):
         ("frames", "frames"),
     ],
 )
-def test_bad_input_is_named(tiny_dataset, tiny_model, what, message):
-    model, _ = tiny_model
-    src, ident = _pair(tiny_dataset)
+def test_bad_input_is_named(samples, shipped_model, what, message):
+    model, _ = shipped_model
+    src, ident = _pair(samples)
     bad = {
         "empty": np.zeros((0, 3)),
         "short": np.zeros((100, 3)),
@@ -186,11 +184,11 @@ def test_bad_input_is_named(tiny_dataset, tiny_model, what, message):
             transfer(bad, ident, finetune_steps=0, model=model)
 
 
-def test_fine_tuning_to_the_consensus_moves_the_answer_towards_it(tiny_dataset, tiny_model):
+def test_fine_tuning_to_the_consensus_moves_the_answer_towards_it(samples, shipped_model):
     """The default fine-tune (reference "consensus") teaches the network its refined result: the
     tuned copy's own answer ends nearer the consensus than the untuned answer was."""
-    model, _ = tiny_model
-    src, ident = _pair(tiny_dataset)
+    model, _ = shipped_model
+    src, ident = _pair(samples)
     ff = transfer(src, ident, finetune_steps=0, model=model, refine=False)
     target = transfer(src, ident, finetune_steps=0, model=model, refine=True)
     tuned = transfer(src, ident, finetune_steps=20, model=model, refine=False)
@@ -198,11 +196,11 @@ def test_fine_tuning_to_the_consensus_moves_the_answer_towards_it(tiny_dataset, 
     assert after < 0.8 * before
 
 
-def test_fine_tuning_references_are_checked(tiny_dataset, tiny_model):
+def test_fine_tuning_references_are_checked(samples, shipped_model):
     from nit_addon.finetune import FinetuneConfig, finetune
 
-    model, _ = tiny_model
-    src, ident = (torch.from_numpy(x.astype(np.float32)) for x in _pair(tiny_dataset))
+    model, _ = shipped_model
+    src, ident = (torch.from_numpy(x.astype(np.float32)) for x in _pair(samples))
     with pytest.raises(ValueError, match="reference must be one of"):
         finetune(model, src[None], ident, None, FinetuneConfig(steps=1, reference="truth"))
     with pytest.raises(ValueError, match="needs the refined results"):

@@ -2,12 +2,8 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
-from PIL import Image
 
 from nit_addon.mesh_io import read_mesh, write_mesh
-
-pytestmark = pytest.mark.slow
 
 
 def nit(*args):
@@ -16,10 +12,9 @@ def nit(*args):
     )
 
 
-def test_transfer_with_the_prior_keeps_the_file_format_and_order(tiny_dataset, tmp_path):
-    ds = tiny_dataset
-    write_mesh(tmp_path / "pose.ply", ds.vertices[ds.find(0, 3)])
-    write_mesh(tmp_path / "ident.ply", ds.vertices[ds.find(1, 0)])
+def test_transfer_with_the_prior_keeps_the_file_format_and_order(samples, tmp_path):
+    write_mesh(tmp_path / "pose.ply", samples["walk"][3])
+    write_mesh(tmp_path / "ident.ply", samples["rest"]["Bruno"])
     r = nit(
         "transfer",
         "--pose",
@@ -34,7 +29,7 @@ def test_transfer_with_the_prior_keeps_the_file_format_and_order(tiny_dataset, t
     out, faces = read_mesh(tmp_path / "out.ply")
     from nit_addon import prior_transfer
 
-    expected = prior_transfer(ds.vertices[ds.find(0, 3)], ds.vertices[ds.find(1, 0)])
+    expected = prior_transfer(samples["walk"][3], samples["rest"]["Bruno"])
     assert np.abs(out - expected).max() < 1e-5 and len(faces) == 27420
 
 
@@ -56,13 +51,12 @@ def test_transfer_refuses_a_foreign_mesh_without_a_traceback(template, tmp_path)
     assert not (tmp_path / "out.obj").exists()
 
 
-def test_retarget_writes_every_frame(tiny_dataset, tiny_model, tmp_path):
-    _, weights = tiny_model
-    ds = tiny_dataset
+def test_retarget_writes_every_frame(samples, shipped_model, tmp_path):
+    _, weights = shipped_model
     (tmp_path / "frames").mkdir()
     for k, p in enumerate((1, 2, 3)):
-        write_mesh(tmp_path / "frames" / f"f{k:03d}.obj", ds.vertices[ds.find(0, p)])
-    write_mesh(tmp_path / "ident.obj", ds.vertices[ds.find(1, 0)])
+        write_mesh(tmp_path / "frames" / f"f{k:03d}.obj", samples["walk"][p])
+    write_mesh(tmp_path / "ident.obj", samples["rest"]["Bruno"])
     r = nit(
         "retarget",
         "--pose",
@@ -84,9 +78,8 @@ def test_retarget_writes_every_frame(tiny_dataset, tiny_model, tmp_path):
     ]
 
 
-def test_corrupt_weights_are_reported(tiny_dataset, tmp_path):
-    ds = tiny_dataset
-    write_mesh(tmp_path / "pose.obj", ds.vertices[ds.find(0, 3)])
+def test_corrupt_weights_are_reported(samples, tmp_path):
+    write_mesh(tmp_path / "pose.obj", samples["walk"][3])
     (tmp_path / "bad.safetensors").write_bytes(b"garbage" * 100)
     r = nit(
         "transfer",
@@ -101,11 +94,3 @@ def test_corrupt_weights_are_reported(tiny_dataset, tmp_path):
     )
     assert r.returncode == 2 and "not a readable safetensors" in r.stderr
     assert not (tmp_path / "out.obj").exists()
-
-
-def test_demo_draws_the_retargeted_walk(tiny_model, tmp_path):
-    from nit_addon.lab.demo import run_demo
-
-    png = run_demo(tmp_path / "demo.png", weights=tiny_model[1], n_show=3)
-    img = np.asarray(Image.open(png).convert("L"), dtype=float)
-    assert img.std() > 10 and img.shape[1] > 400

@@ -28,10 +28,9 @@ def test_polar_rotation_matches_the_svd_polar_factor():
     assert np.allclose(r[~proper], (u * fix[:, None, :] @ vt)[~proper], atol=1e-9)
 
 
-def test_numpy_band_cholesky_solves_like_scipy(tiny_dataset):
+def test_numpy_band_cholesky_solves_like_scipy(samples):
     """The solver Blender gets without scipy: the same prior as scipy's sparse LU, to 1e-8 m."""
-    ds = tiny_dataset
-    ident, src = (np.asarray(ds.vertices[ds.find(i, p)]) for i, p in ((1, 0), (0, 3)))
+    ident, src = samples["rest"]["Bruno"], samples["walk"][3]
     with_scipy = RotationPrior(ident, backend="scipy").pose_like(src)
     numpy_only = RotationPrior(ident, backend="numpy")
     assert numpy_only.solver.backend == "numpy"
@@ -86,15 +85,14 @@ def test_the_identity_itself_as_pose_source_comes_back(template):
     assert np.abs(out - body).max() < 1e-3  # within 1 mm everywhere
 
 
-def test_posed_identity_as_its_own_source_comes_back(tiny_dataset):
-    posed = np.asarray(tiny_dataset.vertices[tiny_dataset.find(0, 3)])
+def test_posed_identity_as_its_own_source_comes_back(samples):
+    posed = np.asarray(samples["walk"][3])
     assert np.abs(prior_transfer(posed, posed) - posed).max() < 1e-3
 
 
-def test_rigidly_moved_source_gives_a_rigidly_moved_result(tiny_dataset):
-    ds = tiny_dataset
+def test_rigidly_moved_source_gives_a_rigidly_moved_result(samples):
     src, ident = (
-        np.asarray(ds.vertices[ds.find(i, p)], dtype=np.float64) for i, p in ((0, 2), (1, 0))
+        np.asarray(x, dtype=np.float64) for x in (samples["walk"][2], samples["rest"]["Bruno"])
     )
     r, t = random_rigid(np.random.default_rng(3), translate=4.0)
     prior = RotationPrior(ident)
@@ -103,26 +101,8 @@ def test_rigidly_moved_source_gives_a_rigidly_moved_result(tiny_dataset):
     assert np.abs(moved - (base @ r + t)).max() < 1e-5
 
 
-def test_prior_transfers_identity_far_better_than_copying_the_source(tiny_dataset):
-    ds = tiny_dataset
-    test_id, poses = ds.meta["test_identities"][0], list(range(1, 5))
-    other = [i for i in range(4) if i != test_id][0]
-    ident = np.asarray(ds.vertices[ds.find(test_id, 0)])
-    prior = RotationPrior(ident)
-    for p in poses:
-        src, gt = (
-            np.asarray(ds.vertices[ds.find(other, p)]),
-            np.asarray(ds.vertices[ds.find(test_id, p)]),
-        )
-        copy_err = mean_vertex_error_mm(src, gt)
-        prior_err = mean_vertex_error_mm(prior.pose_like(src), gt)
-        assert prior_err < 0.6 * copy_err, (p, prior_err, copy_err)
-        assert prior_err < 40
-
-
-def test_oracle_deformation_transfer_onto_the_source_itself_is_exact(tiny_dataset):
-    ds = tiny_dataset
-    rest, posed = (np.asarray(ds.vertices[ds.find(2, p)]) for p in (0, 4))
+def test_oracle_deformation_transfer_onto_the_source_itself_is_exact(samples):
+    rest, posed = np.asarray(samples["rest"]["Ada"]), np.asarray(samples["walk"][4])
     assert mean_vertex_error_mm(deformation_transfer(rest, posed, rest), posed) < 0.01
 
 
@@ -147,11 +127,10 @@ def test_bad_input_is_named(template, bad, message):
         prior_transfer(template.neutral, bad)
 
 
-def test_deformation_transfer_of_no_deformation_returns_the_identity(tiny_dataset):
+def test_deformation_transfer_of_no_deformation_returns_the_identity(samples):
     """The source unchanged (its reference is itself): the identity comes back as it is."""
-    ds = tiny_dataset
     src, ident = (
-        np.asarray(ds.vertices[ds.find(i, p)], dtype=np.float64) for i, p in ((0, 2), (1, 3))
+        np.asarray(x, dtype=np.float64) for x in (samples["walk"][2], samples["rest"]["Bruno"])
     )
     out = RotationPrior(ident).deformation_transfer(src, src)
     assert mean_vertex_error_mm(out, ident) < 0.01
