@@ -53,7 +53,12 @@ def parse(argv: list[str]) -> argparse.Namespace:
         default="identity",
         help="retarget fine-tuning (default: once per identity)",
     )
-    p.add_argument("--finetune-steps", type=int, default=-1, help="-1: the add-on's default (50)")
+    p.add_argument(
+        "--finetune-steps",
+        type=int,
+        default=-1,
+        help=f"-1: the add-on's default ({nit.DEFAULT_FINETUNE_STEPS})",
+    )
     p.add_argument(
         "--refine",
         action=argparse.BooleanOptionalAction,

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import FINETUNE_MODES, __version__
+from . import DEFAULT_FINETUNE_STEPS, FINETUNE_MODES, __version__
 
 
 def _transfer(a: argparse.Namespace) -> None:
@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
         dest="finetune_steps",
         type=int,
         default=None,
-        help="default 50; 0: none",
+        help=f"default {DEFAULT_FINETUNE_STEPS}; 0: none",
     )
     p.add_argument(
         "--no-refine",

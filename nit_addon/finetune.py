@@ -20,13 +20,15 @@ from dataclasses import dataclass, field
 
 import torch
 
+from .defaults import DEFAULT_FINETUNE_STEPS
 from .losses import FinetuneWeights, Losses
 from .model import NIT
+from .tensors import freeze
 
 
 @dataclass(frozen=True)
 class FinetuneConfig:
-    steps: int = 50  # section 3.4
+    steps: int = DEFAULT_FINETUNE_STEPS  # section 3.4
     lr: float = 1e-4  # section 3.4
     # α_lap 10, α_rig 1, α_reg 0.1
     weights: FinetuneWeights = field(default_factory=FinetuneWeights)
@@ -122,7 +124,4 @@ def _finetune(model: NIT, sources, identity, bases, cfg: FinetuneConfig, consens
         loss.backward()
         opt.step()
         yield step + 1
-    tuned.eval()
-    for p in tuned.parameters():
-        p.requires_grad_(False)
-    return tuned
+    return freeze(tuned)

@@ -38,6 +38,7 @@ from .geometry import mean_vertex_error_mm
 from .model import NIT
 from .prior import RotationPrior
 from .template import load_template
+from .tensors import device_of, to_numpy, to_tensor
 
 CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirrored split the rest
 # disagreement (mm) beyond which the cycle's share falls off as (GATE_MM / d)^GATE_POWER
@@ -111,7 +112,7 @@ def answers(
     """The three routes, ungated: (direct, mirrored, cycle) answers, each (n, V, 3) float64."""
     t = load_template()
     n = len(sources)
-    dev = next(net.parameters()).device
+    dev = device_of(net)
     uses_prior = net.config.base == "prior"
     prior = prior or RotationPrior(identity, t)
 
@@ -120,16 +121,10 @@ def answers(
         back)."""
 
         def tensor(x):
-            return (
-                None
-                if x is None
-                else torch.from_numpy(np.concatenate([x, t.reflect(x)]).astype(np.float32)).to(dev)
-            )
+            return None if x is None else to_tensor(np.concatenate([x, t.reflect(x)]), dev)
 
         with torch.no_grad():
-            out = (
-                net(tensor(src), tensor(ident), base=tensor(base)).cpu().numpy().astype(np.float64)
-            )
+            out = to_numpy(net(tensor(src), tensor(ident), base=tensor(base))).astype(np.float64)
         return out[:n], t.reflect(out[n:])
 
     idents = np.broadcast_to(identity, sources.shape)

@@ -239,7 +239,7 @@ class NITPreferences(bpy.types.AddonPreferences):
         default=nit.DEFAULT_FINETUNE_STEPS,
         min=0,
         soft_max=200,
-        description="Used where an operator's fine-tune steps are -1 (the paper's 50)",
+        description="Used where an operator's fine-tune steps are -1 (the paper's value)",
     )
     weights_path: StringProperty(
         name="Weights",

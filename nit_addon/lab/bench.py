@@ -27,6 +27,7 @@ def machine() -> str:
 
 def bench_prior(repeats: int = 20) -> dict:
     """Rotation prior on 13,718-vertex bodies: factorising an identity, then one pose source."""
+    from .. import prior_transfer
     from ..prior import RotationPrior
     from ..template import load_template
 
@@ -46,6 +47,11 @@ def bench_prior(repeats: int = 20) -> dict:
                 lambda p=prior: p.pose_like(source), repeats
             ),
         }
+    # the front door: checks both bodies, finds the identity's factorisation in its cache
+    prior_transfer(source, identity)
+    out["prior_transfer, a repeated identity (ms)"] = _median_ms(
+        lambda: prior_transfer(source, identity), repeats
+    )
     return out
 
 

@@ -98,6 +98,19 @@ def evaluated_world(obj) -> np.ndarray:
     return co.reshape(-1, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
 
 
+@pytest.fixture
+def plays():
+    """``plays(obj, want, frames)``: the object, evaluated at each scene frame, is the core's
+    (T, V, 3) world-space frames to 0.1 mm (float32 round trips)."""
+
+    def check(obj, want, frames):
+        for k, f in enumerate(frames):
+            bpy.context.scene.frame_set(f)
+            assert np.abs(evaluated_world(obj) - want[k]).max() < 1e-4, f"frame {f}"
+
+    return check
+
+
 def rot_z(deg: float) -> np.ndarray:
     c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
@@ -396,7 +409,7 @@ def keyed_pose_source(addon, s, t, n: int, location):
     return pose
 
 
-def test_retarget_shape_key_animation_matches_the_core(scene, addon, core):
+def test_retarget_shape_key_animation_matches_the_core(scene, addon, core, plays):
     nit, s, t = core
     n = 6
     keyed_pose_source(addon, s, t, n, location=(2.0, 1.0, 0.0))
@@ -412,12 +425,10 @@ def test_retarget_shape_key_animation_matches_the_core(scene, addon, core):
     want = nit.transfer_sequence(
         s["walk"][:n] + np.float32([2.0, 1.0, 0.0]), s["rest"]["Chloe"], finetune="identity"
     )
-    for k in range(n):
-        scene.frame_set(k + 1)
-        assert np.abs(evaluated_world(out) - want[k]).max() < 1e-4, f"frame {k + 1}"
+    plays(out, want, range(1, n + 1))
 
 
-def test_retarget_an_armature_animation(scene, addon, core):
+def test_retarget_an_armature_animation(scene, addon, core, plays):
     """A pose source deformed by an animated armature (one bone turning the whole body about Z and
     lifting it): the operator reads it through the depsgraph, frame by frame."""
     nit, s, t = core
@@ -453,12 +464,10 @@ def test_retarget_an_armature_animation(scene, addon, core):
         np.stack(frames).astype(np.float32), s["rest"]["Bruno"], finetune="none"
     )
     out = bpy.data.objects["Bruno in Rigged"]
-    for k, f in enumerate((1, 2, 3)):
-        scene.frame_set(f)
-        assert np.abs(evaluated_world(out) - want[k]).max() < 1e-4, f"frame {f}"
+    plays(out, want, (1, 2, 3))
 
 
-def test_retarget_to_a_pc2_cache(scene, addon, core, tmp_path):
+def test_retarget_to_a_pc2_cache(scene, addon, core, plays, tmp_path):
     nit, s, t = core
     n = 4
     keyed_pose_source(addon, s, t, n, location=(0.0, 0.0, 0.0))
@@ -477,9 +486,7 @@ def test_retarget_to_a_pc2_cache(scene, addon, core, tmp_path):
     assert out.modifiers[0].type == "MESH_CACHE"
     assert (tmp_path / "shot_nit" / "Bruno_in_Walker.pc2").stat().st_size == 32 + n * 13718 * 12
     want = nit.transfer_sequence(s["walk"][:n], s["rest"]["Bruno"], finetune="none")
-    for k in range(n):
-        scene.frame_set(k + 1)
-        assert np.abs(evaluated_world(out) - want[k]).max() < 1e-4, f"frame {k + 1}"
+    plays(out, want, range(1, n + 1))
 
 
 def test_retarget_failure_part_way_leaves_nothing(scene, addon, core):
@@ -544,7 +551,7 @@ def test_morph_slider_decodes_between_the_identities(scene, addon, core):
 # --- headless batch -----------------------------------------------------------------------------
 
 
-def test_batch_script_round_trip(scene, addon, core, tmp_path):
+def test_batch_script_round_trip(scene, addon, core, plays, tmp_path):
     nit, s, t = core
     keyed_pose_source(addon, s, t, 3, location=(1.0, 0.0, 0.0))
     body(addon, "Chloe", s["rest"]["Chloe"], t.faces)
@@ -575,9 +582,7 @@ def test_batch_script_round_trip(scene, addon, core, tmp_path):
     want = nit.transfer_sequence(
         s["walk"][:3] + np.float32([1.0, 0.0, 0.0]), s["rest"]["Chloe"], finetune="none"
     )
-    for k in range(3):
-        bpy.context.scene.frame_set(k + 1)
-        assert np.abs(evaluated_world(res) - want[k]).max() < 1e-4
+    plays(res, want, (1, 2, 3))
     bad = subprocess.run(
         cmd[:4] + ["Nobody"] + cmd[5:] + ["--overwrite"],
         capture_output=True,
