@@ -7,95 +7,14 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import tempfile
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-USER_DIR = tempfile.mkdtemp(prefix="nit-blender-user-")
-# before bpy is imported: nothing touches the real profile
-os.environ["BLENDER_USER_RESOURCES"] = USER_DIR
 bpy = pytest.importorskip("bpy")
-ADDON = "bl_ext.user_default.nit"
 
-
-def blender_ext() -> str:
-    return os.path.join(
-        bpy.utils.system_resource("SCRIPTS"), "addons_core", "bl_pkg", "cli", "blender_ext.py"
-    )
-
-
-@pytest.fixture(scope="module")
-def zip_path(tmp_path_factory):
-    out = tmp_path_factory.mktemp("zip")
-    v = subprocess.run(
-        [sys.executable, blender_ext(), "validate", str(ROOT)], capture_output=True, text=True
-    )
-    assert v.returncode == 0, v.stdout + v.stderr
-    b = subprocess.run(
-        [
-            sys.executable,
-            blender_ext(),
-            "build",
-            "--source-dir",
-            str(ROOT),
-            "--output-dir",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-    )
-    assert b.returncode == 0, b.stdout + b.stderr
-    (z,) = out.glob("nit-*.zip")
-    return z
-
-
-@pytest.fixture(scope="module")
-def addon(zip_path):
-    r = bpy.ops.extensions.package_install_files(
-        filepath=str(zip_path), repo="user_default", enable_on_install=True
-    )
-    assert r == {"FINISHED"}
-    assert ADDON in bpy.context.preferences.addons
-    import importlib
-
-    return importlib.import_module(ADDON)
-
-
-@pytest.fixture(scope="module")
-def core():
-    import nit_addon
-    from nit_addon.samples import load_samples
-    from nit_addon.template import load_template
-
-    return nit_addon, load_samples(), load_template()
-
-
-@pytest.fixture
-def scene(addon, core):
-    bpy.ops.wm.read_homefile(use_empty=True)
-    assert ADDON in bpy.context.preferences.addons
-    return bpy.context.scene
-
-
-def body(addon, name, verts, faces, location=(0.0, 0.0, 0.0)):
-    from importlib import import_module
-
-    return import_module(f"{ADDON}.blender.scene").body_object(name, verts, faces, location)
-
-
-def evaluated_world(obj) -> np.ndarray:
-    dg = bpy.context.evaluated_depsgraph_get()
-    ev = obj.evaluated_get(dg)
-    me = ev.to_mesh()
-    co = np.empty(len(me.vertices) * 3, dtype=np.float32)
-    me.vertices.foreach_get("co", co)
-    ev.to_mesh_clear()
-    m = np.array(ev.matrix_world, dtype=np.float64)
-    return co.reshape(-1, 3).astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+from kit import ADDON, ROOT, body, evaluated_world  # noqa: E402
 
 
 @pytest.fixture
