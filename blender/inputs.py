@@ -5,6 +5,8 @@ object read as a checked body of the core."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import bpy
 
 from .. import nit_addon as nit
@@ -49,9 +51,27 @@ LABELS = {
 }
 
 
+# modifiers that hide base-mesh vertices without moving them: left out when a body is read
+HIDING_MODIFIERS = {"MASK"}
+# vertex groups that every MPFB human carries on its base mesh
+MPFB_GROUPS = {"body", "HelperGeometry", "JointCubes"}
+
+
+def is_mpfb_human(obj) -> bool:
+    return MPFB_GROUPS <= set(obj.vertex_groups.keys())
+
+
 def check_count(obj, role: str):
     """``obj``, checked by its vertex count alone (no evaluation), or a NitError."""
     n = len(obj.data.vertices)
+    if not is_body_count(n) and is_mpfb_human(obj):
+        raise NitError(
+            f"{role} {obj.name!r} is an MPFB human with {n:,} of its base mesh's "
+            f"{nit.N_BASE_MESH_VERTICES:,} vertices: its helper geometry (eyes, teeth, tongue, "
+            "joint cubes, clothes helpers) was deleted, and NIT reads the whole base mesh. Make "
+            "the human again, or undo the deletion (MPFB's Hide helpers mask hides them)",
+            short=f"{LABELS.get(role, role)}: MPFB human without its helpers",
+        )
     if not is_body_count(n):
         raise NitError(
             f"{role} {obj.name!r} has {n:,} vertices; NIT accepts {nit.ACCEPTED_COUNTS_TEXT}",
@@ -135,9 +155,26 @@ def problem(context, morph: bool = False) -> str | None:
     return None
 
 
+@contextmanager
+def unmasked(*objects):
+    """The objects' hiding modifiers (MASK: MPFB hides its helpers so) switched off while bodies
+    are read, so that Blender evaluates the whole base mesh; every one is switched back after."""
+    switched = []
+    try:
+        for obj in objects:
+            for mod in obj.modifiers:
+                if mod.type in HIDING_MODIFIERS and mod.show_viewport:
+                    mod.show_viewport = False
+                    switched.append(mod)
+        yield
+    finally:
+        for mod in switched:
+            mod.show_viewport = True
+
+
 def world_vertices(obj, depsgraph, role: str):
     """The evaluated mesh (armature, shape keys and modifiers applied) in world space, (V, 3)
-    float64."""
+    float64. Read it inside ``unmasked``, so that hiding modifiers do not count."""
     import numpy as np
 
     ev = obj.evaluated_get(depsgraph)

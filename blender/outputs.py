@@ -58,47 +58,94 @@ def result_name(identity, pose, method: str) -> str:
     return f"{identity.name} in {pose.name}" + (" (prior)" if method == "PRIOR" else "")
 
 
-def identity_basis(identity, ident_body, pose) -> np.ndarray:
-    """The identity's own shape (its evaluated world mesh, ``ident_body.given``), moved by the
-    offset between the two objects: the result's Basis."""
+# modifiers that move vertices: NIT's result already holds their effect, so a result leaves them out
+DEFORMING_MODIFIERS = {
+    "ARMATURE",
+    "CAST",
+    "CLOTH",
+    "CORRECTIVE_SMOOTH",
+    "CURVE",
+    "DISPLACE",
+    "HOOK",
+    "LAPLACIANDEFORM",
+    "LAPLACIANSMOOTH",
+    "LATTICE",
+    "MESH_CACHE",
+    "MESH_DEFORM",
+    "MESH_SEQUENCE_CACHE",
+    "SHRINKWRAP",
+    "SIMPLE_DEFORM",
+    "SMOOTH",
+    "SOFT_BODY",
+    "SURFACE_DEFORM",
+    "WARP",
+    "WAVE",
+}
+
+
+class Result:
+    """A result object and ``mix`` (V, 3), the offset that its own shape keys add to its Basis as
+    they stand: NIT's keys subtract it, so that the object shows exactly NIT's result while the
+    identity's own keys (an MPFB human's phenotype) keep their values."""
+
+    def __init__(self, obj, mix):
+        self.obj, self.mix = obj, mix
+
+
+def new_result_object(context, identity, name: str, placed_at, n_vertices: int) -> Result:
+    """A copy of the identity object as the identity shows itself: its mesh with UVs, materials
+    and shape keys, its vertex groups and its modifiers (an MPFB mask among them) except those
+    that deform, which NIT's result already carries; no parent, constraints or animation of its
+    own. It stands at ``placed_at``'s world matrix, linked beside it. ``n_vertices`` is the
+    result's count, which must be the mesh's."""
     import numpy as np
 
-    shift = np.array(pose.matrix_world.translation) - np.array(identity.matrix_world.translation)
-    return ident_body.given + shift
-
-
-def new_result_object(context, identity, name: str, placed_at, basis_world: np.ndarray):
-    """A new object with a copy of the identity's mesh (UVs, materials, vertex groups kept, its own
-    shape keys dropped), at ``placed_at``'s world matrix, linked beside it; Basis =
-    ``basis_world``."""
-    import numpy as np
-
-    if len(basis_world) != len(identity.data.vertices):
+    if n_vertices != len(identity.data.vertices):
         raise NitError(
             f"identity target {identity.name!r} has {len(identity.data.vertices):,} vertices but "
-            f"{len(basis_world):,} after its modifiers; the result copies its mesh, so the two "
-            "must match: disable the modifiers that add or remove vertices"
+            f"{n_vertices:,} after its modifiers; the result copies its mesh, so the two must "
+            "match: disable the modifiers that add or remove vertices"
         )
     me = identity.data.copy()
     me.name = name
-    obj = bpy.data.objects.new(name, me)
+    obj = identity.copy()
+    obj.data = me
+    obj.name = name
     try:
+        obj.parent = None
+        obj.animation_data_clear()
+        obj.constraints.clear()
+        for mod in [m for m in obj.modifiers if m.type in DEFORMING_MODIFIERS]:
+            obj.modifiers.remove(mod)
         if me.shape_keys is not None:
-            obj.shape_key_clear()
-        for g in identity.vertex_groups:
-            if g.name not in obj.vertex_groups:
-                obj.vertex_groups.new(name=g.name)
+            me.shape_keys.animation_data_clear()  # never share the identity's keyframes
         obj.matrix_world = placed_at.matrix_world.copy()
-        local = to_local(basis_world, obj.matrix_world).astype(np.float32)
-        me.vertices.foreach_set("co", local.ravel())
-        me.update()
         collections = placed_at.users_collection or (context.scene.collection,)
         collections[0].objects.link(obj)
-        obj.shape_key_add(name="Basis", from_mix=False)
+        mix = np.zeros((len(me.vertices), 3), dtype=np.float64)
+        if me.shape_keys is None:
+            obj.shape_key_add(name="Basis", from_mix=False)
+        elif len(me.shape_keys.key_blocks) > 1:
+            mix = _shape_key_mix(obj)
     except Exception:
         remove_object(obj)
         raise
-    return obj
+    return Result(obj, mix)
+
+
+def _shape_key_mix(obj):
+    """(V, 3) what the object's shape keys add to its Basis at their current values."""
+    import numpy as np
+
+    n = len(obj.data.vertices)
+    basis, mixed = np.empty(3 * n, dtype=np.float32), np.empty(3 * n, dtype=np.float32)
+    obj.data.shape_keys.reference_key.data.foreach_get("co", basis)
+    kb = obj.shape_key_add(name="NIT mix", from_mix=True)
+    try:
+        kb.data.foreach_get("co", mixed)
+    finally:
+        obj.shape_key_remove(kb)
+    return (mixed.astype(np.float64) - basis).reshape(n, 3)
 
 
 def remove_object(obj) -> None:
@@ -115,12 +162,14 @@ def remove_object(obj) -> None:
         bpy.data.actions.remove(action)
 
 
-def add_shape_key(obj, name: str, world: np.ndarray, value: float):
-    """A shape key of ``world`` (V, 3) points at ``value``."""
+def add_shape_key(result: Result, name: str, world: np.ndarray, value: float):
+    """A shape key that shows ``world`` (V, 3) points on the result at value 1; set to ``value``."""
     import numpy as np
 
+    obj = result.obj
     kb = obj.shape_key_add(name=name, from_mix=False)
-    kb.data.foreach_set("co", to_local(world, obj.matrix_world).astype(np.float32).ravel())
+    local = to_local(world, obj.matrix_world) - result.mix
+    kb.data.foreach_set("co", local.astype(np.float32).ravel())
     kb.value = value  # a new key starts at 1.0 in Blender 5.0: set it explicitly
     return kb
 
@@ -203,6 +252,8 @@ def add_mesh_cache(obj, results_world: np.ndarray, start: int) -> str:
     mod.cache_format = "PC2"
     mod.filepath = bpy.path.relpath(path)
     mod.frame_start = float(start)
+    # first in the stack: it replaces every vertex, before a mask hides some of them
+    obj.modifiers.move(len(obj.modifiers) - 1, 0)
     return path
 
 

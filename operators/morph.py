@@ -43,16 +43,18 @@ class NIT_OT_morph_identity(NitOperator):
         objs = inputs.pick_morph(context, self.identity_a, self.identity_b, self.pose_object)
         pose, ida, idb = objs
         core = dependencies.core()
-        dg = context.evaluated_depsgraph_get()
         roles = ("pose source", "identity A", "identity B")
-        bodies = [inputs.read_body(o, dg, r) for o, r in zip(objs, roles, strict=True)]
+        with inputs.unmasked(*objs):
+            dg = context.evaluated_depsgraph_get()
+            bodies = [inputs.read_body(o, dg, r) for o, r in zip(objs, roles, strict=True)]
         weights = np.linspace(0.0, 1.0, self.samples)
         model = dependencies.load_network(context)
         morphs = core.to_identity_mesh(core.morph(*bodies, weights, model=model), bodies[1])
         name = f"{ida.name} to {idb.name} in {pose.name}"
-        obj = outputs.new_result_object(context, ida, name, pose, morphs[0])
+        made = outputs.new_result_object(context, ida, name, pose, morphs.shape[1])
+        obj = made.obj
         try:
-            self.drive_keys(obj, morphs, weights, ida, idb)
+            self.drive_keys(made, morphs, weights, ida, idb)
             outputs.finish(
                 context,
                 obj,
@@ -68,9 +70,10 @@ class NIT_OT_morph_identity(NitOperator):
             raise
         return f"NIT: made {obj.name!r}; animate its {MORPH_PROPERTY!r} property from 0 to 1"
 
-    def drive_keys(self, obj, morphs, weights, ida, idb) -> None:
-        """A shape key per sample past the first, each driven by a tent of the slider, so that
-        neighbouring samples blend linearly."""
+    def drive_keys(self, made, morphs, weights, ida, idb) -> None:
+        """A shape key per sample, each driven by a tent of the slider, so that neighbouring
+        samples blend linearly."""
+        obj = made.obj
         obj[MORPH_PROPERTY] = 0.0
         ui = obj.id_properties_ui(MORPH_PROPERTY)
         ui.update(
@@ -81,8 +84,8 @@ class NIT_OT_morph_identity(NitOperator):
             description=f"0: {ida.name}, 1: {idb.name}",
         )
         last = self.samples - 1
-        for k in range(1, self.samples):
-            kb = outputs.add_shape_key(obj, f"NIT morph {weights[k]:.3f}", morphs[k], 0.0)
+        for k in range(self.samples):
+            kb = outputs.add_shape_key(made, f"NIT morph {weights[k]:.3f}", morphs[k], 0.0)
             kb.slider_max = 1.0
             drv = kb.driver_add("value").driver
             drv.type = "SCRIPTED"

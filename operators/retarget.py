@@ -109,10 +109,10 @@ class NIT_OT_retarget_animation(NitOperator):
 
             t0 = time.perf_counter()
             name = outputs.result_name(ident, pose, self.method)
-            basis = outputs.identity_basis(ident, ident_b, pose)
-            obj = self.result = outputs.new_result_object(context, ident, name, pose, basis)
+            made = outputs.new_result_object(context, ident, name, pose, results.shape[1])
+            obj = self.result = made.obj
             if output == "SHAPE_KEYS":
-                yield from self.write_shape_keys(obj, results, frames, prog)
+                yield from self.write_shape_keys(made, results, frames, prog)
             else:
                 made_file = outputs.add_mesh_cache(obj, results, frames[0])
             prog.update("written", 3 * n)
@@ -150,7 +150,12 @@ class NIT_OT_retarget_animation(NitOperator):
             prog.end()
 
     def read_frames(self, context, pose, ident, frames, prog):
-        """(the identity's body, the pose source's body at every frame), frame by frame."""
+        """(the identity's body, the pose source's body at every frame), frame by frame, hiding
+        modifiers left out."""
+        with inputs.unmasked(pose, ident):
+            return (yield from self._read_frames(context, pose, ident, frames, prog))
+
+    def _read_frames(self, context, pose, ident, frames, prog):
         scene = context.scene
         scene.frame_set(frames[0])
         dg = context.evaluated_depsgraph_get()
@@ -191,15 +196,15 @@ class NIT_OT_retarget_animation(NitOperator):
             yield
         return results
 
-    def write_shape_keys(self, obj, results, frames, prog):
+    def write_shape_keys(self, made, results, frames, prog):
         n = len(frames)
         names = []
         for k, f in enumerate(frames):
-            names.append(outputs.add_shape_key(obj, f"NIT frame {f}", results[k], 0.0).name)
+            names.append(outputs.add_shape_key(made, f"NIT frame {f}", results[k], 0.0).name)
             if k % 10 == 9:
                 prog.update("writing shape keys", 2 * n + k + 1)
                 yield
-        outputs.key_shape_frames(obj, names, frames)
+        outputs.key_shape_frames(made.obj, names, frames)
 
     # --- synchronous: Python and background mode ----------------------------------------------
 

@@ -38,9 +38,10 @@ class NIT_OT_transfer_identity(NitOperator):
         pose, ident = inputs.pick_pair(context, self.pose_object, self.identity_object)
         core = dependencies.core(self.method)
         network = self.method == "NETWORK"
-        dg = context.evaluated_depsgraph_get()
-        pose_b = inputs.read_body(pose, dg, "pose source")
-        ident_b = inputs.read_body(ident, dg, "identity target")
+        with inputs.unmasked(pose, ident):
+            dg = context.evaluated_depsgraph_get()
+            pose_b = inputs.read_body(pose, dg, "pose source")
+            ident_b = inputs.read_body(ident, dg, "identity target")
         steps = dependencies.finetune_steps(context, self.finetune_steps)
         model = dependencies.load_network(context) if network else None
         result = core.transfer(
@@ -51,11 +52,12 @@ class NIT_OT_transfer_identity(NitOperator):
             refine=self.refine,
             model=model,
         )
+        result = core.to_identity_mesh(result, ident_b)
         name = outputs.result_name(ident, pose, self.method)
-        basis = outputs.identity_basis(ident, ident_b, pose)
-        obj = outputs.new_result_object(context, ident, name, pose, basis)
+        made = outputs.new_result_object(context, ident, name, pose, len(result))
+        obj = made.obj
         try:
-            outputs.add_shape_key(obj, "NIT transfer", core.to_identity_mesh(result, ident_b), 1.0)
+            outputs.add_shape_key(made, "NIT transfer", result, 1.0)
             outputs.finish(
                 context,
                 obj,

@@ -443,7 +443,7 @@ def test_morph_slider_decodes_between_the_identities(scene, addon, core):
     ) == {"FINISHED"}
     out = bpy.data.objects["Bruno to Chloe in Ada"]
     drivers = out.data.shape_keys.animation_data.drivers
-    assert len(drivers) == 4 and all(d.driver.is_simple_expression for d in drivers)
+    assert len(drivers) == 5 and all(d.driver.is_simple_expression for d in drivers)
     want = nit.morph(
         s["walk"][7] + np.float32([0.0, 1.0, 0.0]),
         s["rest"]["Bruno"],
