@@ -47,6 +47,7 @@ def test_zip_carries_the_assets_and_not_the_repository(zip_path):
         "nit_addon/assets/template.npz",
         "operators/retarget.py",
         "blender/outputs.py",
+        "LICENSE",
         "panels/__init__.py",
         "nit_batch.py",
     ):
