@@ -64,6 +64,7 @@ _LAZY = {
     "read_mesh": "mesh_io",
     "read_template_mesh": "mesh_io",
     "write_mesh": "mesh_io",
+    "write_like": "mesh_io",
     "write_pc2": "mesh_io",
     "atomic_path": "files",
     "load_template": "template",
@@ -122,6 +123,7 @@ __all__ = [
     "to_identity_mesh",
     "transfer",
     "transfer_sequence",
+    "write_like",
     "write_mesh",
     "write_pc2",
 ]

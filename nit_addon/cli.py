@@ -10,16 +10,18 @@ from pathlib import Path
 from . import DEFAULT_FINETUNE_STEPS, FINETUNE_MODES, __version__
 
 
+def _write(path: Path, verts, like: Path, faces) -> Path:
+    """The result as a copy of the identity's file (its UVs, materials, normals policy) where the
+    formats match, else bare vertices and faces."""
+    from . import write_like, write_mesh
+
+    if path.suffix.lower() == like.suffix.lower():
+        return write_like(path, verts, like)
+    return write_mesh(path, verts, faces)
+
+
 def _transfer(a: argparse.Namespace) -> None:
-    from . import (
-        body,
-        load_model,
-        prior_transfer,
-        read_mesh,
-        to_identity_mesh,
-        transfer,
-        write_mesh,
-    )
+    from . import body, load_model, prior_transfer, read_mesh, to_identity_mesh, transfer
 
     pose = body(read_mesh(a.pose)[0], str(a.pose))
     verts, faces = read_mesh(a.identity)
@@ -29,35 +31,69 @@ def _transfer(a: argparse.Namespace) -> None:
     else:
         model = load_model(a.weights)
         out = transfer(pose, ident, finetune_steps=a.finetune_steps, model=model, refine=a.refine)
-    print(f"wrote {write_mesh(a.output, to_identity_mesh(out, ident), faces)}")
+    print(f"wrote {_write(a.output, to_identity_mesh(out, ident), a.identity, faces)}")
 
 
 def _retarget(a: argparse.Namespace) -> None:
     import glob
 
-    from . import body, load_model, read_mesh, to_identity_mesh, transfer_sequence, write_mesh
+    import numpy as np
+
+    from . import Progress, body, iter_transfer_sequence, load_model, read_mesh, to_identity_mesh
 
     files = sorted(glob.glob(a.pose))
     if not files:
         raise FileNotFoundError(f"no pose files match {a.pose!r}")
     verts, faces = read_mesh(a.identity)
     ident = body(verts, str(a.identity))
-    poses = [body(read_mesh(f)[0], f) for f in files]
+    poses = [body(read_mesh(f)[0], f) for f in _bar(files, "read", "frame")]
     model = load_model(a.weights)
-    out = transfer_sequence(poses, ident, finetune=a.finetune, model=model, refine=a.refine)
+    out = np.empty((len(files), len(verts), 3), dtype=np.float32)
+    bar = _bar(None, "retarget", "frame", total=len(files))
+    tuning = None
+    for event in iter_transfer_sequence(
+        poses, ident, finetune=a.finetune, model=model, refine=a.refine, chunk=4
+    ):
+        if isinstance(event, Progress):
+            tuning = tuning or _bar(None, "fine-tune", "step", total=event.total)
+            tuning.update(1)
+            continue
+        n = len(event.vertices)
+        out[event.start : event.start + n] = to_identity_mesh(event.vertices, ident)
+        bar.update(n)
+    bar.close()
     a.output.mkdir(parents=True, exist_ok=True)
-    for f, frame in _progress(list(zip(files, out, strict=True)), "write"):
-        write_mesh(a.output / Path(f).name, to_identity_mesh(frame, ident), faces)
+    for f, frame in zip(_bar(files, "write", "frame"), out, strict=True):
+        _write(a.output / Path(f).name, frame, a.identity, faces)
     print(f"wrote {len(files)} frames to {a.output}")
 
 
-def _progress(items: list, label: str):
-    """A progress bar where tqdm is installed, else the items as they are."""
+class _Count:
+    """A progress counter where tqdm is missing: a line now and then on stderr."""
+
+    def __init__(self, label: str, unit: str, total: int):
+        self.label, self.unit, self.total, self.done, self.shown = label, unit, total, 0, 0
+
+    def update(self, n: int) -> None:
+        self.done += n
+        if self.done - self.shown >= max(1, self.total // 10) or self.done == self.total:
+            print(f"{self.label}: {self.done}/{self.total} {self.unit}s", file=sys.stderr)
+            self.shown = self.done
+
+    def close(self) -> None:
+        pass
+
+
+def _bar(items, label: str, unit: str, total: int | None = None):
+    """A progress bar over ``items`` (or a counter of ``total`` when items is None): tqdm's where
+    it is installed (the train extra), else a few plain lines."""
     try:
         from tqdm import tqdm
     except ImportError:
+        if items is None:
+            return _Count(label, unit, total)
         return items
-    return tqdm(items, desc=label, unit="frame")
+    return tqdm(items, desc=label, unit=unit, total=total, dynamic_ncols=True)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,7 +11,14 @@ from .files import atomic_path
 from .template import load_template
 from .validate import TopologyError, as_body
 
-__all__ = ["TopologyError", "read_mesh", "read_template_mesh", "write_mesh", "write_pc2"]
+__all__ = [
+    "TopologyError",
+    "read_mesh",
+    "read_template_mesh",
+    "write_like",
+    "write_mesh",
+    "write_pc2",
+]
 
 FORMATS = (".obj", ".ply")
 
@@ -81,3 +88,80 @@ def write_pc2(path: str | Path, frames: np.ndarray, start: float, rate: float = 
         f.write(header.tobytes())
         f.write(np.ascontiguousarray(frames, dtype="<f4").tobytes())
     return path
+
+
+def write_like(path: str | Path, verts: np.ndarray, like: str | Path) -> Path:
+    """Write ``verts`` (V, 3) as a copy of the mesh file ``like`` (same format), whole or not at
+    all: its faces, UVs, materials and groups as they are, and normals where it had them,
+    recomputed for the new shape. An OBJ is rewritten line by line (its ``v`` and ``vn`` lines
+    replaced, its material library copied beside the output when it is not there); a PLY keeps
+    every vertex property through trimesh."""
+    import shutil
+
+    path, like = Path(path), Path(like)
+    if path.suffix.lower() != like.suffix.lower():
+        raise ValueError(f"{path}: write it as {like.suffix}, the format of {like}")
+    verts = np.asarray(verts, dtype=np.float64)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if like.suffix.lower() == ".ply":
+        import trimesh
+
+        mesh = trimesh.load(like, process=False, maintain_order=True, force="mesh")
+        if len(mesh.vertices) != len(verts):
+            raise ValueError(f"{like} has {len(mesh.vertices)} vertices, the result {len(verts)}")
+        mesh.vertices = verts
+        with atomic_path(path) as tmp:
+            tmp.write_bytes(mesh.export(file_type="ply"))
+        return path
+    text = _obj_like(like.read_text(errors="replace"), verts, like)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    for lib in _material_libraries(text):
+        src, dst = like.parent / lib, path.parent / lib
+        if src.is_file() and not dst.exists():
+            shutil.copyfile(src, dst)
+    return path
+
+
+def _obj_like(text: str, verts: np.ndarray, like: Path) -> str:
+    """The OBJ ``text`` with its vertices moved to ``verts`` and its normals recomputed."""
+    lines = text.splitlines()
+    n_v = sum(1 for ln in lines if ln.startswith("v "))
+    if n_v != len(verts):
+        raise ValueError(f"{like} has {n_v} vertices, the result {len(verts)}")
+    faces, normal_of = [], {}  # vn index -> the vertex it belongs to (its first use)
+    for ln in lines:
+        if ln.startswith("f "):
+            corners = [c.split("/") for c in ln.split()[1:]]
+            idx = [int(c[0]) - 1 if int(c[0]) > 0 else n_v + int(c[0]) for c in corners]
+            faces += [(idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1)]
+            for c, i in zip(corners, idx, strict=True):
+                if len(c) == 3 and c[2]:
+                    normal_of.setdefault(int(c[2]) - 1, i)
+    normals = _vertex_normals(verts, np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+    out, k_v, k_n = [], 0, 0
+    for ln in lines:
+        if ln.startswith("v "):
+            out.append("v {:.7g} {:.7g} {:.7g}".format(*verts[k_v]))
+            k_v += 1
+        elif ln.startswith("vn "):
+            out.append("vn {:.6f} {:.6f} {:.6f}".format(*normals[normal_of.get(k_n, 0)]))
+            k_n += 1
+        else:
+            out.append(ln)
+    return "\n".join(out) + "\n"
+
+
+def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V, 3) area-weighted unit vertex normals."""
+    face_n = np.cross(
+        verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]]
+    )
+    n = np.zeros_like(verts)
+    for k in range(3):
+        np.add.at(n, faces[:, k], face_n)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def _material_libraries(text: str) -> list[str]:
+    return [ln.split(None, 1)[1].strip() for ln in text.splitlines() if ln.startswith("mtllib ")]

@@ -103,7 +103,7 @@ def _evaluate(a: argparse.Namespace) -> None:
             )
     for name in sets:
         cases = triplets(ds, name, max_triplets=a.max_triplets)
-        by_set[name] = evaluate(cases, methods)
+        by_set[name] = evaluate(cases, methods, progress=name)
         for m, r in by_set[name].items():
             fam = ", ".join(f"{f} {e:.1f}" for f, e in r["per_family_mm"].items())
             print(
@@ -220,6 +220,23 @@ def _demo(a: argparse.Namespace) -> None:
     print(f"wrote {run_demo(a.output, weights=a.weights)}")
 
 
+def _needs(func, *modules: str, when=lambda a: True):
+    """``func``, refused up front with the extra to install where one of ``modules`` is missing
+    (and ``when(args)`` says the run would use it), so that nothing fails after the work."""
+    import importlib.util
+
+    def run(a: argparse.Namespace) -> None:
+        missing = [m for m in modules if when(a) and importlib.util.find_spec(m) is None]
+        if missing:
+            raise ValueError(
+                f"this needs {', '.join(missing)}, which is not installed: "
+                "pip install 'nit-addon[train]' (or make demo, which installs everything)"
+            )
+        func(a)
+
+    return run
+
+
 def add_commands(sub) -> None:
     """Add the offline subcommands to the `nit` parser's subparsers."""
     p = sub.add_parser("make-dataset", help="generate the ExtAnny synthetic dataset from anny")
@@ -246,14 +263,14 @@ def add_commands(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_make_dataset)
+    p.set_defaults(func=_needs(_make_dataset, "anny", "tqdm"))
 
     p = sub.add_parser("preview-dataset", help="draw a contact sheet of a dataset")
     p.add_argument("dataset", type=Path)
     p.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
     p.add_argument("--identities", type=int, default=8)
     p.add_argument("--poses", type=int, default=10)
-    p.set_defaults(func=_preview_dataset)
+    p.set_defaults(func=_needs(_preview_dataset, "matplotlib"))
 
     p = sub.add_parser(
         "dataset-stats", help="sizes and the Δ_loc pose-vs-identity variation of a dataset"
@@ -283,7 +300,7 @@ def add_commands(sub) -> None:
         "--base", choices=["prior", "source"], help="offsets on the prior or on the source"
     )
     p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=_train)
+    p.set_defaults(func=_needs(_train, "tqdm", when=lambda a: not a.quiet))
 
     p = sub.add_parser(
         "export-weights", help="a training run's checkpoint as shippable safetensors + card"
@@ -318,7 +335,8 @@ def add_commands(sub) -> None:
         action="store_true",
         help="copy, oracle and prior only: no network",
     )
-    p.set_defaults(func=_evaluate)
+    plots = _needs(_evaluate, "matplotlib", when=lambda a: bool(a.plot or a.sheet))
+    p.set_defaults(func=_needs(plots, "tqdm"))
 
     p = sub.add_parser("bench", help="speed and memory figures on this machine")
     p.add_argument("--weights", type=Path)
@@ -334,4 +352,4 @@ def add_commands(sub) -> None:
     )
     p.add_argument("-o", "--output", type=Path, default=Path("demo/nit_demo.png"))
     p.add_argument("--weights", type=Path)
-    p.set_defaults(func=_demo)
+    p.set_defaults(func=_needs(_demo, "matplotlib"))

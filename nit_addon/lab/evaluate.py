@@ -166,15 +166,21 @@ def network_methods(model, finetune_steps: int = 50) -> dict:
     }
 
 
-def evaluate(cases: list[Triplet], methods: dict) -> dict:
+def evaluate(cases: list[Triplet], methods: dict, progress: str | None = None) -> dict:
     """Per method: mean and median per-vertex error (mm, after Procrustes), PMD x 1e4 (NPT's unit),
-    the mean per pose family, and the per-vertex errors for cumulative plots."""
+    the mean per pose family, and the per-vertex errors for cumulative plots. ``progress``: a
+    label for a progress bar per method (tqdm), none by default."""
     from ..geometry import per_vertex_error_mm, pmd
 
     results = {}
     for name, factory in methods.items():
         per_case, per_vertex, pmds, cache = [], [], [], {}
-        for c in cases:
+        shown = cases
+        if progress:
+            from tqdm import tqdm
+
+            shown = tqdm(cases, desc=f"{progress} {name}", unit="triplet", leave=False)
+        for c in shown:
             if c.identity_key not in cache:
                 cache = {c.identity_key: factory(np.asarray(c.identity, dtype=np.float64))}
             out = cache[c.identity_key](
