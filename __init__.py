@@ -35,11 +35,15 @@ def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
     bpy.types.Scene.nit = bpy.props.PointerProperty(type=panels.NITSettings)
+    for menu, draw in panels.MENUS:
+        menu.append(draw)
 
 
 def unregister():
     import bpy
 
+    for menu, draw in panels.MENUS:
+        menu.remove(draw)
     del bpy.types.Scene.nit
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

@@ -107,10 +107,10 @@ def new_result_object(context, identity, name: str, placed_at, n_vertices: int) 
             "match: disable the modifiers that add or remove vertices"
         )
     me = identity.data.copy()
-    me.name = name
+    me.name = unique_name(bpy.data.meshes, name)
     obj = identity.copy()
     obj.data = me
-    obj.name = name
+    obj.name = unique_name(bpy.data.objects, name)  # never takes the name of an earlier result
     try:
         obj.parent = None
         obj.animation_data_clear()
@@ -131,6 +131,17 @@ def new_result_object(context, identity, name: str, placed_at, n_vertices: int) 
         remove_object(obj)
         raise
     return Result(obj, mix)
+
+
+def unique_name(ids, name: str) -> str:
+    """``name``, or the first free "name.001", "name.002"... among ``ids``: what a new data-block
+    gets in every Blender, where renaming onto a taken name differs between versions."""
+    if name not in ids:
+        return name
+    n = 1
+    while f"{name}.{n:03d}" in ids:
+        n += 1
+    return f"{name}.{n:03d}"
 
 
 def _shape_key_mix(obj):

@@ -8,10 +8,21 @@ import time
 
 import bpy
 
+# the bake in progress, for the panel's progress bar: (fraction done, text), or None
+CURRENT: dict = {"bake": None}
+
+
+def _redraw_sidebars(context) -> None:
+    screen = getattr(context, "screen", None)
+    for area in screen.areas if screen is not None else ():
+        if area.type == "VIEW_3D":
+            area.tag_redraw()
+
 
 class Progress:
-    """Progress for one operator run: the window's progress cursor and status bar in the UI, a line
-    per step in background mode, with an ETA from the average so far."""
+    """Progress for one operator run: the window's progress cursor, the status bar and the NIT
+    panel's bar in the UI, a line per step in background mode, with an ETA from the average so
+    far."""
 
     def __init__(self, context, label: str, total: int):
         self.context, self.label, self.total = context, label, max(int(total), 1)
@@ -44,10 +55,14 @@ class Progress:
         ws = getattr(self.context, "workspace", None)
         if ws is not None:
             ws.status_text_set(f"{msg}  (Esc cancels)")
+        CURRENT["bake"] = (min(done / self.total, 1.0), msg)
+        _redraw_sidebars(self.context)
 
     def end(self) -> None:
         if self.background:
             return
+        CURRENT["bake"] = None
+        _redraw_sidebars(self.context)
         self.context.window_manager.progress_end()
         ws = getattr(self.context, "workspace", None)
         if ws is not None:

@@ -17,6 +17,27 @@ class NitOperator(bpy.types.Operator):
 
     bl_options = {"REGISTER", "UNDO"}
     action = "run"  # "NIT <action> failed" names an unexpected failure
+    meshes_needed = 0  # mesh objects the scene must hold for the operator to make sense
+    roles = ""  # what they are, for the reason poll gives
+
+    @classmethod
+    def poll(cls, context):
+        """Greys the operator in menus and F3 search, with the reason, where it cannot run; the
+        objects themselves are checked when it runs (they may be passed by name)."""
+        if cls.meshes_needed and context.mode != "OBJECT":
+            cls.poll_message_set(
+                "Switch to Object Mode: NIT reads the meshes as they are evaluated"
+            )
+            return False
+        scene = getattr(context, "scene", None)
+        meshes = sum(o.type == "MESH" for o in scene.objects) if scene is not None else 0
+        if meshes < cls.meshes_needed:
+            cls.poll_message_set(
+                f"NIT needs {cls.meshes_needed} mesh objects in the scene ({cls.roles}); it has "
+                f"{meshes}"
+            )
+            return False
+        return True
 
     def run(self, context) -> str:
         raise NotImplementedError

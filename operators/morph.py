@@ -18,6 +18,7 @@ class NIT_OT_morph_identity(NitOperator):
     bl_idname = "nit.morph_identity"
     bl_label = "Morph Identities"
     action = "morph"
+    meshes_needed, roles = 3, "a pose source and two identities"
 
     identity_a: StringProperty(
         name="Identity A", description="Body at 0 (empty: the panel's identity target)"

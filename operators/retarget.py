@@ -42,6 +42,9 @@ class NIT_OT_retarget_animation(NitOperator):
     bl_idname = "nit.retarget_animation"
     bl_label = "Retarget Animation"
     action = "retarget"
+    meshes_needed, roles = 2, "an animated pose source and an identity"
+    # no REGISTER: F9's redo would run the whole bake again, synchronously
+    bl_options = {"UNDO"}
 
     pose_object: StringProperty(
         name="Pose Source", description="Animated object (empty: the panel's picker)"

@@ -17,6 +17,7 @@ class NIT_OT_transfer_identity(NitOperator):
     bl_idname = "nit.transfer_identity"
     bl_label = "Transfer Identity"
     action = "transfer"
+    meshes_needed, roles = 2, "a pose source and an identity"
 
     pose_object: StringProperty(
         name="Pose Source",

@@ -13,10 +13,9 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, PointerProperty, 
 from .. import nit_addon as nit
 from ..blender import NitError, dependencies, inputs
 from ..blender.outputs import OUTPUT_ITEMS, PLACEMENT_ITEMS
+from ..blender.progress import CURRENT
 from ..blender.properties import FINETUNE_ITEMS, METHOD_ITEMS, finetune_steps_property
 from ..blender.site import ROOT_PACKAGE, site_folder
-
-DRAWN = {"panel": 0, "preferences": 0}  # how often each has drawn: the GUI test reads it
 
 
 def _is_mesh(_self, obj) -> bool:
@@ -125,6 +124,8 @@ def _names(s) -> tuple[str, str]:
 
 
 class NIT_PT_sidebar(bpy.types.Panel):
+    """The NIT tab: dependencies, the two characters, the method and one transfer."""
+
     bl_label = "Neural Identity Transfer"
     bl_idname = "NIT_PT_sidebar"
     bl_space_type = "VIEW_3D"
@@ -132,7 +133,6 @@ class NIT_PT_sidebar(bpy.types.Panel):
     bl_category = "NIT"
 
     def draw(self, context):
-        DRAWN["panel"] += 1
         layout = self.layout
         s = inputs.settings(context)
         if s is None:
@@ -149,13 +149,6 @@ class NIT_PT_sidebar(bpy.types.Panel):
         else:
             version = dependencies.torch_version().split("+")[0]
             box.label(text=f"PyTorch {version} ready", icon="CHECKMARK")
-        problem = inputs.problem(context) or _needs(s.method)
-        self.draw_transfer(context, s, problem)
-        self.draw_animation(context, s, problem)
-        self.draw_morph(context, s, missing_network)
-
-    def draw_transfer(self, context, s, problem: str | None) -> None:
-        layout = self.layout
         col = layout.column(align=True)
         col.label(text="Pose Source (whose pose):")
         col.prop(s, "pose_object", text="", icon="ARMATURE_DATA")
@@ -173,14 +166,37 @@ class NIT_PT_sidebar(bpy.types.Panel):
         row = col.row(align=True)
         row.enabled = network
         row.prop(s, "refine")
+        problem = inputs.problem(context) or _needs(s.method)
         op = _button(layout, problem, "nit.transfer_identity", "Transfer Identity", "MOD_ARMATURE")
         op.pose_object, op.identity_object = _names(s)
         op.finetune_steps, op.method, op.placement = s.finetune_steps, s.method, s.placement
         op.refine = s.refine
 
-    def draw_animation(self, context, s, problem: str | None) -> None:
-        box = self.layout.box()
-        box.label(text="Animation", icon="ACTION")
+
+class NIT_PT_animation(bpy.types.Panel):
+    """The pose source's animation onto the identity, and the bake's progress."""
+
+    bl_label = "Animation"
+    bl_idname = "NIT_PT_animation"
+    bl_parent_id = "NIT_PT_sidebar"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "NIT"
+
+    def draw_header(self, _context):
+        self.layout.label(icon="ACTION")
+
+    def draw(self, context):
+        s = inputs.settings(context)
+        if s is None:
+            return
+        box = self.layout
+        bake = CURRENT["bake"]
+        if bake is not None:  # a retarget running in this window
+            if hasattr(box, "progress"):  # Blender 4.0+
+                box.progress(factor=bake[0], type="BAR", text=bake[1])
+            else:
+                box.label(text=bake[1], icon="TIME")
         if s.pose_object is not None and not has_animation(s.pose_object):
             box.label(text="Source not animated", icon="INFO")
         col = box.column(align=True)
@@ -199,6 +215,7 @@ class NIT_PT_sidebar(bpy.types.Panel):
             row.prop(s, "frame_start")
             row.prop(s, "frame_end")
             start, end = s.frame_start, s.frame_end
+        problem = inputs.problem(context) or _needs(s.method)
         if problem is None and end < start:
             problem = f"End frame {end} is before start {start}"
         op = _button(
@@ -214,13 +231,30 @@ class NIT_PT_sidebar(bpy.types.Panel):
         if not s.use_scene_range:
             op.frame_start, op.frame_end = s.frame_start, s.frame_end
 
-    def draw_morph(self, context, s, missing_network) -> None:
-        box = self.layout.box()
-        box.label(text="Morph", icon="SHAPEKEY_DATA")
+
+class NIT_PT_morph(bpy.types.Panel):
+    """A body that slides between two identities in the pose source's pose."""
+
+    bl_label = "Morph"
+    bl_idname = "NIT_PT_morph"
+    bl_parent_id = "NIT_PT_sidebar"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "NIT"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw_header(self, _context):
+        self.layout.label(icon="SHAPEKEY_DATA")
+
+    def draw(self, context):
+        s = inputs.settings(context)
+        if s is None:
+            return
+        box = self.layout
         box.label(text="Morph To (second identity):")
         box.prop(s, "identity_b", text="", icon="USER")
         problem = inputs.problem(context, morph=True)
-        if problem is None and missing_network:
+        if problem is None and dependencies.missing_dependencies():
             problem = "Install dependencies first"
         if problem is None and s.method != "NETWORK":
             problem = "Needs the Neural method"
@@ -228,6 +262,23 @@ class NIT_PT_sidebar(bpy.types.Panel):
         op.pose_object, op.identity_a = _names(s)
         op.identity_b = s.identity_b.name if s.identity_b else ""
         op.placement = s.placement
+
+
+class NIT_MT_object(bpy.types.Menu):
+    """Object > NIT: the operators, greyed with their reason where they cannot run."""
+
+    bl_label = "NIT"
+    bl_idname = "NIT_MT_object"
+
+    def draw(self, _context):
+        layout = self.layout
+        layout.operator("nit.transfer_identity", icon="MOD_ARMATURE")
+        layout.operator("nit.retarget_animation", icon="RENDER_ANIMATION")
+        layout.operator("nit.morph_identity", icon="SHAPEKEY_DATA")
+
+
+def draw_object_menu(self, _context):
+    self.layout.menu(NIT_MT_object.bl_idname)
 
 
 class NITPreferences(bpy.types.AddonPreferences):
@@ -261,7 +312,6 @@ class NITPreferences(bpy.types.AddonPreferences):
     )
 
     def draw(self, context):
-        DRAWN["preferences"] += 1
         layout = self.layout
         layout.prop(self, "device")
         layout.prop(self, "finetune_steps")
@@ -280,4 +330,12 @@ class NITPreferences(bpy.types.AddonPreferences):
         box.label(text=f"Installs into {site_folder()}")
 
 
-CLASSES = (NITSettings, NITPreferences, NIT_PT_sidebar)
+CLASSES = (
+    NITSettings,
+    NITPreferences,
+    NIT_PT_sidebar,
+    NIT_PT_animation,
+    NIT_PT_morph,
+    NIT_MT_object,
+)
+MENUS = ((bpy.types.VIEW3D_MT_object, draw_object_menu),)

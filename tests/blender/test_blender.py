@@ -60,16 +60,44 @@ def test_zip_carries_the_assets_and_not_the_repository(zip_path):
     assert zip_path.stat().st_size < 4_000_000  # recorded in the README: about 2.4 MB
 
 
+def _object_menu_entries() -> list[str]:
+    return [f.__module__ for f in bpy.types.VIEW3D_MT_object._dyn_ui_initialize()]
+
+
 def test_enable_disable_enable_leaves_no_leftovers(addon):
     for _ in range(2):
         bpy.ops.preferences.addon_disable(module=ADDON)
         assert not hasattr(bpy.types.Scene, "nit")
         assert not hasattr(bpy.types, "NIT_OT_transfer_identity")
         assert not hasattr(bpy.types, "NIT_PT_sidebar")
+        assert not hasattr(bpy.types, "NIT_MT_object")
+        assert f"{ADDON}.panels" not in _object_menu_entries()
         bpy.ops.preferences.addon_enable(module=ADDON)
         assert hasattr(bpy.types.Scene, "nit")
         assert hasattr(bpy.types, "NIT_OT_retarget_animation")
+        assert hasattr(bpy.types, "NIT_PT_animation") and hasattr(bpy.types, "NIT_PT_morph")
+        assert _object_menu_entries().count(f"{ADDON}.panels") == 1  # Object > NIT, once
         assert bpy.context.preferences.addons[ADDON].preferences.finetune_steps == 50
+
+
+def test_operators_are_greyed_with_a_reason_where_they_cannot_run(scene, addon, core):
+    """poll() with its message, as F3 search and the Object menu show it."""
+    _, s, t = core
+    assert not bpy.ops.nit.transfer_identity.poll()
+    with pytest.raises(RuntimeError, match="NIT needs 2 mesh objects in the scene"):
+        bpy.ops.nit.transfer_identity()
+    body(addon, "Ada", s["walk"][0], t.faces)
+    body(addon, "Bruno", s["rest"]["Bruno"], t.faces)
+    assert bpy.ops.nit.transfer_identity.poll() and bpy.ops.nit.retarget_animation.poll()
+    with pytest.raises(RuntimeError, match="NIT needs 3 mesh objects"):
+        bpy.ops.nit.morph_identity()
+    assert bpy.ops.nit.install_dependencies.poll()
+
+
+def test_redo_never_runs_a_bake_again(addon):
+    """F9 (Adjust Last Operation) would re-run a whole retarget: the operator does not offer it."""
+    assert "REGISTER" not in bpy.types.NIT_OT_retarget_animation.bl_options
+    assert "UNDO" in bpy.types.NIT_OT_retarget_animation.bl_options
 
 
 # --- transfer -----------------------------------------------------------------------------------

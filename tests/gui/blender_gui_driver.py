@@ -28,11 +28,19 @@ def nit_module():
     return sys.modules["nit.panels"]
 
 
+DRAWN = {"panel": 0}  # how often the NIT panel has drawn, counted by a hook the driver appends
+
+
+def count_draw(_panel, _context):
+    DRAWN["panel"] += 1
+
+
 def setup():
     mod = addon_utils.enable(
         "nit", default_set=True, handle_error=lambda e: state["report"]["errors"].append(repr(e))
     )
     state["report"]["enabled"] = mod is not None
+    nit_module().NIT_PT_sidebar.append(count_draw)  # Blender's own hook for extending a panel
     from nit_addon import load_samples, load_template
 
     scene_kit = sys.modules["nit"].scene
@@ -72,7 +80,7 @@ def open_nit_tab():
     it."""
     win, area, regions = area_and_regions()
     ui = regions["UI"]
-    drawn = nit_module().DRAWN["panel"]
+    drawn = DRAWN["panel"]
     if state["wheel"] > 0 and drawn > state.get("drawn_before", 0):
         return True
     state["drawn_before"] = drawn
@@ -142,7 +150,7 @@ def finish():
     rep["shape_keys"] = (
         [k.name for k in res.data.shape_keys.key_blocks] if res and res.data.shape_keys else []
     )
-    rep["drawn"] = dict(nit_module().DRAWN)
+    rep["drawn"] = dict(DRAWN)
     rep["tab_clicks"] = state["wheel"]
     rep["sidebar_width"] = area_and_regions()[2]["UI"].width
     rep["blender"] = bpy.app.version_string
@@ -161,7 +169,7 @@ def tick():
         elif step == 1:
             if not open_nit_tab() and state["wheel"] < 40:
                 return 0.3  # redraw, then look at the draw counter again
-            rep["nit_tab_open"] = nit_module().DRAWN["panel"] > 0
+            rep["nit_tab_open"] = DRAWN["panel"] > 0
         elif step == 2:
             transfer()
         elif step == 3:

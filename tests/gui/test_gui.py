@@ -213,7 +213,7 @@ def test_blender_34_batch_script_retarget_and_morph(legacy_user, tmp_path):
     )
     assert info.exists(), r.stdout[-3000:] + r.stderr[-3000:]
     facts = json.loads(info.read_text())
-    assert facts["morph_drivers_simple"] and facts["n_drivers"] == 2
+    assert facts["morph_drivers_simple"] and facts["n_drivers"] == 3  # a key per sample
     s = load_samples()
     shift = np.float32([1.0, 0.0, 0.0])
     half = nit_addon.morph(s["walk"][1] + shift, s["rest"]["Bruno"], s["rest"]["Chloe"], [0.5])[0]
