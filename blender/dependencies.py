@@ -15,7 +15,7 @@ from .. import nit_addon as nit
 from . import NitError
 from .site import ROOT_PACKAGE
 
-DEPENDENCIES = ("numpy", "torch", "scipy", "safetensors")
+DEPENDENCIES = ("numpy", *nit.NETWORK_REQUIREMENTS)
 PRIOR_DEPENDENCIES = ("numpy",)  # the geometric prior runs on Blender's own numpy
 
 

@@ -11,22 +11,32 @@ import bpy
 ROOT_PACKAGE = __package__.rpartition(".")[0]
 
 
+# the installed packages are built for one Python: Blender 5.1 moves to 3.13, and a 3.11 torch
+# must not look installed there
+PYTHON_TAG = f"py{sys.version_info.major}.{sys.version_info.minor}"
+
+
 def site_folder(create: bool = False) -> str:
-    """The extension's own user folder (4.2+), or a folder under the user scripts for a legacy
-    add-on (Blender 3.4 - 4.1, which has no extension_path_user)."""
+    """The folder for this Python's dependencies: in the extension's own user folder (4.2+), or
+    under the user scripts for a legacy add-on (Blender 3.4 - 4.1, which has no
+    extension_path_user)."""
     ext_path = getattr(bpy.utils, "extension_path_user", None)
     if ext_path is not None and ROOT_PACKAGE.startswith("bl_ext."):
-        return ext_path(ROOT_PACKAGE, path="site", create=create)
-    path = os.path.join(bpy.utils.user_resource("SCRIPTS"), "nit_site")
+        base = ext_path(ROOT_PACKAGE, path="site", create=create)
+    else:
+        base = os.path.join(bpy.utils.user_resource("SCRIPTS"), "nit_site")
+    path = os.path.join(base, PYTHON_TAG)
     if create:
         os.makedirs(path, exist_ok=True)
     return path
 
 
 def add_site_to_path() -> None:
+    """The folder goes last on sys.path: Blender's own packages, and other extensions', are never
+    shadowed by the copies of sympy, jinja2 or networkx that torch brings."""
     path = site_folder()
     if os.path.isdir(path) and path not in sys.path:
-        sys.path.insert(0, path)
+        sys.path.append(path)
 
 
 def keep_triton_out() -> None:

@@ -48,3 +48,12 @@ REFINE_DESCRIPTION = (
 
 # an animation longer than this is written as a mesh cache rather than a shape key per frame
 SHAPE_KEY_FRAME_LIMIT = 250
+
+# what the network needs beyond numpy, as pyproject pins it (the Blender installer asks pip for
+# the same; a test checks that the two agree)
+NETWORK_REQUIREMENTS = {
+    "torch": "torch>=2.2",
+    "scipy": "scipy>=1.11",
+    "safetensors": "safetensors>=0.4",
+}
+NUMPY_REQUIREMENT = "numpy<2"

@@ -20,6 +20,7 @@ import threading
 
 import bpy
 
+from .. import nit_addon as nit
 from ..blender import NitError, dependencies
 from ..blender.site import add_site_to_path, site_folder
 from .base import NitOperator
@@ -100,7 +101,7 @@ def start_pip(
             )
     constraints = numpy_constraint_file()
     if constraints is None and "numpy" not in packages:
-        packages = [*packages, "numpy<2"]
+        packages = [*packages, nit.NUMPY_REQUIREMENT]
     proc = subprocess.Popen(
         pip_command(target, packages, constraints, index_url),
         env=env,
@@ -120,13 +121,12 @@ class NIT_OT_install_dependencies(NitOperator):
     bl_label = "Install Dependencies"
     bl_options = {"REGISTER", "INTERNAL"}
 
-    packages = ("torch", "scipy", "safetensors")
-
     def to_install(self) -> list[str]:
-        """Only what is missing (numpy is added by start_pip where Blender has none)."""
-        return [m for m in dependencies.missing_dependencies() if m != "numpy"] or list(
-            self.packages
-        )
+        """The requirements of what is missing, pinned as pyproject pins them (numpy is added by
+        start_pip where Blender has none)."""
+        wanted = nit.NETWORK_REQUIREMENTS
+        missing = [wanted[m] for m in dependencies.missing_dependencies() if m in wanted]
+        return missing or list(wanted.values())
 
     action = "dependency install"
 

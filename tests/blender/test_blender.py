@@ -324,6 +324,21 @@ def test_install_dependencies_does_nothing_when_torch_is_importable(addon):
     assert not os.path.exists(import_module(f"{ADDON}.blender.site").site_folder())
 
 
+def test_the_dependency_folder_is_per_python_and_goes_last_on_sys_path(addon):
+    from importlib import import_module
+
+    site = import_module(f"{ADDON}.blender.site")
+    folder = site.site_folder(create=True)
+    try:
+        assert os.path.basename(folder) == f"py{sys.version_info.major}.{sys.version_info.minor}"
+        site.add_site_to_path()
+        assert sys.path[-1] == folder  # never in front of Blender's or other extensions' packages
+    finally:
+        site.remove_site_from_path()
+        os.rmdir(folder)
+    assert folder not in sys.path
+
+
 def test_pip_into_a_target_folder_for_real(addon, tmp_path):
     """The installer's pip step, run for real on a small package (the one the network tests
     cost)."""

@@ -45,3 +45,10 @@ def test_the_licence_is_the_gpl_everywhere():
     assert pyproject["project"]["license"] == "GPL-3.0-or-later"
     assert pyproject["project"]["license-files"] == ["LICENSE"]
     assert "GPL-3.0-or-later" in (ROOT / "README.md").read_text()
+
+
+def test_the_blender_installer_pins_what_pyproject_pins():
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    deps = pyproject["project"]["dependencies"]
+    assert set(nit_addon.NETWORK_REQUIREMENTS.values()) <= set(deps)
+    assert nit_addon.NUMPY_REQUIREMENT in deps

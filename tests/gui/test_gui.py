@@ -66,8 +66,8 @@ def _install_addon(user: Path) -> None:
     addon.mkdir(parents=True)
     zipfile.ZipFile(next(out.glob("*.zip"))).extractall(addon)
     # blender/site.py: the legacy add-on's dependency folder
-    site = user / "scripts" / "nit_site"
-    site.mkdir()
+    site = user / "scripts" / "nit_site" / f"py{sys.version_info.major}.{sys.version_info.minor}"
+    site.mkdir(parents=True)
     for p in Path(sysconfig.get_paths()["purelib"]).iterdir():
         skip = (
             p.name.split("-")[0] in SKIP_FOR_NIT_SITE
