@@ -70,7 +70,14 @@ def parse(argv: list[str]) -> argparse.Namespace:
         "--method", choices=[m.upper() for m in nit.METHODS], default=nit.DEFAULT_METHOD.upper()
     )
     p.add_argument("-o", "--output", required=True, help="the .blend to write")
-    p.add_argument("--overwrite", action="store_true", help="replace OUT.blend if it exists")
+    p.add_argument(
+        "--export",
+        metavar="OUT.abc",
+        help="also write the result as Alembic (Blender's own exporter), for other packages",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace OUT.blend (and OUT.abc) if they exist"
+    )
     return p.parse_args(argv)
 
 
@@ -112,6 +119,29 @@ def _addon(bpy):
     return sys.modules[bpy.types.NIT_OT_transfer_identity.__module__.rpartition(".operators")[0]]
 
 
+def export_alembic(bpy, obj, path: str, span: tuple[int, int] | None) -> None:
+    """The result object alone, as Alembic with its UVs and normals, for the baked frames (the
+    current one for a single transfer); whole or not at all."""
+    scene = bpy.context.scene
+    start, end = span or (scene.frame_current, scene.frame_current)
+    for other in bpy.context.selected_objects:
+        other.select_set(False)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    with nit.atomic_path(path) as tmp:
+        r = bpy.ops.wm.alembic_export(
+            filepath=str(tmp),
+            start=start,
+            end=end,
+            selected=True,
+            uvs=True,
+            normals=True,
+            as_background_job=False,
+        )
+        if r != {"FINISHED"} or not tmp.exists():
+            raise RuntimeError(f"Blender's Alembic exporter did not write {path}")
+
+
 def main(argv: list[str]) -> int:
     """Exit status: 0 done, 1 the operator refused or failed, 2 bad arguments or files."""
     a = parse(argv)
@@ -124,6 +154,16 @@ def main(argv: list[str]) -> int:
         return 2
     if hasattr(a, "blend") and not os.path.isfile(a.blend):
         print(f"nit_batch: no .blend at {a.blend}", file=sys.stderr)
+        return 2
+    abc = os.path.abspath(a.export) if a.export else None
+    if abc and (not abc.endswith(".abc") or not os.path.isdir(os.path.dirname(abc))):
+        print(
+            f"nit_batch: --export wants an .abc file in an existing folder, got {abc}",
+            file=sys.stderr,
+        )
+        return 2
+    if abc and os.path.exists(abc) and not a.overwrite:
+        print(f"nit_batch: {abc} exists; pass --overwrite to replace it", file=sys.stderr)
         return 2
     import bpy
 
@@ -166,6 +206,8 @@ def main(argv: list[str]) -> int:
                 refine=a.refine is not False,
             )
         result = bpy.context.view_layer.objects.active
+        if abc:
+            export_alembic(bpy, result, abc, span)
         with nit.atomic_path(out) as tmp:
             bpy.ops.wm.save_as_mainfile(
                 filepath=str(tmp), check_existing=False, relative_remap=True, copy=True

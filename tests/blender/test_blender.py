@@ -555,6 +555,46 @@ def test_batch_script_round_trip(scene, addon, core, plays, tmp_path):
     )
     assert bad.returncode == 1 and "no object named 'Nobody'" in bad.stderr
     assert out.exists()  # the failed run left the earlier result alone
+
+
+def test_batch_script_exports_alembic_that_blender_reads_back(scene, addon, core, plays, tmp_path):
+    """--export OUT.abc: the retargeted object through Blender's own Alembic exporter, read back
+    with its importer, plays the same frames."""
+    nit, s, t = core
+    keyed_pose_source(addon, s, t, 3, location=(0.0, 0.5, 0.0))
+    ident = body(addon, "Chloe", s["rest"]["Chloe"], t.faces)
+    ident.data.uv_layers.new(name="UVMap")
+    src, out, abc = tmp_path / "in.blend", tmp_path / "out.blend", tmp_path / "walk.abc"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    cmd = [
+        sys.executable,
+        str(ROOT / "nit_batch.py"),
+        str(src),
+        "--pose-object",
+        "Walker",
+        "--identity-object",
+        "Chloe",
+        "--frames",
+        "1-3",
+        "--finetune",
+        "none",
+        "-o",
+        str(out),
+        "--export",
+        str(abc),
+    ]
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path))
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert abc.stat().st_size > 0 and not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]
+    bpy.ops.wm.read_homefile(use_empty=True)
+    assert bpy.ops.wm.alembic_import(filepath=str(abc), as_background_job=False) == {"FINISHED"}
+    (got,) = [o for o in bpy.data.objects if o.type == "MESH"]
+    assert got.data.uv_layers.keys()  # the UVs travel too
+    want = nit.transfer_sequence(
+        s["walk"][:3] + np.float32([0.0, 0.5, 0.0]), s["rest"]["Chloe"], finetune="none"
+    )
+    plays(got, want[[0, 2]], (1, 3))
     assert (
         subprocess.run(
             [sys.executable, str(ROOT / "nit_batch.py"), "--help"], capture_output=True
