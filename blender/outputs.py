@@ -281,9 +281,10 @@ def place(obj, pose, placement: str) -> None:
     obj.location.x += 1.5 * max(width, 0.6)  # results have no parent: location is world space
 
 
-def finish(context, obj, pose, placement: str, **fields) -> None:
-    """The last steps of every result: its provenance (``nit_*`` properties), its place, and the
-    selection on it."""
+def finish(context, obj, pose, identity, placement: str, method: str, **fields) -> None:
+    """The last steps of every result: its provenance (``nit_*`` properties: the two objects, the
+    method and ``fields``), its place, and the selection on it."""
+    fields = {"pose_source": pose.name, "identity": identity.name, "method": method, **fields}
     for k, v in fields.items():
         obj[f"nit_{k}"] = v
     place(obj, pose, placement)

@@ -56,16 +56,7 @@ class NIT_OT_morph_identity(NitOperator):
         obj = made.obj
         try:
             self.drive_keys(made, morphs, weights, ida, idb)
-            outputs.finish(
-                context,
-                obj,
-                pose,
-                self.placement,
-                pose_source=pose.name,
-                identity=ida.name,
-                identity_b=idb.name,
-                method="NETWORK",
-            )
+            outputs.finish(context, obj, pose, ida, self.placement, "NETWORK", identity_b=idb.name)
         except Exception:
             outputs.remove_object(obj)
             raise

@@ -63,10 +63,9 @@ class NIT_OT_transfer_identity(NitOperator):
                 context,
                 obj,
                 pose,
+                ident,
                 self.placement,
-                pose_source=pose.name,
-                identity=ident.name,
-                method=self.method,
+                self.method,
                 finetune_steps=steps if network else 0,
                 refine=self.refine and network,
             )

@@ -123,14 +123,19 @@ def _names(s) -> tuple[str, str]:
     )
 
 
-class NIT_PT_sidebar(bpy.types.Panel):
+class _InTheNitTab:
+    """Where every NIT panel lives: the 3D viewport's sidebar, the NIT tab."""
+
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "NIT"
+
+
+class NIT_PT_sidebar(_InTheNitTab, bpy.types.Panel):
     """The NIT tab: dependencies, the two characters, the method and one transfer."""
 
     bl_label = "Neural Identity Transfer"
     bl_idname = "NIT_PT_sidebar"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "NIT"
 
     def draw(self, context):
         layout = self.layout
@@ -173,15 +178,12 @@ class NIT_PT_sidebar(bpy.types.Panel):
         op.refine = s.refine
 
 
-class NIT_PT_animation(bpy.types.Panel):
+class NIT_PT_animation(_InTheNitTab, bpy.types.Panel):
     """The pose source's animation onto the identity, and the bake's progress."""
 
     bl_label = "Animation"
     bl_idname = "NIT_PT_animation"
     bl_parent_id = "NIT_PT_sidebar"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "NIT"
 
     def draw_header(self, _context):
         self.layout.label(icon="ACTION")
@@ -232,15 +234,12 @@ class NIT_PT_animation(bpy.types.Panel):
             op.frame_start, op.frame_end = s.frame_start, s.frame_end
 
 
-class NIT_PT_morph(bpy.types.Panel):
+class NIT_PT_morph(_InTheNitTab, bpy.types.Panel):
     """A body that slides between two identities in the pose source's pose."""
 
     bl_label = "Morph"
     bl_idname = "NIT_PT_morph"
     bl_parent_id = "NIT_PT_sidebar"
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "NIT"
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw_header(self, _context):
