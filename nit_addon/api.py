@@ -27,7 +27,7 @@ from .defaults import (
 from .events import Frames, Progress
 from .placement import from_canonical, to_canonical
 from .prior import RotationPrior
-from .validate import Body, body
+from .validate import Body, body, checked_result
 
 if TYPE_CHECKING:
     from .model import NIT
@@ -59,10 +59,23 @@ def _check_choice(what: str, value: str, choices) -> None:
 
 
 def _steps(finetune_steps: int | None) -> int:
-    steps = DEFAULT_FINETUNE_STEPS if finetune_steps is None else int(finetune_steps)
-    if steps < 0:
-        raise ValueError(f"finetune_steps must be 0 or more, got {steps}")
-    return steps
+    if finetune_steps is None:
+        return DEFAULT_FINETUNE_STEPS
+    whole = isinstance(finetune_steps, int | np.integer) and not isinstance(finetune_steps, bool)
+    if not whole or finetune_steps < 0:
+        raise ValueError(
+            f"finetune_steps must be a whole number, 0 or more, got {finetune_steps!r}"
+        )
+    return int(finetune_steps)
+
+
+def _to_identity_labels(out: np.ndarray, ident: Body) -> np.ndarray:
+    """A result on a mirrored identity's own vertex labels (it was read with them swapped)."""
+    if not ident.mirrored:
+        return out
+    from .template import load_template
+
+    return out[..., load_template().mirror, :]
 
 
 def prior_transfer(pose, identity) -> np.ndarray:
@@ -73,7 +86,8 @@ def prior_transfer(pose, identity) -> np.ndarray:
     Raises ValueError on bad input (``validate.as_body``)."""
     src = body(pose, "pose source")
     ident = body(identity, "identity target")
-    return _prior(ident).pose_like(src.vertices).astype(np.float32)
+    out = _prior(ident).pose_like(src.vertices) + src.origin
+    return checked_result(_to_identity_labels(out, ident).astype(np.float32), "the prior's result")
 
 
 def transfer(
@@ -98,10 +112,15 @@ def transfer(
     compare with (``FinetuneConfig.reference``; None: its default, the consensus).
     """
     _check_choice("method", method, METHODS)
+    if not isinstance(pose, Body) and np.ndim(pose) == 3:
+        raise ValueError(
+            f"transfer takes one pose source, (13718, 3); got {np.shape(pose)[0]} frames: give a "
+            "sequence to transfer_sequence"
+        )
     if method == "prior":
         return prior_transfer(pose, identity)
     steps = _steps(finetune_steps)
-    poses = [pose] if isinstance(pose, Body) or np.ndim(pose) == 2 else pose
+    poses = [pose]
     return transfer_sequence(
         poses,
         identity,
@@ -160,7 +179,8 @@ def iter_transfer_sequence(
     if method == "prior":
         prior = _prior(ident)
         for k, f in enumerate(frames):
-            yield Frames(k, prior.pose_like(f.vertices).astype(np.float32)[None])
+            out = _to_identity_labels(prior.pose_like(f.vertices) + f.origin, ident)
+            yield Frames(k, checked_result(out.astype(np.float32)[None], f"the prior's frame {k}"))
         return
     yield from _network_frames(
         frames, ident, finetune, steps, refine, finetune_reference, model, chunk
@@ -187,11 +207,14 @@ def _network_frames(frames, ident, mode, steps, refine, reference, model, chunk)
         start, out_c = event
         out = np.stack(
             [
-                from_canonical(o, backs[k], pelvises[k])
+                from_canonical(o, backs[k], pelvises[k]) + frames[k].origin
                 for k, o in enumerate(out_c.astype(np.float64), start)
             ]
         )
-        yield Frames(start, out.astype(np.float32))
+        out = _to_identity_labels(out, ident).astype(np.float32)
+        yield Frames(
+            start, checked_result(out, f"the result of frames {start}-{start + len(out) - 1}")
+        )
 
 
 def morph(pose, identity_a, identity_b, weights, *, model: NIT | None = None) -> np.ndarray:
@@ -216,7 +239,8 @@ def morph(pose, identity_a, identity_b, weights, *, model: NIT | None = None) ->
     ids_c = [to_canonical(x.vertices.astype(np.float64))[0] for x in ids]
     priors = tuple((lambda b=b, c=c: _prior(b, c)) for b, c in zip(ids, ids_c, strict=True))
     out = morph_codes(net, src_c, tuple(ids_c), priors, w)
-    return from_canonical(out.astype(np.float64), back, pelvis).astype(np.float32)
+    out = from_canonical(out.astype(np.float64), back, pelvis) + src.origin
+    return checked_result(_to_identity_labels(out, ids[0]).astype(np.float32), "the morph")
 
 
 def to_identity_mesh(result: np.ndarray, identity) -> np.ndarray:

@@ -20,9 +20,33 @@ def _write(path: Path, verts, like: Path, faces) -> Path:
     return write_mesh(path, verts, faces)
 
 
+def _never_over_inputs(outputs, inputs) -> None:
+    """A ValueError before any work where an output would replace an input (by resolved path)."""
+    given = {Path(p).resolve() for p in inputs}
+    for out in outputs:
+        if Path(out).resolve() in given:
+            raise ValueError(f"the output {out} is one of the inputs: NIT never writes over them")
+
+
+def _writable(folder: Path) -> None:
+    """A ValueError before any work where ``folder`` cannot be made or written in."""
+    import tempfile
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as e:
+        raise ValueError(f"cannot write in {folder}: {e.strerror or e}") from e
+
+
 def _transfer(a: argparse.Namespace) -> None:
     from . import body, load_model, prior_transfer, read_mesh, to_identity_mesh, transfer
 
+    _never_over_inputs([a.output], [a.pose, a.identity])
+    if a.output.is_dir():
+        raise ValueError(f"the output {a.output} is a folder: give a file name")
+    _writable(a.output.parent)
     pose = body(read_mesh(a.pose)[0], str(a.pose))
     verts, faces = read_mesh(a.identity)
     ident = body(verts, str(a.identity))
@@ -44,6 +68,11 @@ def _retarget(a: argparse.Namespace) -> None:
     files = sorted(glob.glob(a.pose))
     if not files:
         raise FileNotFoundError(f"no pose files match {a.pose!r}")
+    targets = [a.output / Path(f).name for f in files]
+    _never_over_inputs(targets, [*files, a.identity])
+    if any(t.is_dir() for t in targets):
+        raise ValueError(f"{next(t for t in targets if t.is_dir())} is a folder, not a frame file")
+    _writable(a.output)
     verts, faces = read_mesh(a.identity)
     ident = body(verts, str(a.identity))
     poses = [body(read_mesh(f)[0], f) for f in _bar(files, "read", "frame")]
@@ -62,10 +91,29 @@ def _retarget(a: argparse.Namespace) -> None:
         out[event.start : event.start + n] = to_identity_mesh(event.vertices, ident)
         bar.update(n)
     bar.close()
-    a.output.mkdir(parents=True, exist_ok=True)
-    for f, frame in zip(_bar(files, "write", "frame"), out, strict=True):
-        _write(a.output / Path(f).name, frame, a.identity, faces)
+    _write_all(targets, out, a.identity, faces)
     print(f"wrote {len(files)} frames to {a.output}")
+
+
+def _write_all(targets: list[Path], frames, like: Path, faces) -> None:
+    """Every frame or none: written into a hidden folder beside the targets, then moved into
+    place; a failure on the way removes what was written."""
+    import os
+    import shutil
+    import tempfile
+
+    stage = Path(tempfile.mkdtemp(prefix=".nit-frames-", dir=targets[0].parent))
+    try:
+        for target, frame in zip(_bar(targets, "write", "frame"), frames, strict=True):
+            _write(stage / target.name, frame, like, faces)
+        for target in targets:
+            os.replace(stage / target.name, target)
+        folder = targets[0].parent
+        for extra in stage.iterdir():  # material libraries that write_like copied
+            if not (folder / extra.name).exists():
+                os.replace(extra, folder / extra.name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 class _Count:
@@ -155,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as e:
+    except (ValueError, OSError, RuntimeError) as e:  # OSError: a full disk, a lost folder
         print(f"nit {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

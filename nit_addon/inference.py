@@ -16,6 +16,7 @@ from .model import NIT
 from .prior import RotationPrior
 from .refine import combine, consensus, consensus_parts
 from .tensors import device_of, to_numpy, to_tensor
+from .validate import checked_result
 
 
 def run_chunks(
@@ -48,7 +49,8 @@ def run_chunks(
         with torch.no_grad():
             zz = None if z is None else z.expand(e - s, -1)
             idents = ident_t[None].expand(e - s, -1, -1)
-            return to_numpy(net(src_t[s:e], idents, base=to_tensor(b, dev), z=zz))
+            out = to_numpy(net(src_t[s:e], idents, base=to_tensor(b, dev), z=zz))
+            return checked_result(out, "the network's answer")
 
     def tune(idx: np.ndarray, b: np.ndarray | None, parts=None):
         """Fine-tune on the frames idx; returns the tuned copy (through ``yield from``)."""

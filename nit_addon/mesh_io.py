@@ -24,7 +24,8 @@ FORMATS = (".obj", ".ply")
 
 
 def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (V, 3) float32, faces (F, 3) int64) exactly as stored in an OBJ or PLY file."""
+    """(vertices (V, 3) float32, faces (F, 3) int64) exactly as stored in an OBJ or PLY file. A
+    file of points only gives no faces; one that cannot be read is a ValueError naming it."""
     import trimesh
 
     path = Path(path)
@@ -34,8 +35,18 @@ def read_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         )
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such mesh file")
-    mesh = trimesh.load(path, process=False, maintain_order=True, force="mesh")
-    return np.asarray(mesh.vertices, dtype=np.float32), np.asarray(mesh.faces, dtype=np.int64)
+    try:
+        mesh = trimesh.load(path, process=False, maintain_order=True)
+    except Exception as e:  # trimesh's parsers raise many kinds; all mean the same here
+        raise ValueError(f"{path}: not a readable {path.suffix[1:].upper()} mesh ({e})") from e
+    if isinstance(mesh, trimesh.Scene):
+        mesh = mesh.dump(concatenate=True) if mesh.geometry else None
+    vertices = getattr(mesh, "vertices", None)
+    if vertices is None or len(vertices) == 0:
+        raise ValueError(f"{path}: the file holds no vertices")
+    faces = getattr(mesh, "faces", None)
+    faces = np.zeros((0, 3), dtype=np.int64) if faces is None else np.asarray(faces, np.int64)
+    return np.asarray(vertices, dtype=np.float32), faces
 
 
 def read_template_mesh(path: str | Path) -> np.ndarray:

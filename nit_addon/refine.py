@@ -39,6 +39,7 @@ from .model import NIT
 from .prior import RotationPrior
 from .template import load_template
 from .tensors import device_of, to_numpy, to_tensor
+from .validate import checked_result
 
 CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirrored split the rest
 # disagreement (mm) beyond which the cycle's share falls off as (GATE_MM / d)^GATE_POWER
@@ -125,6 +126,7 @@ def answers(
 
         with torch.no_grad():
             out = to_numpy(net(tensor(src), tensor(ident), base=tensor(base))).astype(np.float64)
+        checked_result(out, "the network's answer")
         return out[:n], t.reflect(out[n:])
 
     idents = np.broadcast_to(identity, sources.shape)

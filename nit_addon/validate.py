@@ -4,7 +4,8 @@
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -26,20 +27,25 @@ class UnitsError(ValueError):
         self.factor = factor
 
 
-def as_body(verts, what: str = "mesh") -> np.ndarray:
-    """Return verts as a (13718, 3) float32 array in metres on the template, or raise ValueError.
-
-    A 19,158-vertex MakeHuman/MPFB base mesh is mapped through the shipped index map. Empty arrays,
-    wrong shapes or vertex counts (TopologyError), NaN or infinite coordinates, and bodies measured
-    in centimetres each get a message that says what is wrong.
-    """
+def _array(verts, what: str) -> np.ndarray:
+    """The coordinates as a float64 (V, 3) array on the template, or a ValueError naming what is
+    wrong with them: emptiness, type, shape, vertex count, NaN, units."""
+    if hasattr(verts, "detach"):  # a torch tensor, perhaps one that requires grad
+        verts = verts.detach().cpu().numpy()
     v = np.asarray(verts)
     if v.size == 0:
         raise ValueError(
             f"{what} is empty: expected ({N_VERTICES}, 3) vertex coordinates in metres"
         )
+    if np.iscomplexobj(v):
+        raise ValueError(f"{what}: expected real coordinates, got an array of {v.dtype}")
     if not np.issubdtype(v.dtype, np.number):
         raise ValueError(f"{what}: expected numbers, got an array of {v.dtype}")
+    if np.issubdtype(v.dtype, np.integer):
+        raise ValueError(
+            f"{what}: expected floating-point coordinates in metres, got an array of {v.dtype} "
+            "(whole metres cannot hold a body's shape)"
+        )
     if v.ndim != 2 or v.shape[1] != 3:
         raise TopologyError(f"{what}: expected an array of shape (vertices, 3), got {v.shape}")
     if len(v) == N_BASE_MESH_VERTICES:
@@ -56,6 +62,7 @@ def as_body(verts, what: str = "mesh") -> np.ndarray:
             f"{what} has {int(bad.sum())} vertices with NaN or infinite coordinates "
             f"(first: vertex {int(np.flatnonzero(bad)[0])})"
         )
+    v = v.astype(np.float64)
     extent = float(np.ptp(v, axis=0).max())
     if extent > MAX_BODY_EXTENT_M:
         raise UnitsError(
@@ -68,31 +75,143 @@ def as_body(verts, what: str = "mesh") -> np.ndarray:
             f"{what} is only {extent:.3f} units across: not a human body in metres "
             "(decimetres or a scaled-down object?)"
         )
+    return v
+
+
+class _Shape:
+    """What the template says a body looks like: its edges with their neutral lengths, and the
+    body's own triangles (for its volume and its degenerate triangles)."""
+
+    def __init__(self):
+        t = load_template()
+        f = t.faces
+        e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+        self.edges = np.unique(np.sort(e, axis=1), axis=0)
+        self.rest = np.linalg.norm(
+            t.neutral[self.edges[:, 0]] - t.neutral[self.edges[:, 1]], axis=1
+        )
+        self.faces = f
+        self.body_faces = f[t.components[f[:, 0]] == 0]
+        self.mirror = t.mirror
+
+
+_SHAPE: list[_Shape] = []
+
+# bounds, with room, around what anny's bodies measure: edge lengths against the neutral body's,
+# 0.8-1.6 for 98% of the edges of ordinary bodies in ordinary poses
+EDGE_RATIO_BOUNDS = (0.25, 4.0)  # the median edge's
+EDGE_SPREAD_MAX = 20.0  # the 99th percentile over the median
+MIN_THICKNESS_M = 0.02  # the smallest standard deviation of the vertices along any axis
+MIN_TRIANGLE_AREA_M2 = 1e-12
+
+
+def _shape(v: np.ndarray, what: str) -> bool:
+    """Check that ``v`` (template order, float64, any frame) looks like a body and not only like
+    its vertex count; returns whether it is mirrored (inside out, as x -> -x makes it)."""
+    if not _SHAPE:
+        _SHAPE.append(_Shape())
+    s = _SHAPE[0]
+    ratio = np.linalg.norm(v[s.edges[:, 0]] - v[s.edges[:, 1]], axis=1) / s.rest
+    median, p99 = float(np.median(ratio)), float(np.percentile(ratio, 99))
+    lo, hi = EDGE_RATIO_BOUNDS
+    if not lo <= median <= hi or p99 > EDGE_SPREAD_MAX * median:
+        raise TopologyError(
+            f"{what} has the template's vertex count but not its shape: its edges are "
+            f"{median:.1f} times the template's in the median and {p99:.0f} times at the 99th "
+            "percentile. Its vertices are in another order (a re-exported or re-meshed body?); "
+            "NIT needs anny's vertex order or the MakeHuman base mesh's"
+        )
+    centred = v - v.mean(axis=0)
+    thickness = float(np.linalg.svd(centred, compute_uv=False)[-1] / np.sqrt(len(v)))
+    if thickness < MIN_THICKNESS_M:
+        raise ValueError(
+            f"{what} is flat: {1000 * thickness:.1f} mm thick along its thinnest axis, where a "
+            "body is tens of centimetres (a scale of 0 on one axis?)"
+        )
+    a, b, c = (centred[s.faces[:, k]] for k in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    degenerate = int((area < MIN_TRIANGLE_AREA_M2).sum())
+    if degenerate:
+        raise ValueError(
+            f"{what} has {degenerate} degenerate triangles (vertices merged onto each other, "
+            f"first: triangle {int(np.flatnonzero(area < MIN_TRIANGLE_AREA_M2)[0])}): NIT needs "
+            "every triangle of the template with some area"
+        )
+    a, b, c = (centred[s.body_faces[:, k]] for k in range(3))
+    return float(np.einsum("ij,ij->", a, np.cross(b, c))) < 0.0
+
+
+def as_body(verts, what: str = "mesh") -> np.ndarray:
+    """Return verts as a (13718, 3) float32 array in metres on the template, or raise ValueError.
+
+    A 19,158-vertex MakeHuman/MPFB base mesh is mapped through the shipped index map. Empty,
+    complex or integer arrays, wrong shapes or vertex counts (TopologyError), NaN or infinite
+    coordinates, bodies measured in centimetres (UnitsError), vertices in another order, flat
+    bodies, degenerate triangles and mirrored (inside-out) bodies each get a message that says what
+    is wrong. ``body`` takes mirrored bodies too.
+    """
+    v = _array(verts, what)
+    if _shape(v, what):
+        raise ValueError(
+            f"{what} is mirrored (inside out, as a scale of -1 makes it): mirror it back, or give "
+            "it to nit_addon.body, which reads it mirrored"
+        )
     return v.astype(np.float32)
 
 
 @dataclass(frozen=True, eq=False)
 class Body:
-    """A checked body: ``vertices`` (13718, 3) float32 metres on the template, and ``given``, the
-    array it was made from as it was given (19,158 vertices for a MakeHuman base mesh, whose helpers
-    a result gets back from it). ``key`` names it in the caches of its derived work."""
+    """A checked body. ``vertices`` (13718, 3) float32 metres on the template, in a local frame:
+    the body is at ``origin`` (3,) float64 plus them, so that nothing depends on how far from the
+    scene's origin it stands. ``given`` is the array it was made from, as given (19,158 vertices
+    for a MakeHuman base mesh, whose helpers a result gets back from it). A ``mirrored`` body
+    (inside out, as a scale of -1 leaves it) is read as the proper body that it shows: its
+    left-right vertex labels are swapped (``Template.mirror``), so ``vertices`` holds a valid body
+    in the same place. ``key`` names it in the caches of its derived work."""
 
     vertices: np.ndarray
+    origin: np.ndarray
     given: np.ndarray
     name: str
-    key: bytes = field(repr=False)
+    mirrored: bool = False
+
+    @cached_property
+    def key(self) -> bytes:
+        digest = hashlib.sha1(np.ascontiguousarray(self.given).tobytes()).digest()
+        return digest + str(self.given.dtype).encode()
 
     @property
     def is_base_mesh(self) -> bool:
         return len(self.given) == N_BASE_MESH_VERTICES
 
+    @property
+    def world(self) -> np.ndarray:
+        """(13718, 3) float64: the body where it stands."""
+        return self.vertices.astype(np.float64) + self.origin
+
 
 def body(verts, name: str = "mesh") -> Body:
-    """``verts`` checked once (``as_body``) as a Body; a Body is returned as it is. ``name`` is how
-    error messages call it, for example "pose source 'Ada'"."""
+    """``verts`` checked once (``as_body``'s checks) as a Body; a Body is returned as it is.
+    ``name`` is how error messages call it, for example "pose source 'Ada'"."""
     if isinstance(verts, Body):
         return verts
+    if hasattr(verts, "detach"):
+        verts = verts.detach().cpu().numpy()
     given = np.asarray(verts)
-    checked = as_body(given, name)
-    key = hashlib.sha1(np.ascontiguousarray(given).tobytes()).digest()
-    return Body(checked, given, name, key + str(given.dtype).encode())
+    v = _array(given, name)
+    mirrored = _shape(v, name)
+    if mirrored:
+        v = v[load_template().mirror]
+    origin = v.mean(axis=0)
+    return Body((v - origin).astype(np.float32), origin, given, name, mirrored)
+
+
+def checked_result(out: np.ndarray, what: str) -> np.ndarray:
+    """``out`` if every coordinate is finite, else a ValueError: no front end hands out NaN."""
+    bad = ~np.isfinite(out).all(axis=-1)
+    if bad.any():
+        raise ValueError(
+            f"{what} has {int(bad.sum())} vertices with NaN or infinite coordinates: the network "
+            "gave no usable answer (are its weights finite?)"
+        )
+    return out

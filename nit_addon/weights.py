@@ -75,6 +75,16 @@ def _read(path: Path) -> NIT:
             tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
     except (SafetensorError, OSError, ValueError) as e:
         raise WeightsError(f"{path} is not a readable safetensors weights file ({e})") from e
+    import torch
+
+    broken = [
+        k for k, v in tensors.items() if v.is_floating_point() and not torch.isfinite(v).all()
+    ]
+    if broken:
+        raise WeightsError(
+            f"{path} holds NaN or infinite weights ({len(broken)} tensors, first: {broken[0]}): "
+            "it would give no usable result"
+        )
     if meta.get("format") != FORMAT or "config" not in meta:
         raise WeightsError(
             f"{path} is a safetensors file but not NIT weights (no '{FORMAT}' metadata)"
