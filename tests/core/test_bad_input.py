@@ -66,10 +66,9 @@ def test_a_body_lying_down_is_stood_up_and_laid_back(samples):
 def test_ten_kilometres_from_the_origin_changes_nothing(samples):
     walk, ident = samples["walk"][4].astype(np.float64), samples["rest"]["Bruno"]
     far = np.array([1e4, -2e3, 5.0])
-    for method in ("prior", "network"):
-        kw = {"finetune_steps": 0, "refine": False} if method == "network" else {}
-        near = nit.transfer(walk, ident, method=method, **kw)
-        away = nit.transfer(walk + far, ident, method=method, **kw)
+    for kw in ({"method": "prior"}, {"finetune_steps": 0, "refine": False}, {}):  # {}: default
+        near = nit.transfer(walk, ident, **kw)
+        away = nit.transfer(walk + far, ident, **kw)
         assert np.isfinite(away).all()
         assert np.abs((away - far) - near).max() < 2e-3  # float32 at 10 km: 1 mm steps
 
