@@ -148,6 +148,26 @@ def _write_set(dst: Path, verts, identity, pose, faces, meta) -> None:
     (dst / "meta.json").write_text(json.dumps(meta, indent=1, sort_keys=True))
 
 
+def _remove_stale(out: Path) -> None:
+    """The hidden folders that an earlier make-dataset of ``out`` left when it was killed (its
+    process is gone): ".OUT.tmp-PID" and ".OUT.old-PID"."""
+    for kind in ("tmp", "old"):
+        for stale in out.parent.glob(f".{out.name}.{kind}-*"):
+            pid = stale.name.rsplit("-", 1)[-1]
+            if pid.isdigit() and not _alive(int(pid)):
+                shutil.rmtree(stale, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
 def make_dataset(
     out: str | Path,
     identities: int = 24,
@@ -207,6 +227,7 @@ def make_dataset(
     stats = {"rejected_labelled_poses": 0, "rejected_weak_poses": 0}
     total = identities * poses + weak_identities * weak_poses_per_identity
     total += (extreme_identities + dressed_identities) * (n_tp + 1) + n_ti * (1 + 2 * motion_frames)
+    _remove_stale(out)
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     bar = _Progress(total, progress, "ExtAnny")

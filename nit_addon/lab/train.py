@@ -194,6 +194,17 @@ def _dist_info() -> tuple[int, int]:
     return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
 
 
+def _truncate_log(path: Path, last_step: int) -> None:
+    """Keep log.csv's rows up to ``last_step`` (the checkpoint's), whole or not at all."""
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= last_step]
+    if len(kept) == len(rows):
+        return
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
+        csv.writer(f).writerows(kept)
+
+
 def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     """Train (or resume) into the folder ``out``: config.json, checkpoint.pt, log.csv, and at the
     end replicas.json (per-process weight checksums under DDP). Returns a summary dict."""
@@ -207,7 +218,6 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     )
     if cfg.batch_size % world:
         raise ValueError(f"batch size {cfg.batch_size} does not split over {world} processes")
-    out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.json"
     if cfg_path.exists():
         saved = TrainConfig.from_dict(json.loads(cfg_path.read_text()))
@@ -222,10 +232,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
             if k not in ("max_steps", "max_minutes", "epochs")
         }:
             raise ValueError(f"{out} holds a run with another configuration; use a new folder")
-    elif rank == 0:
-        cfg_path.write_text(json.dumps(cfg.to_dict(), indent=1))
-
-    ds = load_dataset(cfg.dataset)
+    ds = load_dataset(cfg.dataset)  # before anything is written: a wrong dataset leaves nothing
     # a resumed run must retrace the same steps
     torch.use_deterministic_algorithms(True, warn_only=True)
     torch.manual_seed(cfg.seed)
@@ -271,9 +278,15 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
         )
     log_path = out / "log.csv"
     log_fields = ["step", "epoch", "lr", "total", "lat", "rec", "lap", "rig", "seconds"]
-    if rank == 0 and not log_path.exists():
-        with log_path.open("w", newline="") as f:
-            csv.writer(f).writerow(log_fields)
+    if rank == 0:  # every check has passed: the run's folder is written from here on
+        out.mkdir(parents=True, exist_ok=True)
+        if not cfg_path.exists():
+            cfg_path.write_text(json.dumps(cfg.to_dict(), indent=1))
+        if not log_path.exists():
+            with log_path.open("w", newline="") as f:
+                csv.writer(f).writerow(log_fields)
+        else:  # resumed: the steps logged after the checkpoint are done again, so drop them
+            _truncate_log(log_path, global_step)
     t_start = time.time()
     bar = None
     if progress and rank == 0:
