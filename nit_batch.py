@@ -168,23 +168,15 @@ def main(argv: list[str]) -> int:
     import bpy
 
     span = frames(a.frames) if a.frames else None
-    # a PC2 cache is written beside the .blend: save as OUT first so that it lands beside OUT
-    early = span is not None and (
-        a.output_mode == "PC2"
-        or (a.output_mode == "AUTO" and span[1] - span[0] >= nit.SHAPE_KEY_FRAME_LIMIT)
-    )
-    backup, wrote_out, done = None, False, False
+    # a PC2 cache goes beside OUT (its <OUT name>_nit folder); OUT itself is written once, whole,
+    # after everything worked, so a killed or failed run leaves the old OUT as it was
+    cache_dir = os.path.splitext(out)[0] + "_nit"
+    result, done = None, False
     t0 = time.perf_counter()
     try:
         if hasattr(a, "blend"):
             bpy.ops.wm.open_mainfile(filepath=os.path.abspath(a.blend))
         ensure_operators(bpy)
-        if early:
-            if os.path.exists(out):
-                backup = out + ".nit-backup"
-                os.replace(out, backup)
-            bpy.ops.wm.save_as_mainfile(filepath=out, check_existing=False, relative_remap=True)
-            wrote_out = True
         if span is not None:
             bpy.ops.nit.retarget_animation(
                 pose_object=a.pose_object,
@@ -194,6 +186,7 @@ def main(argv: list[str]) -> int:
                 finetune=a.finetune,
                 finetune_steps=a.finetune_steps,
                 output=a.output_mode,
+                cache_dir=cache_dir,
                 method=a.method,
                 refine=bool(a.refine),
             )
@@ -220,13 +213,10 @@ def main(argv: list[str]) -> int:
         print(f"nit_batch: failed ({type(e).__name__}: {e})", file=sys.stderr)
         return 1
     finally:
-        if not done:
-            if wrote_out and os.path.exists(out):
-                os.remove(out)
-            if backup:
-                os.replace(backup, out)
-        elif backup:
-            os.remove(backup)
+        if not done and result is not None:  # baked, but not saved: its cache file goes too
+            for mod in result.modifiers:
+                if mod.type == "MESH_CACHE" and os.path.isfile(bpy.path.abspath(mod.filepath)):
+                    os.remove(bpy.path.abspath(mod.filepath))
     print(
         f"nit_batch: wrote {result.name!r} to {out} in {time.perf_counter() - t0:.1f} s", flush=True
     )

@@ -119,7 +119,7 @@ def new_result_object(context, identity, name: str, placed_at, n_vertices: int) 
             obj.modifiers.remove(mod)
         if me.shape_keys is not None:
             me.shape_keys.animation_data_clear()  # never share the identity's keyframes
-        obj.matrix_world = placed_at.matrix_world.copy()
+        obj.matrix_world = without_shear(placed_at.matrix_world)
         collections = placed_at.users_collection or (context.scene.collection,)
         collections[0].objects.link(obj)
         mix = np.zeros((len(me.vertices), 3), dtype=np.float64)
@@ -131,6 +131,16 @@ def new_result_object(context, identity, name: str, placed_at, n_vertices: int) 
         remove_object(obj)
         raise
     return Result(obj, mix)
+
+
+def without_shear(matrix):
+    """A world matrix as location, rotation and scale alone: a sheared one (a non-uniformly scaled
+    parent, turned) cannot be an object's own, and Blender would drop the shear only later, after
+    the result's keys were computed against it."""
+    from mathutils import Matrix
+
+    loc, rot, scale = matrix.decompose()
+    return Matrix.LocRotScale(loc, rot, scale)
 
 
 def unique_name(ids, name: str) -> str:
@@ -220,43 +230,79 @@ def key_shape_frames(obj, names: list[str], frames: list[int]) -> None:
         fc.update()
 
 
-def choose_output(output: str, n_frames: int) -> tuple[str, str | None]:
-    """(the output an animation of n frames gets, a warning or None): "AUTO" is shape keys up to
-    the core's limit and a PC2 cache beyond, which needs a saved .blend to sit beside."""
+def cache_folder(folder: str = "") -> str:
+    """Where PC2 caches go: ``folder`` (a batch run names the one beside its output), else
+    <blend folder>/<blend name>_nit; "" when the .blend was never saved."""
+    if folder:
+        return bpy.path.abspath(folder)
+    blend = bpy.data.filepath
+    if not blend:
+        return ""
+    stem = os.path.splitext(os.path.basename(blend))[0]
+    return os.path.join(os.path.dirname(blend), f"{stem}_nit")
+
+
+def _unwritable(folder: str) -> str | None:
+    """Why ``folder`` cannot be made or written in, or None."""
+    import tempfile
+
+    made = not os.path.isdir(folder)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as e:
+        return e.strerror or str(e)
+    finally:
+        if made and os.path.isdir(folder) and not os.listdir(folder):
+            os.rmdir(folder)  # made only to try it: the bake makes it again when it writes
+    return None
+
+
+def choose_output(output: str, n_frames: int, folder: str = "") -> tuple[str, str | None]:
+    """(the output an animation of n frames gets, a warning or None), decided before any work:
+    "AUTO" is shape keys up to the core's limit and a PC2 cache beyond where a cache folder can
+    be written; "PC2" needs one."""
+    where = cache_folder(folder)
     if output == "AUTO":
         if n_frames <= nit.SHAPE_KEY_FRAME_LIMIT:
             return "SHAPE_KEYS", None
-        if not bpy.data.filepath:
-            return (
-                "SHAPE_KEYS",
-                f"{n_frames} frames as shape keys: save the .blend to get a PC2 cache",
-            )
+        if not where:
+            return "SHAPE_KEYS", f"{n_frames} frames as shape keys: save the .blend for a PC2 cache"
+        problem = _unwritable(where)
+        if problem:
+            return "SHAPE_KEYS", f"{n_frames} frames as shape keys: {where}: {problem}"
         return "PC2", None
-    if output == "PC2" and not bpy.data.filepath:
-        raise NitError("the PC2 cache is written beside the .blend: save the file first")
+    if output == "PC2":
+        if not where:
+            raise NitError("the PC2 cache is written beside the .blend: save the file first")
+        problem = _unwritable(where)
+        if problem:
+            raise NitError(f"the PC2 cache cannot go in {where} ({problem}); nothing was made")
     return output, None
 
 
-def pc2_path(obj_name: str) -> str:
-    """<blend folder>/<blend name>_nit/<object name>.pc2, numbered rather than overwrite another
-    cache."""
-    blend = bpy.data.filepath
-    stem = os.path.splitext(os.path.basename(blend))[0]
+def reserve_pc2(obj_name: str, folder: str = "") -> str:
+    """A new, empty <cache folder>/<object name>.pc2 (numbered past any other), created
+    exclusively: two Blender instances baking the same name never share a file."""
+    where = cache_folder(folder)
+    os.makedirs(where, exist_ok=True)
     safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in obj_name)
-    path = os.path.join(os.path.dirname(blend), f"{stem}_nit", f"{safe}.pc2")
-    n = 1
-    while os.path.exists(path):
-        path = os.path.join(os.path.dirname(blend), f"{stem}_nit", f"{safe}.{n:03d}.pc2")
-        n += 1
-    return path
+    n = 0
+    while True:
+        path = os.path.join(where, f"{safe}.pc2" if n == 0 else f"{safe}.{n:03d}.pc2")
+        try:
+            os.close(os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+            return path
+        except FileExistsError:
+            n += 1
 
 
-def add_mesh_cache(obj, results_world: np.ndarray, start: int) -> str:
-    """Write (T, V, 3) world-space frames as a PC2 file beside the .blend and play them on ``obj``
-    with a Mesh Cache modifier from frame ``start``; returns the file's path."""
+def add_mesh_cache(obj, results_world: np.ndarray, start: int, path: str) -> None:
+    """Write (T, V, 3) world-space frames into the PC2 file ``path`` (from ``reserve_pc2``) and
+    play them on ``obj`` with a Mesh Cache modifier from frame ``start``."""
     import numpy as np
 
-    path = pc2_path(obj.name)
     local = np.stack([to_local(r, obj.matrix_world) for r in results_world]).astype(np.float32)
     nit.write_pc2(path, local, start=float(start))
     mod = obj.modifiers.new("NIT cache", "MESH_CACHE")
@@ -265,7 +311,6 @@ def add_mesh_cache(obj, results_world: np.ndarray, start: int) -> str:
     mod.frame_start = float(start)
     # first in the stack: it replaces every vertex, before a mask hides some of them
     obj.modifiers.move(len(obj.modifiers) - 1, 0)
-    return path
 
 
 def place(obj, pose, placement: str) -> None:

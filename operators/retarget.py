@@ -64,6 +64,12 @@ class NIT_OT_retarget_animation(NitOperator):
         description=nit.REFINE_DESCRIPTION + "; off by default for animations, for speed",
     )
     output: EnumProperty(name="Output", items=outputs.OUTPUT_ITEMS, default="AUTO")
+    cache_dir: StringProperty(
+        name="Cache Folder",
+        subtype="DIR_PATH",
+        description="Where a PC2 cache goes (empty: <blend name>_nit beside the .blend)",
+        options={"SKIP_SAVE"},
+    )
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default=nit.DEFAULT_METHOD.upper())
     placement: EnumProperty(name="Place Result", items=outputs.PLACEMENT_ITEMS, default="AT_SOURCE")
 
@@ -90,7 +96,7 @@ class NIT_OT_retarget_animation(NitOperator):
         pose, ident = inputs.pick_pair(context, self.pose_object, self.identity_object)
         frames = self.frame_range(scene)
         n = len(frames)
-        output, warning = outputs.choose_output(self.output, n)
+        output, warning = outputs.choose_output(self.output, n, self.cache_dir)
         if warning:
             self.report({"WARNING"}, warning)
         core = dependencies.core(self.method)
@@ -117,7 +123,8 @@ class NIT_OT_retarget_animation(NitOperator):
             if output == "SHAPE_KEYS":
                 yield from self.write_shape_keys(made, results, frames, prog)
             else:
-                made_file = outputs.add_mesh_cache(obj, results, frames[0])
+                made_file = outputs.reserve_pc2(obj.name, self.cache_dir)
+                outputs.add_mesh_cache(obj, results, frames[0], made_file)
             prog.update("written", 3 * n)
             network = self.method == "NETWORK"
             outputs.finish(
