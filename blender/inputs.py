@@ -5,6 +5,8 @@ object read as a checked body of the core."""
 
 from __future__ import annotations
 
+import time
+from collections.abc import Sequence
 from contextlib import contextmanager
 
 import bpy
@@ -212,3 +214,29 @@ def read_body(obj, depsgraph, role: str):
         raise NitError(f"{e}{hint}") from e
     except ValueError as e:
         raise NitError(str(e)) from e
+
+
+class FrameReader(Sequence):
+    """An object's body at each of ``frames``, read when asked for (the scene set to the frame,
+    its evaluated mesh checked by the core): a clip streams through the core a chunk at a time.
+    Adds its seconds to ``timings["evaluate"]`` and reports each read to ``progress``."""
+
+    def __init__(self, context, obj, frames: list[int], role: str, timings: dict, progress):
+        self.context, self.obj, self.frames, self.role = context, obj, frames, role
+        self.timings, self.progress, self.reads = timings, progress, 0
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, k: int):
+        t0 = time.perf_counter()
+        f = self.frames[k]
+        scene = self.context.scene
+        if scene.frame_current != f:
+            scene.frame_set(f)
+        dg = self.context.evaluated_depsgraph_get()
+        out = read_body(self.obj, dg, f"{self.role} (frame {f})")
+        self.timings["evaluate"] += time.perf_counter() - t0
+        self.reads += 1
+        self.progress.update("reading frames", min(self.reads, len(self.frames)))
+        return out

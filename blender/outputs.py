@@ -100,12 +100,7 @@ def new_result_object(context, identity, name: str, placed_at, n_vertices: int) 
     result's count, which must be the mesh's."""
     import numpy as np
 
-    if n_vertices != len(identity.data.vertices):
-        raise NitError(
-            f"identity target {identity.name!r} has {len(identity.data.vertices):,} vertices but "
-            f"{n_vertices:,} after its modifiers; the result copies its mesh, so the two must "
-            "match: disable the modifiers that add or remove vertices"
-        )
+    check_result_count(identity, n_vertices)
     me = identity.data.copy()
     me.name = unique_name(bpy.data.meshes, name)
     obj = identity.copy()
@@ -141,6 +136,16 @@ def without_shear(matrix):
 
     loc, rot, scale = matrix.decompose()
     return Matrix.LocRotScale(loc, rot, scale)
+
+
+def check_result_count(identity, n_vertices: int) -> None:
+    """A NitError unless a result of ``n_vertices`` fits the identity's mesh, which it copies."""
+    if n_vertices != len(identity.data.vertices):
+        raise NitError(
+            f"identity target {identity.name!r} has {len(identity.data.vertices):,} vertices but "
+            f"{n_vertices:,} after its modifiers; the result copies its mesh, so the two must "
+            "match: disable the modifiers that add or remove vertices"
+        )
 
 
 def unique_name(ids, name: str) -> str:
@@ -298,19 +303,56 @@ def reserve_pc2(obj_name: str, folder: str = "") -> str:
             n += 1
 
 
-def add_mesh_cache(obj, results_world: np.ndarray, start: int, path: str) -> None:
-    """Write (T, V, 3) world-space frames into the PC2 file ``path`` (from ``reserve_pc2``) and
-    play them on ``obj`` with a Mesh Cache modifier from frame ``start``."""
-    import numpy as np
+class ShapeKeySink:
+    """Retargeted frames as they come, a shape key each; keyed 0/1 frame by frame at the end."""
 
-    local = np.stack([to_local(r, obj.matrix_world) for r in results_world]).astype(np.float32)
-    nit.write_pc2(path, local, start=float(start))
-    mod = obj.modifiers.new("NIT cache", "MESH_CACHE")
-    mod.cache_format = "PC2"
-    mod.filepath = bpy.path.relpath(path)
-    mod.frame_start = float(start)
-    # first in the stack: it replaces every vertex, before a mask hides some of them
-    obj.modifiers.move(len(obj.modifiers) - 1, 0)
+    def __init__(self, result: Result, frames: list[int]):
+        self.result, self.frames, self.names, self.written = result, frames, [], 0
+
+    def __enter__(self) -> ShapeKeySink:
+        return self
+
+    def write(self, start: int, worlds: np.ndarray) -> None:
+        """Frames ``start`` .. of the clip, (n, V, 3) world space."""
+        for j, world in enumerate(worlds):
+            name = f"NIT frame {self.frames[start + j]}"
+            self.names.append(add_shape_key(self.result, name, world, 0.0).name)
+        self.written = start + len(worlds)
+
+    def __exit__(self, kind, *_) -> None:
+        if kind is None:
+            key_shape_frames(self.result.obj, self.names, self.frames)
+
+
+class PC2Sink:
+    """Retargeted frames as they come, into the PC2 file ``path`` (from ``reserve_pc2``), which
+    a Mesh Cache modifier first in the stack plays from the first frame at the end."""
+
+    def __init__(self, result: Result, frames: list[int], path: str):
+        self.result, self.frames, self.path, self.written = result, frames, path, 0
+        n_points = len(result.obj.data.vertices)
+        self.cache = nit.PC2Writer(path, len(frames), n_points, start=float(frames[0]))
+
+    def __enter__(self) -> PC2Sink:
+        self.cache.__enter__()
+        return self
+
+    def write(self, start: int, worlds: np.ndarray) -> None:
+        import numpy as np
+
+        self.cache.write(to_local(worlds, self.result.obj.matrix_world).astype(np.float32))
+        self.written = start + len(worlds)
+
+    def __exit__(self, kind, error, tb) -> None:
+        self.cache.__exit__(kind, error, tb)
+        if kind is None:
+            obj = self.result.obj
+            mod = obj.modifiers.new("NIT cache", "MESH_CACHE")
+            mod.cache_format = "PC2"
+            mod.filepath = bpy.path.relpath(self.path)
+            mod.frame_start = float(self.frames[0])
+            # first in the stack: it replaces every vertex, before a mask hides some of them
+            obj.modifiers.move(len(obj.modifiers) - 1, 0)
 
 
 def place(obj, pose, placement: str) -> None:

@@ -135,8 +135,40 @@ def transfer(
 def transfer_sequence(poses, identity, **options) -> np.ndarray:
     """Every frame of a pose sequence with one identity: (T, 13718, 3) float32. The options are
     those of ``iter_transfer_sequence``."""
-    events = iter_transfer_sequence(poses, identity, **options)
-    return np.concatenate([e.vertices for e in events if isinstance(e, Frames)])
+    out = None
+    for event in iter_transfer_sequence(poses, identity, **options):
+        if isinstance(event, Frames):
+            if out is None:  # the whole result, filled chunk by chunk: never twice in memory
+                out = np.empty((len(poses), *event.vertices.shape[1:]), dtype=np.float32)
+            out[event.start : event.start + len(event.vertices)] = event.vertices
+    return out
+
+
+class _Checked(Sequence):
+    """Pose frames checked as Bodies when they are read: a lazy sequence (Blender's frames,
+    files) is read one chunk at a time, so that a long clip is never all in memory."""
+
+    def __init__(self, poses: Sequence):
+        self.poses = poses
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    def __getitem__(self, k: int) -> Body:
+        return body(self.poses[k], f"pose source frame {k}")
+
+
+def _pose_frames(poses) -> Sequence[Body]:
+    """The frames of ``poses`` as Bodies: an array's are all checked now, before any work; a
+    sequence's (of Bodies, of arrays, or one that reads its frames on access) as they are read."""
+    if isinstance(poses, Sequence) and not isinstance(poses, np.ndarray | str):
+        if len(poses) == 0:
+            raise ValueError("poses: expected one frame or more, got none")
+        return _Checked(poses)
+    arr = np.asarray(poses)
+    if arr.ndim != 3 or len(arr) == 0:
+        raise ValueError(f"poses: expected an array of shape (frames, 13718, 3), got {arr.shape}")
+    return [body(f, f"pose source frame {k}") for k, f in enumerate(arr)]
 
 
 def iter_transfer_sequence(
@@ -151,34 +183,28 @@ def iter_transfer_sequence(
     model: NIT | None = None,
     chunk: int = 16,
 ) -> Iterator[Frames | Progress]:
-    """``transfer_sequence`` as events, so that a caller (the Blender operator) can show progress
-    and stop between them: ``Frames(start, (n, 13718, 3) float32)`` as results are made, and
-    ``Progress("fine-tune", done, total)`` after every fine-tune step. Every input is checked
-    before any work.
+    """``transfer_sequence`` as events, so that a caller (the Blender operator) can show progress,
+    write frames as they come and stop between them: ``Frames(start, (n, 13718, 3) float32)`` as
+    results are made, and ``Progress("fine-tune", done, total)`` after every fine-tune step.
 
-    poses: (T, 13718, 3) metres, or a sequence of Bodies. finetune: "identity" fine-tunes once for
-    the identity on up to 4 frames of the clip, then runs every frame feed-forward (batched);
-    "frame" fine-tunes for every frame (the paper); "none" is feed-forward only. finetune_steps:
-    None is the default 50. refine: each frame by consensus (``nit_addon.refine``), about 0.2 s a
-    frame more; off by default for sequences, which then stay within 30 ms a frame. method "prior"
-    yields one frame at a time from the identity's factorised prior, and ignores the rest.
+    poses: (T, 13718, 3) metres, every frame checked before any work; or a sequence (``len`` and
+    indexing) of arrays or Bodies, read a chunk at a time and checked as read, so that memory does
+    not grow with the clip. finetune: "identity" fine-tunes once for the identity on up to 4
+    frames of the clip, then runs every frame feed-forward (batched); "frame" fine-tunes for every
+    frame (the paper); "none" is feed-forward only. finetune_steps: None is the default 50.
+    refine: each frame by consensus (``nit_addon.refine``), about 0.2 s a frame more; off by
+    default for sequences, which then stay within 30 ms a frame. method "prior" yields one frame
+    at a time from the identity's factorised prior, and ignores the rest.
     """
     _check_choice("method", method, METHODS)
     _check_choice("finetune", finetune, FINETUNE_MODES)
     steps = _steps(finetune_steps)
-    if isinstance(poses, Sequence) and poses and all(isinstance(p, Body) for p in poses):
-        frames = list(poses)
-    else:
-        arr = np.asarray(poses)
-        if arr.ndim != 3 or len(arr) == 0:
-            raise ValueError(
-                f"poses: expected an array of shape (frames, 13718, 3), got {arr.shape}"
-            )
-        frames = [body(f, f"pose source frame {k}") for k, f in enumerate(arr)]
+    frames = _pose_frames(poses)
     ident = body(identity, "identity target")
     if method == "prior":
         prior = _prior(ident)
-        for k, f in enumerate(frames):
+        for k in range(len(frames)):
+            f = frames[k]
             out = _to_identity_labels(prior.pose_like(f.vertices) + f.origin, ident)
             yield Frames(k, checked_result(out.astype(np.float32)[None], f"the prior's frame {k}"))
         return
@@ -196,21 +222,36 @@ def _network_frames(frames, ident, mode, steps, refine, reference, model, chunk)
     if reference is not None:
         cfg = FinetuneConfig(steps=steps, reference=reference)
     ident_c, _, _ = to_canonical(ident.vertices.astype(np.float64))
-    stacked = np.stack([f.vertices for f in frames]).astype(np.float64)
-    canon, backs, pelvises = zip(*(to_canonical(f) for f in stacked), strict=True)
+    placed = {}  # frame -> (rotation back, pelvis, origin), until its result is placed
+
+    def canonical(idx) -> np.ndarray:
+        out = []
+        for k in idx:
+            f = frames[int(k)]
+            c, back, pelvis = to_canonical(f.vertices.astype(np.float64))
+            placed[int(k)] = (back, pelvis, f.origin)
+            out.append(c)
+        return np.stack(out)
+
     for event in run_chunks(
-        net, np.stack(canon), ident_c, lambda: _prior(ident, ident_c), mode, cfg, chunk, refine
+        net,
+        len(frames),
+        canonical,
+        ident_c,
+        lambda: _prior(ident, ident_c),
+        mode,
+        cfg,
+        chunk,
+        refine,
     ):
         if isinstance(event, Progress):
             yield event
             continue
         start, out_c = event
-        out = np.stack(
-            [
-                from_canonical(o, backs[k], pelvises[k]) + frames[k].origin
-                for k, o in enumerate(out_c.astype(np.float64), start)
-            ]
-        )
+        out = np.empty(out_c.shape, dtype=np.float64)
+        for j, o in enumerate(out_c.astype(np.float64)):
+            back, pelvis, origin = placed.pop(start + j)
+            out[j] = from_canonical(o, back, pelvis) + origin
         out = _to_identity_labels(out, ident).astype(np.float32)
         yield Frames(
             start, checked_result(out, f"the result of frames {start}-{start + len(out) - 1}")

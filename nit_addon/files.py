@@ -16,14 +16,19 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     ``path`` (one rename, so readers see the old file or the new one), on failure it is removed.
     ``suffix`` (default: ``path``'s) keeps writers that pick a format by extension working."""
     path = Path(path)
-    suffix = path.suffix if suffix is None else suffix
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}{suffix}")
+    tmp = temporary_beside(path, suffix)
     try:
         yield tmp
         os.replace(tmp, path)
     finally:
         if os.path.lexists(tmp):
             os.remove(tmp)
+
+
+def temporary_beside(path: Path, suffix: str | None = None) -> Path:
+    """A hidden, unique temporary name in ``path``'s folder (``suffix``: ``path``'s by default)."""
+    suffix = path.suffix if suffix is None else suffix
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}{suffix}")
 
 
 def atomic_write(path: str | os.PathLike, data: bytes) -> Path:

@@ -4,7 +4,7 @@ test-time fine-tuning per identity or per frame, and the consensus of ``refine``
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 import torch
@@ -21,7 +21,8 @@ from .validate import checked_result
 
 def run_chunks(
     model: NIT,
-    sources: np.ndarray,
+    n_frames: int,
+    frames_at: Callable[[Sequence[int]], np.ndarray],
     identity: np.ndarray,
     prior: Callable[[], RotationPrior],
     mode: str,
@@ -29,39 +30,42 @@ def run_chunks(
     chunk: int = 16,
     refine: bool = False,
 ) -> Iterator[Progress | Frames]:
-    """Batch transfer of canonical sources (T, V, 3) onto one canonical identity (V, 3), as events:
-    ``Progress`` after every fine-tune step, ``Frames`` of (n, V, 3) float32 canonical results.
-    ``prior()`` gives the identity's factorised RotationPrior (asked for only when needed). The
-    fine-tune for mode "identity" runs before the first chunk; mode "frame" yields frame by frame.
-    ``refine`` replaces each network answer by the consensus of ``refine.consensus``."""
+    """Batch transfer of ``n_frames`` canonical sources onto one canonical identity (V, 3), as
+    events: ``Progress`` after every fine-tune step, ``Frames`` of (n, V, 3) float32 canonical
+    results. ``frames_at(indices)`` gives those frames' canonical sources (n, V, 3) float64, asked
+    for a chunk at a time (and for the fine-tune's keyframes), so that no more than a chunk is in
+    memory. ``prior()`` gives the identity's factorised RotationPrior (asked for only when needed).
+    The fine-tune for mode "identity" runs before the first chunk; mode "frame" yields frame by
+    frame. ``refine`` replaces each network answer by the consensus of ``refine.consensus``."""
     steps = cfg.steps
     to_consensus = steps > 0 and mode != "none" and cfg.reference == "consensus"
     uses_prior = model.config.base == "prior"
     rp = prior() if uses_prior or refine or to_consensus else None
     dev = device_of(model)  # the network's device; the prior runs on the CPU
     ident_t = to_tensor(identity, dev)
-    src_t = to_tensor(sources, dev)
 
-    def bases(idx) -> np.ndarray | None:
-        return np.stack([rp.pose_like(sources[k]) for k in idx]) if uses_prior else None
+    def bases(sources: np.ndarray) -> np.ndarray | None:
+        return np.stack([rp.pose_like(x) for x in sources]) if uses_prior else None
 
-    def direct(net: NIT, s: int, e: int, b: np.ndarray | None, z=None) -> np.ndarray:
+    def direct(net: NIT, sources: np.ndarray, b: np.ndarray | None, z=None) -> np.ndarray:
+        n = len(sources)
         with torch.no_grad():
-            zz = None if z is None else z.expand(e - s, -1)
-            idents = ident_t[None].expand(e - s, -1, -1)
-            out = to_numpy(net(src_t[s:e], idents, base=to_tensor(b, dev), z=zz))
+            zz = None if z is None else z.expand(n, -1)
+            idents = ident_t[None].expand(n, -1, -1)
+            out = to_numpy(net(to_tensor(sources, dev), idents, base=to_tensor(b, dev), z=zz))
             return checked_result(out, "the network's answer")
 
-    def tune(idx: np.ndarray, b: np.ndarray | None, parts=None):
-        """Fine-tune on the frames idx; returns the tuned copy (through ``yield from``)."""
+    def tune(sources: np.ndarray, b: np.ndarray | None, parts=None):
+        """Fine-tune on ``sources``; returns the tuned copy (through ``yield from``)."""
         target = None
         if to_consensus:
             if parts is not None:
                 refined = combine(parts)
             else:
-                refined = consensus(model, sources[idx], identity, rp, b)
+                refined = consensus(model, sources, identity, rp, b)
             target = to_tensor(refined, dev)
-        tuning = iter_finetune(model, src_t[idx], ident_t, to_tensor(b, dev), cfg, target)
+        src_t = to_tensor(sources, dev)
+        tuning = iter_finetune(model, src_t, ident_t, to_tensor(b, dev), cfg, target)
         while True:
             try:
                 done = next(tuning)
@@ -70,13 +74,14 @@ def run_chunks(
             yield Progress("fine-tune", done, steps)
 
     if mode == "frame" and steps > 0:
-        for k in range(len(sources)):
-            b = bases([k])
+        for k in range(n_frames):
+            sources = frames_at([k])
+            b = bases(sources)
             parts = None
             if refine or to_consensus:
-                parts = consensus_parts(model, sources[k : k + 1], identity, rp, b)
-            tuned = yield from tune(np.array([k]), b, parts)
-            out = direct(tuned, k, k + 1, b)
+                parts = consensus_parts(model, sources, identity, rp, b)
+            tuned = yield from tune(sources, b, parts)
+            out = direct(tuned, sources, b)
             # the tuned copy answers the direct question; the other three stay as they were
             if refine:
                 out = combine(parts, out)
@@ -84,19 +89,20 @@ def run_chunks(
         return
     net = model
     if mode == "identity" and steps > 0:
-        n_keys = min(KEYFRAMES_FOR_IDENTITY_FINETUNE, len(sources))
-        keys = np.unique(np.linspace(0, len(sources) - 1, n_keys).round()).astype(np.int64)
-        net = yield from tune(keys, bases(keys))
+        n_keys = min(KEYFRAMES_FOR_IDENTITY_FINETUNE, n_frames)
+        keys = np.unique(np.linspace(0, n_frames - 1, n_keys).round()).astype(np.int64)
+        key_sources = frames_at(keys)
+        net = yield from tune(key_sources, bases(key_sources))
     with torch.no_grad():
         z = net.encode(ident_t[None])
-    for s in range(0, len(sources), chunk):
-        e = min(s + chunk, len(sources))
-        b = bases(range(s, e))
+    for s in range(0, n_frames, chunk):
+        sources = frames_at(range(s, min(s + chunk, n_frames)))
+        b = bases(sources)
         if refine:
-            parts = consensus_parts(model, sources[s:e], identity, rp, b)
-            out = combine(parts, None if net is model else direct(net, s, e, b, z))
+            parts = consensus_parts(model, sources, identity, rp, b)
+            out = combine(parts, None if net is model else direct(net, sources, b, z))
         else:
-            out = direct(net, s, e, b, z)
+            out = direct(net, sources, b, z)
         yield Frames(s, out.astype(np.float32))
 
 

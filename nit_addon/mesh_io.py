@@ -3,11 +3,12 @@ the topology check every entry point runs before any work."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
-from .files import atomic_path
+from .files import atomic_path, temporary_beside
 from .template import load_template
 from .validate import TopologyError, as_body
 
@@ -76,29 +77,62 @@ def write_mesh(path: str | Path, verts: np.ndarray, faces: np.ndarray | None = N
     return path
 
 
+_PC2_HEADER = np.dtype(
+    [
+        ("magic", "S12"),
+        ("version", "<i4"),
+        ("points", "<i4"),
+        ("start", "<f4"),
+        ("rate", "<f4"),
+        ("samples", "<i4"),
+    ]
+)
+
+
+class PC2Writer:
+    """A PC2 point cache written frame by frame, whole or not at all: ``with PC2Writer(path, n,
+    points, start) as pc2: pc2.write(frames)`` for (k, points, 3) object-space frames, n in all.
+    Frames go to a temporary file beside ``path``, renamed into place once all n are there; an
+    error, or too few frames, leaves ``path`` as it was."""
+
+    def __init__(self, path: str | Path, n_frames: int, n_points: int, start: float, rate=1.0):
+        self.path, self.n_frames, self.n_points = Path(path), n_frames, n_points
+        self.header = np.zeros(1, dtype=_PC2_HEADER)
+        self.header[0] = (b"POINTCACHE2\0", 1, n_points, start, rate, n_frames)
+        self.written = 0
+
+    def __enter__(self) -> PC2Writer:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = temporary_beside(self.path)
+        self._file = open(self.tmp, "wb")  # noqa: SIM115 (closed in __exit__)
+        self._file.write(self.header.tobytes())
+        return self
+
+    def write(self, frames: np.ndarray) -> None:
+        frames = np.asarray(frames)
+        if frames.shape[1:] != (self.n_points, 3) or self.written + len(frames) > self.n_frames:
+            raise ValueError(f"{self.path}: frames of shape {frames.shape} do not fit the cache")
+        self._file.write(np.ascontiguousarray(frames, dtype="<f4").tobytes())
+        self.written += len(frames)
+
+    def __exit__(self, kind, error, tb) -> None:
+        self._file.close()
+        complete = self.written == self.n_frames
+        if kind is None and complete:
+            os.replace(self.tmp, self.path)
+            return
+        self.tmp.unlink(missing_ok=True)
+        if kind is None:
+            raise ValueError(f"{self.path}: {self.written} of {self.n_frames} frames written")
+
+
 def write_pc2(path: str | Path, frames: np.ndarray, start: float, rate: float = 1.0) -> Path:
     """A PC2 point cache of (T, V, 3) object-space frames (Blender's Mesh Cache modifier reads it),
     whole or not at all: frame ``start`` first, ``rate`` frames per sample."""
     frames = np.asarray(frames)
-    t, v, _ = frames.shape
-    header = np.zeros(
-        1,
-        dtype=[
-            ("magic", "S12"),
-            ("version", "<i4"),
-            ("points", "<i4"),
-            ("start", "<f4"),
-            ("rate", "<f4"),
-            ("samples", "<i4"),
-        ],
-    )
-    header[0] = (b"POINTCACHE2\0", 1, v, start, rate, t)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        f.write(header.tobytes())
-        f.write(np.ascontiguousarray(frames, dtype="<f4").tobytes())
-    return path
+    with PC2Writer(path, len(frames), frames.shape[1], start, rate) as pc2:
+        pc2.write(frames)
+    return Path(path)
 
 
 def write_like(path: str | Path, verts: np.ndarray, like: str | Path) -> Path:

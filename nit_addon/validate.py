@@ -79,20 +79,37 @@ def _array(verts, what: str) -> np.ndarray:
 
 
 class _Shape:
-    """What the template says a body looks like: its edges with their neutral lengths, and the
-    body's own triangles (for its volume and its degenerate triangles)."""
+    """What the template says a body looks like: the lengths of its triangles' edges on the
+    neutral body, and which triangles are the body's own (for its volume)."""
 
     def __init__(self):
         t = load_template()
-        f = t.faces
-        e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-        self.edges = np.unique(np.sort(e, axis=1), axis=0)
-        self.rest = np.linalg.norm(
-            t.neutral[self.edges[:, 0]] - t.neutral[self.edges[:, 1]], axis=1
-        )
-        self.faces = f
-        self.body_faces = f[t.components[f[:, 0]] == 0]
-        self.mirror = t.mirror
+        self.faces = t.faces
+        self.rest = _edge_lengths(*_corners(t.neutral.astype(np.float32), t.faces))
+        self.is_body = t.components[t.faces[:, 0]] == 0
+
+
+def _corners(v: np.ndarray, faces: np.ndarray):
+    """(first corner, first edge, second edge) of every triangle, (F, 3) each."""
+    v0 = v[faces[:, 0]]
+    return v0, v[faces[:, 1]] - v0, v[faces[:, 2]] - v0
+
+
+def _edge_lengths(_v0, e1, e2) -> np.ndarray:
+    """(F, 3) the lengths of every triangle's three edges."""
+    return np.sqrt(np.stack([(e1 * e1).sum(1), (e2 * e2).sum(1), ((e2 - e1) ** 2).sum(1)], 1))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of (N, 3) rows (np.cross is several times slower on many short rows)."""
+    return np.stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ],
+        axis=1,
+    )
 
 
 _SHAPE: list[_Shape] = []
@@ -111,8 +128,12 @@ def _shape(v: np.ndarray, what: str) -> bool:
     if not _SHAPE:
         _SHAPE.append(_Shape())
     s = _SHAPE[0]
-    ratio = np.linalg.norm(v[s.edges[:, 0]] - v[s.edges[:, 1]], axis=1) / s.rest
-    median, p99 = float(np.median(ratio)), float(np.percentile(ratio, 99))
+    centred = (v - v.mean(axis=0)).astype(np.float32)
+    v0, e1, e2 = _corners(centred, s.faces)
+    ratio = (_edge_lengths(v0, e1, e2) / s.rest).ravel()
+    k50, k99 = len(ratio) // 2, int(0.99 * len(ratio))
+    part = np.partition(ratio, (k50, k99))
+    median, p99 = float(part[k50]), float(part[k99])
     lo, hi = EDGE_RATIO_BOUNDS
     if not lo <= median <= hi or p99 > EDGE_SPREAD_MAX * median:
         raise TopologyError(
@@ -121,24 +142,23 @@ def _shape(v: np.ndarray, what: str) -> bool:
             "percentile. Its vertices are in another order (a re-exported or re-meshed body?); "
             "NIT needs anny's vertex order or the MakeHuman base mesh's"
         )
-    centred = v - v.mean(axis=0)
-    thickness = float(np.linalg.svd(centred, compute_uv=False)[-1] / np.sqrt(len(v)))
+    spread = np.linalg.eigvalsh(centred.T.astype(np.float64) @ centred / len(v))
+    thickness = float(np.sqrt(max(spread[0], 0.0)))
     if thickness < MIN_THICKNESS_M:
         raise ValueError(
             f"{what} is flat: {1000 * thickness:.1f} mm thick along its thinnest axis, where a "
             "body is tens of centimetres (a scale of 0 on one axis?)"
         )
-    a, b, c = (centred[s.faces[:, k]] for k in range(3))
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    degenerate = int((area < MIN_TRIANGLE_AREA_M2).sum())
-    if degenerate:
+    normal = _cross(e1, e2)  # |normal| is twice the area; v0 . normal six times the volume
+    area = 0.5 * np.sqrt((normal * normal).sum(1))
+    degenerate = area < MIN_TRIANGLE_AREA_M2
+    if degenerate.any():
         raise ValueError(
-            f"{what} has {degenerate} degenerate triangles (vertices merged onto each other, "
-            f"first: triangle {int(np.flatnonzero(area < MIN_TRIANGLE_AREA_M2)[0])}): NIT needs "
-            "every triangle of the template with some area"
+            f"{what} has {int(degenerate.sum())} degenerate triangles (vertices merged onto each "
+            f"other, first: triangle {int(np.flatnonzero(degenerate)[0])}): NIT needs every "
+            "triangle of the template with some area"
         )
-    a, b, c = (centred[s.body_faces[:, k]] for k in range(3))
-    return float(np.einsum("ij,ij->", a, np.cross(b, c))) < 0.0
+    return float((v0[s.is_body] * normal[s.is_body]).sum()) < 0.0
 
 
 def as_body(verts, what: str = "mesh") -> np.ndarray:

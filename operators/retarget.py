@@ -90,7 +90,9 @@ class NIT_OT_retarget_animation(NitOperator):
 
     def job(self, context):
         """Yields after each piece of work; the result object is self.result and the seconds of
-        each stage self.timings."""
+        each stage self.timings. Frames stream: each chunk is read, transferred and written (a
+        shape key per frame, or into the PC2 file) before the next is read, so that memory stays
+        flat however long the clip."""
         self.result = None
         scene = context.scene
         pose, ident = inputs.pick_pair(context, self.pose_object, self.identity_object)
@@ -102,30 +104,51 @@ class NIT_OT_retarget_animation(NitOperator):
         core = dependencies.core(self.method)
         model = dependencies.load_network(context) if self.method == "NETWORK" else None
         steps = dependencies.finetune_steps(context, self.finetune_steps)
-        prog = Progress(context, "NIT retarget", 3 * n)
+        prog = Progress(context, "NIT retarget", 2 * n)
         here = scene.frame_current
         made_file = None
         t = {"evaluate": 0.0, "network": 0.0, "write": 0.0}
+        t_all = time.perf_counter()
         try:
-            t0 = time.perf_counter()
-            ident_b, bodies = yield from self.read_frames(context, pose, ident, frames, prog)
-            scene.frame_set(here)
-            t["evaluate"] = time.perf_counter() - t0
-
-            t0 = time.perf_counter()
-            results = yield from self.transfer_frames(core, bodies, ident_b, model, steps, prog)
-            t["network"] = time.perf_counter() - t0
-
-            t0 = time.perf_counter()
+            # made before the masks are switched off for reading: the copy keeps them on
             name = outputs.result_name(ident, pose, self.method)
-            made = outputs.new_result_object(context, ident, name, pose, results.shape[1])
+            made = outputs.new_result_object(context, ident, name, pose, len(ident.data.vertices))
             obj = self.result = made.obj
-            if output == "SHAPE_KEYS":
-                yield from self.write_shape_keys(made, results, frames, prog)
-            else:
-                made_file = outputs.reserve_pc2(obj.name, self.cache_dir)
-                outputs.add_mesh_cache(obj, results, frames[0], made_file)
-            prog.update("written", 3 * n)
+            with inputs.unmasked(pose, ident):
+                t0 = time.perf_counter()
+                scene.frame_set(frames[0])
+                dg = context.evaluated_depsgraph_get()
+                ident_b = inputs.read_body(ident, dg, "identity target")
+                outputs.check_result_count(ident, len(ident_b.given))
+                t["evaluate"] += time.perf_counter() - t0
+                reader = inputs.FrameReader(context, pose, frames, "pose source", t, prog)
+                if output == "SHAPE_KEYS":
+                    sink = outputs.ShapeKeySink(made, frames)
+                else:
+                    made_file = outputs.reserve_pc2(obj.name, self.cache_dir)
+                    sink = outputs.PC2Sink(made, frames, made_file)
+                with sink:
+                    events = core.iter_transfer_sequence(
+                        reader,
+                        ident_b,
+                        method=self.method.lower(),
+                        finetune=self.finetune,
+                        finetune_steps=steps,
+                        refine=self.refine,
+                        model=model,
+                        chunk=4,
+                    )
+                    for event in events:
+                        if isinstance(event, core.Progress):
+                            step = f"fine-tuning, step {event.done} of {event.total}; frames"
+                            prog.update(step, n + sink.written)
+                        else:
+                            t0 = time.perf_counter()
+                            sink.write(event.start, core.to_identity_mesh(event.vertices, ident_b))
+                            t["write"] += time.perf_counter() - t0
+                            prog.update("transferring", n + sink.written)
+                        yield
+            prog.update("written", 2 * n)
             network = self.method == "NETWORK"
             outputs.finish(
                 context,
@@ -139,12 +162,10 @@ class NIT_OT_retarget_animation(NitOperator):
                 output=output,
                 refine=self.refine and network,
             )
-            t["write"] = time.perf_counter() - t0
+            t["network"] = time.perf_counter() - t_all - t["evaluate"] - t["write"]
             self.timings = t
             obj["nit_seconds"] = {k: round(v, 3) for k, v in t.items()}  # how long each stage took
-        except (
-            BaseException
-        ):  # a failure, or the generator closed by a cancel: leave nothing behind
+        except BaseException:  # a failure, or the generator closed by a cancel: leave nothing
             outputs.remove_object(self.result)
             self.result = None
             if made_file and os.path.exists(made_file):
@@ -157,63 +178,6 @@ class NIT_OT_retarget_animation(NitOperator):
             except ReferenceError:  # Blender is quitting mid-bake and has freed the scene
                 pass
             prog.end()
-
-    def read_frames(self, context, pose, ident, frames, prog):
-        """(the identity's body, the pose source's body at every frame), frame by frame, hiding
-        modifiers left out."""
-        with inputs.unmasked(pose, ident):
-            return (yield from self._read_frames(context, pose, ident, frames, prog))
-
-    def _read_frames(self, context, pose, ident, frames, prog):
-        scene = context.scene
-        scene.frame_set(frames[0])
-        dg = context.evaluated_depsgraph_get()
-        ident_b = inputs.read_body(ident, dg, "identity target")
-        bodies = []
-        for k, f in enumerate(frames):
-            if k:
-                scene.frame_set(f)
-                dg = context.evaluated_depsgraph_get()
-            bodies.append(inputs.read_body(pose, dg, f"pose source (frame {f})"))
-            prog.update("reading frames", k + 1)
-            yield
-        return ident_b, bodies
-
-    def transfer_frames(self, core, bodies, ident_b, model, steps, prog):
-        """(T, V, 3) float32 results on the identity's own mesh, as the core makes them."""
-        import numpy as np
-
-        n = len(bodies)
-        results = np.empty((n, len(ident_b.given), 3), dtype=np.float32)
-        done = 0
-        for event in core.iter_transfer_sequence(
-            bodies,
-            ident_b,
-            method=self.method.lower(),
-            finetune=self.finetune,
-            finetune_steps=steps,
-            refine=self.refine,
-            model=model,
-            chunk=4,
-        ):
-            if isinstance(event, core.Progress):
-                prog.update(f"fine-tuning, step {event.done} of {event.total}; frames", n + done)
-            else:
-                done = event.start + len(event.vertices)
-                results[event.start : done] = core.to_identity_mesh(event.vertices, ident_b)
-                prog.update("transferring", n + done)
-            yield
-        return results
-
-    def write_shape_keys(self, made, results, frames, prog):
-        n = len(frames)
-        names = []
-        for k, f in enumerate(frames):
-            names.append(outputs.add_shape_key(made, f"NIT frame {f}", results[k], 0.0).name)
-            if k % 10 == 9:
-                prog.update("writing shape keys", 2 * n + k + 1)
-                yield
-        outputs.key_shape_frames(made.obj, names, frames)
 
     # --- synchronous: Python and background mode ----------------------------------------------
 

@@ -191,6 +191,8 @@ def tick():
             state["t_modal"] = __import__("time").time()
         elif step == 7:
             done = bpy.data.objects.get("Bruno in Ada.001")
+            if done is not None and "nit_seconds" not in done:
+                done = None  # made at the start of the bake, finished only at its end
             # 8 s on an idle 2-core box
             if done is None and __import__("time").time() - state["t_modal"] < 300:
                 return 0.5  # the modal bake runs on its timer meanwhile
