@@ -58,10 +58,27 @@ def _transfer(a: argparse.Namespace) -> None:
     print(f"wrote {_write(a.output, to_identity_mesh(out, ident), a.identity, faces)}")
 
 
+class _PoseFiles:
+    """The pose frames' files, each read when the core asks for it: a clip of any length streams
+    through ``iter_transfer_sequence`` a chunk at a time."""
+
+    def __init__(self, files: list[str]):
+        self.files = files
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def __getitem__(self, k: int):
+        from . import read_mesh
+
+        return read_mesh(self.files[k])[0]
+
+
 def _retarget(a: argparse.Namespace) -> None:
     import glob
-
-    import numpy as np
+    import os
+    import shutil
+    import tempfile
 
     from . import Progress, body, iter_transfer_sequence, load_model, read_mesh, to_identity_mesh
 
@@ -75,45 +92,30 @@ def _retarget(a: argparse.Namespace) -> None:
     _writable(a.output)
     verts, faces = read_mesh(a.identity)
     ident = body(verts, str(a.identity))
-    poses = [body(read_mesh(f)[0], f) for f in _bar(files, "read", "frame")]
     model = load_model(a.weights)
-    out = np.empty((len(files), len(verts), 3), dtype=np.float32)
-    bar = _bar(None, "retarget", "frame", total=len(files))
-    tuning = None
-    for event in iter_transfer_sequence(
-        poses, ident, finetune=a.finetune, model=model, refine=a.refine, chunk=4
-    ):
-        if isinstance(event, Progress):
-            tuning = tuning or _bar(None, "fine-tune", "step", total=event.total)
-            tuning.update(1)
-            continue
-        n = len(event.vertices)
-        out[event.start : event.start + n] = to_identity_mesh(event.vertices, ident)
-        bar.update(n)
-    bar.close()
-    _write_all(targets, out, a.identity, faces)
-    print(f"wrote {len(files)} frames to {a.output}")
-
-
-def _write_all(targets: list[Path], frames, like: Path, faces) -> None:
-    """Every frame or none: written into a hidden folder beside the targets, then moved into
-    place; a failure on the way removes what was written."""
-    import os
-    import shutil
-    import tempfile
-
-    stage = Path(tempfile.mkdtemp(prefix=".nit-frames-", dir=targets[0].parent))
+    # every frame or none: written as they come into a hidden folder, moved into place at the end
+    stage = Path(tempfile.mkdtemp(prefix=".nit-frames-", dir=a.output))
     try:
-        for target, frame in zip(_bar(targets, "write", "frame"), frames, strict=True):
-            _write(stage / target.name, frame, like, faces)
+        bar, tuning = _bar(None, "retarget", "frame", total=len(files)), None
+        for event in iter_transfer_sequence(
+            _PoseFiles(files), ident, finetune=a.finetune, model=model, refine=a.refine, chunk=4
+        ):
+            if isinstance(event, Progress):
+                tuning = tuning or _bar(None, "fine-tune", "step", total=event.total)
+                tuning.update(1)
+                continue
+            for j, frame in enumerate(to_identity_mesh(event.vertices, ident)):
+                _write(stage / targets[event.start + j].name, frame, a.identity, faces)
+            bar.update(len(event.vertices))
+        bar.close()
         for target in targets:
             os.replace(stage / target.name, target)
-        folder = targets[0].parent
         for extra in stage.iterdir():  # material libraries that write_like copied
-            if not (folder / extra.name).exists():
-                os.replace(extra, folder / extra.name)
+            if not (a.output / extra.name).exists():
+                os.replace(extra, a.output / extra.name)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+    print(f"wrote {len(files)} frames to {a.output}")
 
 
 class _Count:

@@ -188,3 +188,28 @@ def test_a_sheared_parent_gives_the_cores_answer(scene, addon, core):
     m = np.array(result.matrix_world)[:3, :3]
     gram = m.T @ m  # no shear: the columns are orthogonal
     assert np.abs(gram - np.diag(np.diag(gram))).max() < 1e-6
+
+
+def test_bad_bodies_in_the_scene_are_refused_in_one_line_or_read_as_they_show(scene, addon, core):
+    """A vertex merged onto its neighbour (count unchanged) is refused with how many triangles it
+    spoils, making nothing; a pose source with a scale of -1 gives a result that is not inside
+    out."""
+    nit, s, t = core
+    pose = body(addon, "Ada", s["walk"][3], t.faces)
+    body(addon, "Bruno", s["rest"]["Bruno"], t.faces, location=(-1.0, 0.0, 0.0))
+    broken = body(addon, "Broken", s["rest"]["Chloe"], t.faces, location=(1.0, 0.0, 0.0))
+    i, j = t.faces[10, :2]
+    broken.data.vertices[i].co = broken.data.vertices[j].co
+    before = set(bpy.data.objects.keys())
+    with pytest.raises(RuntimeError, match=r"\d+ degenerate triangles"):
+        bpy.ops.nit.transfer_identity(pose_object="Ada", identity_object="Broken", method="PRIOR")
+    assert set(bpy.data.objects.keys()) == before
+    pose.scale = (-1.0, 1.0, 1.0)
+    r = bpy.ops.nit.transfer_identity(pose_object="Ada", identity_object="Bruno", method="PRIOR")
+    assert r == {"FINISHED"}
+    got = evaluated_world(bpy.data.objects["Bruno in Ada (prior)"])
+    want = nit.prior_transfer(evaluated_world(pose).astype(np.float32), s["rest"]["Bruno"])
+    assert np.abs(got - want).max() < 1e-4
+    f = t.faces[t.components[t.faces[:, 0]] == 0]
+    a, b, c = (got[f[:, k]] for k in range(3))
+    assert np.einsum("ij,ij->", a, np.cross(b, c)) > 0  # not inside out
