@@ -161,7 +161,8 @@ class _Checked(Sequence):
 def _pose_frames(poses) -> Sequence[Body]:
     """The frames of ``poses`` as Bodies: an array's are all checked now, before any work; a
     sequence's (of Bodies, of arrays, or one that reads its frames on access) as they are read."""
-    if isinstance(poses, Sequence) and not isinstance(poses, np.ndarray | str):
+    lazy = hasattr(poses, "__len__") and hasattr(poses, "__getitem__")
+    if lazy and not isinstance(poses, np.ndarray | str | bytes):
         if len(poses) == 0:
             raise ValueError("poses: expected one frame or more, got none")
         return _Checked(poses)

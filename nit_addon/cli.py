@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from . import DEFAULT_FINETUNE_STEPS, FINETUNE_MODES, __version__
@@ -58,7 +59,7 @@ def _transfer(a: argparse.Namespace) -> None:
     print(f"wrote {_write(a.output, to_identity_mesh(out, ident), a.identity, faces)}")
 
 
-class _PoseFiles:
+class _PoseFiles(Sequence):
     """The pose frames' files, each read when the core asks for it: a clip of any length streams
     through ``iter_transfer_sequence`` a chunk at a time."""
 
@@ -75,6 +76,7 @@ class _PoseFiles:
 
 
 def _retarget(a: argparse.Namespace) -> None:
+    import gc
     import glob
     import os
     import shutil
@@ -107,6 +109,10 @@ def _retarget(a: argparse.Namespace) -> None:
             for j, frame in enumerate(to_identity_mesh(event.vertices, ident)):
                 _write(stage / targets[event.start + j].name, frame, a.identity, faces)
             bar.update(len(event.vertices))
+            if event.start % 32 + len(event.vertices) > 32:
+                # trimesh's meshes hold their arrays in reference cycles, which only the cycle
+                # collector frees: without it a long clip's memory grows by 0.3 MB a frame
+                gc.collect()
         bar.close()
         for target in targets:
             os.replace(stage / target.name, target)
