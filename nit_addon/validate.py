@@ -206,11 +206,6 @@ class Body:
     def is_base_mesh(self) -> bool:
         return len(self.given) == N_BASE_MESH_VERTICES
 
-    @property
-    def world(self) -> np.ndarray:
-        """(13718, 3) float64: the body where it stands."""
-        return self.vertices.astype(np.float64) + self.origin
-
 
 def body(verts, name: str = "mesh") -> Body:
     """``verts`` checked once (``as_body``'s checks) as a Body; a Body is returned as it is.
