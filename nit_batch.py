@@ -67,6 +67,12 @@ def parse(argv: list[str]) -> argparse.Namespace:
     )
     p.add_argument("--output-mode", choices=["AUTO", "SHAPE_KEYS", "PC2"], default="AUTO")
     p.add_argument(
+        "--ground",
+        choices=[g.upper() for g in nit.GROUNDS],
+        default=nit.DEFAULT_GROUND.upper(),
+        help="CONTACT: the result's lowest point at the source's; PELVIS: pelvis on pelvis",
+    )
+    p.add_argument(
         "--method", choices=[m.upper() for m in nit.METHODS], default=nit.DEFAULT_METHOD.upper()
     )
     p.add_argument("-o", "--output", required=True, help="the .blend to write")
@@ -195,6 +201,7 @@ def main(argv: list[str]) -> int:
                 finetune_steps=a.finetune_steps,
                 output=a.output_mode,
                 cache_dir=cache_dir,
+                ground=a.ground,
                 method=a.method,
                 refine=bool(a.refine),
             )
@@ -203,6 +210,7 @@ def main(argv: list[str]) -> int:
                 pose_object=a.pose_object,
                 identity_object=a.identity_object,
                 finetune_steps=a.finetune_steps,
+                ground=a.ground,
                 method=a.method,
                 refine=a.refine is not False,
             )

@@ -4,13 +4,19 @@ names (``nit_addon.defaults``) so that every front end offers the same choices."
 
 from __future__ import annotations
 
-from bpy.props import IntProperty
+from bpy.props import EnumProperty, IntProperty
 
 from .. import nit_addon as nit
 
 # Blender's enum identifiers are the core's names in capitals
 METHOD_ITEMS = [(k.upper(), label, text) for k, (label, text) in nit.METHODS.items()]
 FINETUNE_ITEMS = [(k, label, text) for k, (label, text) in nit.FINETUNE_MODES.items()]
+GROUND_ITEMS = [(k.upper(), label, text) for k, (label, text) in nit.GROUNDS.items()]
+
+
+def ground_property():
+    """Where a result stands up and down: feet on the source's floor, or pelvis on its pelvis."""
+    return EnumProperty(name="Ground", items=GROUND_ITEMS, default=nit.DEFAULT_GROUND.upper())
 
 
 def finetune_steps_property(description: str = "Test-time fine-tuning steps"):

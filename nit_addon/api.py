@@ -18,8 +18,10 @@ from .caches import LRUCache
 from .defaults import (
     DEFAULT_FINETUNE_MODE,
     DEFAULT_FINETUNE_STEPS,
+    DEFAULT_GROUND,
     DEFAULT_METHOD,
     FINETUNE_MODES,
+    GROUNDS,
     METHODS,
     REFINE_SEQUENCE,
     REFINE_TRANSFER,
@@ -69,6 +71,19 @@ def _steps(finetune_steps: int | None) -> int:
     return int(finetune_steps)
 
 
+def _grounded(out: np.ndarray, src: Body, ground: str) -> np.ndarray:
+    """A (V, 3) world-space result stood where ``ground`` says: "contact" moves it up or down so
+    that its lowest point is the pose source's (what rests on the source's floor rests on it: a
+    taller identity's feet neither sink nor float); "pelvis" leaves the method's placement, the
+    pelvis on the source's. Moving the source or turning it about Z moves the result alike."""
+    if ground == "pelvis":
+        return out
+    floor = float(src.vertices[:, 2].min()) + float(src.origin[2])
+    out = np.array(out, dtype=np.float64)
+    out[:, 2] += floor - out[:, 2].min()
+    return out
+
+
 def _to_identity_labels(out: np.ndarray, ident: Body) -> np.ndarray:
     """A result on a mirrored identity's own vertex labels (it was read with them swapped)."""
     if not ident.mirrored:
@@ -78,15 +93,17 @@ def _to_identity_labels(out: np.ndarray, ident: Body) -> np.ndarray:
     return out[..., load_template().mirror, :]
 
 
-def prior_transfer(pose, identity) -> np.ndarray:
+def prior_transfer(pose, identity, *, ground: str = DEFAULT_GROUND) -> np.ndarray:
     """The identity's body in the pose source's pose, by rotation-only deformation transfer (no
     network, no training). pose, identity: (13718, 3) metres on the template (the identity in any
     pose), or Bodies. Returns (13718, 3) float32 placed where the pose source is: translate it or
     turn it about Z and the result follows. The identity's factorisation is kept for the next call.
-    Raises ValueError on bad input (``validate.as_body``)."""
+    ground: "contact" (its lowest point at the source's) or "pelvis" (``_grounded``). Raises
+    ValueError on bad input (``validate.as_body``)."""
+    _check_choice("ground", ground, GROUNDS)
     src = body(pose, "pose source")
     ident = body(identity, "identity target")
-    out = _prior(ident).pose_like(src.vertices) + src.origin
+    out = _grounded(_prior(ident).pose_like(src.vertices) + src.origin, src, ground)
     return checked_result(_to_identity_labels(out, ident).astype(np.float32), "the prior's result")
 
 
@@ -98,6 +115,7 @@ def transfer(
     finetune_steps: int | None = None,
     refine: bool = REFINE_TRANSFER,
     finetune_reference: str | None = None,
+    ground: str = DEFAULT_GROUND,
     model: NIT | None = None,
 ) -> np.ndarray:
     """The identity target's body in the pose source's pose.
@@ -109,7 +127,9 @@ def transfer(
     finetune_steps None means the default 50; 0 means no fine-tuning. refine: the consensus of four
     answers (``nit_addon.refine``), about 0.2 s more; with ``finetune_steps=0, refine=False`` it is
     the network's single feed-forward answer. finetune_reference: what the fine-tune's losses
-    compare with (``FinetuneConfig.reference``; None: its default, the consensus).
+    compare with (``FinetuneConfig.reference``; None: its default, the consensus). ground:
+    "contact" (default: the result's lowest point at the source's, so that feet on the source's
+    floor are on it) or "pelvis" (the pelvis on the source's).
     """
     _check_choice("method", method, METHODS)
     if not isinstance(pose, Body) and np.ndim(pose) == 3:
@@ -118,7 +138,7 @@ def transfer(
             "sequence to transfer_sequence"
         )
     if method == "prior":
-        return prior_transfer(pose, identity)
+        return prior_transfer(pose, identity, ground=ground)
     steps = _steps(finetune_steps)
     poses = [pose]
     return transfer_sequence(
@@ -128,6 +148,7 @@ def transfer(
         finetune_steps=steps,
         refine=refine,
         finetune_reference=finetune_reference,
+        ground=ground,
         model=model,
     )[0]
 
@@ -181,6 +202,7 @@ def iter_transfer_sequence(
     finetune_steps: int | None = None,
     refine: bool = REFINE_SEQUENCE,
     finetune_reference: str | None = None,
+    ground: str = DEFAULT_GROUND,
     model: NIT | None = None,
     chunk: int = 16,
 ) -> Iterator[Frames | Progress]:
@@ -194,11 +216,13 @@ def iter_transfer_sequence(
     frames of the clip, then runs every frame feed-forward (batched); "frame" fine-tunes for every
     frame (the paper); "none" is feed-forward only. finetune_steps: None is the default 50.
     refine: each frame by consensus (``nit_addon.refine``), about 0.2 s a frame more; off by
-    default for sequences, which then stay within 30 ms a frame. method "prior" yields one frame
-    at a time from the identity's factorised prior, and ignores the rest.
+    default for sequences, which then stay within 30 ms a frame. ground: each frame's lowest point
+    at its source's ("contact", the default) or its pelvis on the source's ("pelvis"). method
+    "prior" yields one frame at a time from the identity's factorised prior, and ignores the rest.
     """
     _check_choice("method", method, METHODS)
     _check_choice("finetune", finetune, FINETUNE_MODES)
+    _check_choice("ground", ground, GROUNDS)
     steps = _steps(finetune_steps)
     frames = _pose_frames(poses)
     ident = body(identity, "identity target")
@@ -206,15 +230,16 @@ def iter_transfer_sequence(
         prior = _prior(ident)
         for k in range(len(frames)):
             f = frames[k]
-            out = _to_identity_labels(prior.pose_like(f.vertices) + f.origin, ident)
+            out = _grounded(prior.pose_like(f.vertices) + f.origin, f, ground)
+            out = _to_identity_labels(out, ident)
             yield Frames(k, checked_result(out.astype(np.float32)[None], f"the prior's frame {k}"))
         return
     yield from _network_frames(
-        frames, ident, finetune, steps, refine, finetune_reference, model, chunk
+        frames, ident, finetune, steps, refine, finetune_reference, ground, model, chunk
     )
 
 
-def _network_frames(frames, ident, mode, steps, refine, reference, model, chunk):
+def _network_frames(frames, ident, mode, steps, refine, reference, ground, model, chunk):
     from .finetune import FinetuneConfig
     from .inference import run_chunks
 
@@ -230,7 +255,7 @@ def _network_frames(frames, ident, mode, steps, refine, reference, model, chunk)
         for k in idx:
             f = frames[int(k)]
             c, back, pelvis = to_canonical(f.vertices.astype(np.float64))
-            placed[int(k)] = (back, pelvis, f.origin)
+            placed[int(k)] = (back, pelvis, f)
             out.append(c)
         return np.stack(out)
 
@@ -251,15 +276,23 @@ def _network_frames(frames, ident, mode, steps, refine, reference, model, chunk)
         start, out_c = event
         out = np.empty(out_c.shape, dtype=np.float64)
         for j, o in enumerate(out_c.astype(np.float64)):
-            back, pelvis, origin = placed.pop(start + j)
-            out[j] = from_canonical(o, back, pelvis) + origin
+            back, pelvis, f = placed.pop(start + j)
+            out[j] = _grounded(from_canonical(o, back, pelvis) + f.origin, f, ground)
         out = _to_identity_labels(out, ident).astype(np.float32)
         yield Frames(
             start, checked_result(out, f"the result of frames {start}-{start + len(out) - 1}")
         )
 
 
-def morph(pose, identity_a, identity_b, weights, *, model: NIT | None = None) -> np.ndarray:
+def morph(
+    pose,
+    identity_a,
+    identity_b,
+    weights,
+    *,
+    ground: str = DEFAULT_GROUND,
+    model: NIT | None = None,
+) -> np.ndarray:
     """Bodies between two identities in one pose (the paper's Fig. 8): the identity codes of A and
     B are interpolated, z = (1 - w) z_A + w z_B, and decoded on the pose source. For a network
     whose offsets ride on the prior, the base is blended the same way between the prior of A and
@@ -267,8 +300,10 @@ def morph(pose, identity_a, identity_b, weights, *, model: NIT | None = None) ->
 
     pose, identity_a, identity_b: (13718, 3) metres on the template, or Bodies; weights: a sequence
     of w (0 is A, 1 is B; values outside [0, 1] extrapolate). Returns (len(weights), 13718, 3)
-    float32, placed where the pose source is. Feed-forward: no fine-tuning.
+    float32, placed where the pose source is (``ground`` as for ``transfer``). Feed-forward: no
+    fine-tuning.
     """
+    _check_choice("ground", ground, GROUNDS)
     from .inference import morph_codes
 
     w = np.asarray(weights, dtype=np.float64).reshape(-1)
@@ -282,6 +317,7 @@ def morph(pose, identity_a, identity_b, weights, *, model: NIT | None = None) ->
     priors = tuple((lambda b=b, c=c: _prior(b, c)) for b, c in zip(ids, ids_c, strict=True))
     out = morph_codes(net, src_c, tuple(ids_c), priors, w)
     out = from_canonical(out.astype(np.float64), back, pelvis) + src.origin
+    out = np.stack([_grounded(o, src, ground) for o in out])
     return checked_result(_to_identity_labels(out, ids[0]).astype(np.float32), "the morph")
 
 

@@ -52,10 +52,17 @@ def _transfer(a: argparse.Namespace) -> None:
     verts, faces = read_mesh(a.identity)
     ident = body(verts, str(a.identity))
     if a.prior:
-        out = prior_transfer(pose, ident)
+        out = prior_transfer(pose, ident, ground=a.ground)
     else:
         model = load_model(a.weights)
-        out = transfer(pose, ident, finetune_steps=a.finetune_steps, model=model, refine=a.refine)
+        out = transfer(
+            pose,
+            ident,
+            finetune_steps=a.finetune_steps,
+            model=model,
+            refine=a.refine,
+            ground=a.ground,
+        )
     print(f"wrote {_write(a.output, to_identity_mesh(out, ident), a.identity, faces)}")
 
 
@@ -100,7 +107,13 @@ def _retarget(a: argparse.Namespace) -> None:
     try:
         bar, tuning = _bar(None, "retarget", "frame", total=len(files)), None
         for event in iter_transfer_sequence(
-            _PoseFiles(files), ident, finetune=a.finetune, model=model, refine=a.refine, chunk=4
+            _PoseFiles(files),
+            ident,
+            finetune=a.finetune,
+            model=model,
+            refine=a.refine,
+            ground=a.ground,
+            chunk=4,
         ):
             if isinstance(event, Progress):
                 tuning = tuning or _bar(None, "fine-tune", "step", total=event.total)
@@ -152,6 +165,17 @@ def _bar(items, label: str, unit: str, total: int | None = None):
     return tqdm(items, desc=label, unit=unit, total=total, dynamic_ncols=True)
 
 
+def _ground_argument(p: argparse.ArgumentParser) -> None:
+    from . import DEFAULT_GROUND, GROUNDS
+
+    p.add_argument(
+        "--ground",
+        choices=list(GROUNDS),
+        default=DEFAULT_GROUND,
+        help="contact: the result's lowest point at the source's (default); pelvis: on its pelvis",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="nit", description="Neural Identity Transfer for human meshes"
@@ -182,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the geometric method only: no network, no torch weights",
     )
+    _ground_argument(p)
     p.set_defaults(func=_transfer)
 
     p = sub.add_parser("retarget", help="an animation (one mesh file per frame) onto one identity")
@@ -197,6 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="refine every frame by consensus (~0.2 s a frame more)",
     )
     p.add_argument("--weights", type=Path)
+    _ground_argument(p)
     p.set_defaults(func=_retarget)
 
     try:

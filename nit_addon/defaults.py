@@ -25,6 +25,16 @@ METHODS = {
 }
 DEFAULT_METHOD = "network"
 
+# where a result stands up and down: ground name -> (label, description)
+GROUNDS = {
+    "contact": (
+        "Feet on the Floor",
+        "The result's lowest point at the pose source's: what rests on its floor rests on it",
+    ),
+    "pelvis": ("Pelvis on Pelvis", "The result's pelvis on the pose source's pelvis"),
+}
+DEFAULT_GROUND = "contact"
+
 # fine-tune mode of a sequence -> (label, description)
 FINETUNE_MODES = {
     "identity": (

@@ -6,6 +6,7 @@ from __future__ import annotations
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from ..blender import dependencies, inputs, outputs
+from ..blender.properties import ground_property
 from .base import NitOperator
 
 MORPH_PROPERTY = "nit_morph"
@@ -37,6 +38,7 @@ class NIT_OT_morph_identity(NitOperator):
         description="Bodies decoded between A and B; the slider blends neighbours",
     )
     placement: EnumProperty(name="Place Result", items=outputs.PLACEMENT_ITEMS, default="AT_SOURCE")
+    ground: ground_property()
 
     def run(self, context) -> str:
         import numpy as np
@@ -50,7 +52,8 @@ class NIT_OT_morph_identity(NitOperator):
             bodies = [inputs.read_body(o, dg, r) for o, r in zip(objs, roles, strict=True)]
         weights = np.linspace(0.0, 1.0, self.samples)
         model = dependencies.load_network(context)
-        morphs = core.to_identity_mesh(core.morph(*bodies, weights, model=model), bodies[1])
+        morphs = core.morph(*bodies, weights, ground=self.ground.lower(), model=model)
+        morphs = core.to_identity_mesh(morphs, bodies[1])
         name = f"{ida.name} to {idb.name} in {pose.name}"
         made = outputs.new_result_object(context, ida, name, pose, morphs.shape[1])
         obj = made.obj

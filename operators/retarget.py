@@ -18,7 +18,12 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from .. import nit_addon as nit
 from ..blender import NitError, dependencies, inputs, outputs
 from ..blender.progress import Progress
-from ..blender.properties import FINETUNE_ITEMS, METHOD_ITEMS, finetune_steps_property
+from ..blender.properties import (
+    FINETUNE_ITEMS,
+    METHOD_ITEMS,
+    finetune_steps_property,
+    ground_property,
+)
 from .base import NitOperator
 
 TIMER_BUDGET_S = 0.08  # work per UI timer tick, so that the window stays responsive
@@ -72,6 +77,7 @@ class NIT_OT_retarget_animation(NitOperator):
     )
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default=nit.DEFAULT_METHOD.upper())
     placement: EnumProperty(name="Place Result", items=outputs.PLACEMENT_ITEMS, default="AT_SOURCE")
+    ground: ground_property()
 
     # --- the work -----------------------------------------------------------------------------
 
@@ -135,6 +141,7 @@ class NIT_OT_retarget_animation(NitOperator):
                         finetune=self.finetune,
                         finetune_steps=steps,
                         refine=self.refine,
+                        ground=self.ground.lower(),
                         model=model,
                         chunk=4,
                     )

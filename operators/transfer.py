@@ -7,7 +7,7 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 
 from .. import nit_addon as nit
 from ..blender import dependencies, inputs, outputs
-from ..blender.properties import METHOD_ITEMS, finetune_steps_property
+from ..blender.properties import METHOD_ITEMS, finetune_steps_property, ground_property
 from .base import NitOperator
 
 
@@ -34,6 +34,7 @@ class NIT_OT_transfer_identity(NitOperator):
     )
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default=nit.DEFAULT_METHOD.upper())
     placement: EnumProperty(name="Place Result", items=outputs.PLACEMENT_ITEMS, default="AT_SOURCE")
+    ground: ground_property()
 
     def run(self, context) -> str:
         pose, ident = inputs.pick_pair(context, self.pose_object, self.identity_object)
@@ -51,6 +52,7 @@ class NIT_OT_transfer_identity(NitOperator):
             method=self.method.lower(),
             finetune_steps=steps,
             refine=self.refine,
+            ground=self.ground.lower(),
             model=model,
         )
         result = core.to_identity_mesh(result, ident_b)

@@ -14,7 +14,12 @@ from .. import nit_addon as nit
 from ..blender import NitError, dependencies, inputs
 from ..blender.outputs import OUTPUT_ITEMS, PLACEMENT_ITEMS
 from ..blender.progress import CURRENT
-from ..blender.properties import FINETUNE_ITEMS, METHOD_ITEMS, finetune_steps_property
+from ..blender.properties import (
+    FINETUNE_ITEMS,
+    METHOD_ITEMS,
+    finetune_steps_property,
+    ground_property,
+)
 from ..blender.site import ROOT_PACKAGE, site_folder
 
 
@@ -59,6 +64,7 @@ class NITSettings(bpy.types.PropertyGroup):
     )
     method: EnumProperty(name="Method", items=METHOD_ITEMS, default=nit.DEFAULT_METHOD.upper())
     placement: EnumProperty(name="Place Result", items=PLACEMENT_ITEMS, default="AT_SOURCE")
+    ground: ground_property()
     finetune_steps: finetune_steps_property()
     finetune: EnumProperty(
         name="Fine-tune", items=FINETUNE_ITEMS, default=nit.DEFAULT_FINETUNE_MODE
@@ -162,6 +168,7 @@ class NIT_PT_sidebar(_InTheNitTab, bpy.types.Panel):
         col = layout.column(align=True)
         col.prop(s, "method", text="")
         col.prop(s, "placement", text="")
+        col.prop(s, "ground", text="")
         network = s.method == "NETWORK"
         row = col.row(align=True)
         row.enabled = network
@@ -175,7 +182,7 @@ class NIT_PT_sidebar(_InTheNitTab, bpy.types.Panel):
         op = _button(layout, problem, "nit.transfer_identity", "Transfer Identity", "MOD_ARMATURE")
         op.pose_object, op.identity_object = _names(s)
         op.finetune_steps, op.method, op.placement = s.finetune_steps, s.method, s.placement
-        op.refine = s.refine
+        op.refine, op.ground = s.refine, s.ground
 
 
 class NIT_PT_animation(_InTheNitTab, bpy.types.Panel):
@@ -225,11 +232,8 @@ class NIT_PT_animation(_InTheNitTab, bpy.types.Panel):
         )
         op.pose_object, op.identity_object = _names(s)
         op.finetune, op.output, op.method = s.finetune, s.output, s.method
-        op.finetune_steps, op.placement, op.refine = (
-            s.finetune_steps,
-            s.placement,
-            s.refine_animation,
-        )
+        op.finetune_steps, op.placement = s.finetune_steps, s.placement
+        op.refine, op.ground = s.refine_animation, s.ground
         if not s.use_scene_range:
             op.frame_start, op.frame_end = s.frame_start, s.frame_end
 
@@ -260,7 +264,7 @@ class NIT_PT_morph(_InTheNitTab, bpy.types.Panel):
         op = _button(box, problem, "nit.morph_identity", "Morph Identities", "SHAPEKEY_DATA")
         op.pose_object, op.identity_a = _names(s)
         op.identity_b = s.identity_b.name if s.identity_b else ""
-        op.placement = s.placement
+        op.placement, op.ground = s.placement, s.ground
 
 
 class NIT_MT_object(bpy.types.Menu):

@@ -97,7 +97,9 @@ def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model)
     ident = to_canonical(ident.astype(np.float64))[0]
 
     def ff(p, i):
-        return transfer(p, i, finetune_steps=0, model=model, refine=False).astype(np.float64)
+        return transfer(p, i, finetune_steps=0, model=model, refine=False, ground="pelvis").astype(
+            np.float64
+        )
 
     direct, mirrored = ff(src, ident), t.reflect(ff(t.reflect(src), t.reflect(ident)))
     src_in_ident = 0.5 * (ff(ident, src) + t.reflect(ff(t.reflect(ident), t.reflect(src))))
@@ -105,7 +107,9 @@ def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model)
     # the cycle's share
     w = 0.5 * min(1.0, (GATE_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
     by_hand = (1 - w) * answer + w * cycle
-    refined = transfer(src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True)
+    refined = transfer(
+        src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True, ground="pelvis"
+    )
     refined = (refined - pelvis) @ back  # back to the canonical frame
     err = np.linalg.norm(refined - by_hand, axis=1)
     # the API reflects M_init rather than re-solving it for the mirror images

@@ -55,11 +55,13 @@ def test_a_mirrored_pose_is_read_as_the_body_it_shows(samples):
 
 
 def test_a_body_lying_down_is_stood_up_and_laid_back(samples):
-    """Turned 90 degrees about X, the source gives the same result turned the same way."""
+    """Turned 90 degrees about X, the source gives the same result turned the same way (placed by
+    the pelvis: the floor, unlike the body, does not turn)."""
     walk, ident = samples["walk"][2].astype(np.float64), samples["rest"]["Chloe"]
     r, shift = rot_x(90.0), np.array([0.3, -1.0, 0.2])
-    want = nit.transfer(walk, ident, finetune_steps=0, refine=False) @ r.T + shift
-    got = nit.transfer(walk @ r.T + shift, ident, finetune_steps=0, refine=False)
+    kw = {"finetune_steps": 0, "refine": False, "ground": "pelvis"}
+    want = nit.transfer(walk, ident, **kw) @ r.T + shift
+    got = nit.transfer(walk @ r.T + shift, ident, **kw)
     assert np.linalg.norm(got - want, axis=1).mean() < 3e-3  # 3 mm; 51 mm before
 
 

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import nit_addon as nit
 
@@ -84,6 +85,7 @@ for name in ("anny", "matplotlib", "tqdm", "bpy"):
     sys.modules[name] = None
 sys.path.insert(0, {str(ROOT)!r})
 import numpy as np
+import pytest
 import nit_addon
 s = nit_addon.load_samples()
 out = nit_addon.transfer(s["walk"][3], s["rest"]["Bruno"], finetune_steps=0, refine=False)
@@ -145,3 +147,20 @@ def test_a_body_is_checked_once_and_passes_through():
     assert np.array_equal(
         nit.prior_transfer(s["walk"][1], b), nit.prior_transfer(s["walk"][1], s["rest"]["Ada"])
     )
+
+
+def test_feet_on_the_floor_by_default_or_pelvis_on_pelvis(samples):
+    """ground="contact" (the default) puts the result's lowest point at the source's, so a
+    shorter or taller identity neither sinks nor floats; "pelvis" is the method's own placement;
+    the two differ by a vertical move alone, for every method and along a clip."""
+    walk, ident = samples["walk"], samples["rest"]["Chloe"]
+    for kw in ({"method": "prior"}, {"finetune_steps": 0, "refine": False}):
+        feet = nit.transfer(walk[3], ident, **kw)
+        pelvis = nit.transfer(walk[3], ident, ground="pelvis", **kw)
+        assert abs(feet[:, 2].min() - walk[3][:, 2].min()) < 1e-5
+        move = feet - pelvis
+        assert np.abs(move[:, :2]).max() < 1e-5 and np.ptp(move[:, 2]) < 1e-5
+    clip = nit.transfer_sequence(walk[:6], ident, finetune="none")
+    assert np.abs(clip[:, :, 2].min(axis=1) - walk[:6, :, 2].min(axis=1)).max() < 1e-5
+    with pytest.raises(ValueError, match="ground must be one of"):
+        nit.transfer(walk[0], ident, ground="hips")

@@ -1,6 +1,6 @@
 import numpy as np
 import torch
-from conftest import random_rigid
+from core_kit import random_rigid
 
 from nit_addon.losses import FinetuneWeights, Losses, LossWeights, rigidity_pairs
 

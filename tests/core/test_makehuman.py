@@ -1,5 +1,5 @@
 import numpy as np
-from conftest import random_rigid
+from core_kit import random_rigid
 
 from nit_addon.makehuman import HelperFollower
 

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import random_rigid
+from core_kit import random_rigid
 
 from nit_addon import prior_transfer
 from nit_addon.banded import BandedCholesky
