@@ -320,7 +320,7 @@ def add_commands(sub) -> None:
     p.add_argument(
         "--set",
         action="append",
-        choices=["pose-test", "id-test", "extreme", "dressed", "motion"],
+        choices=["pose-test", "id-test", "extreme", "dressed", "self", "motion"],
         help="repeat for several; default all",
     )
     p.add_argument("--max-triplets", type=int, default=200)

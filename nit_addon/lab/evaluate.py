@@ -39,6 +39,7 @@ def delta_loc_variation(ds: Dataset, batch: int = 32) -> dict[str, float]:
 
 SETS = ("pose-test", "id-test", "extreme", "dressed")
 VALIDATION = "validation"  # for choosing test-time settings; shares no body with SETS
+SELF = "self"  # self-consistency: a body as both its own pose source and identity
 
 
 @dataclass
@@ -62,7 +63,9 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
     poses. extreme / dressed: the OOD identity as target, the held-out labelled identities as
     sources, in the held-out poses (``OUT/extreme``, ``OUT/dressed``). validation: the training
     identities in the held-out poses (meshes that training never reads; no body of the test sets),
-    for choosing test-time settings without looking at a test set.
+    for choosing test-time settings without looking at a test set. self: self-consistency, each
+    held-out identity as both roles, its own posed body the source and its rest body the
+    identity, so the truth is the source itself (issue 15: it should come back within 1-2 mm).
     """
     meta = ds.meta
     tids, tposes = meta["test_identities"], meta["test_poses"]
@@ -94,6 +97,20 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
                             meta["poses"][p]["family"],
                         )
                     )
+    elif which == SELF:
+        for a in tids:
+            for p in tposes:
+                posed = v[ds.find(a, p)]
+                out.append(
+                    Triplet(
+                        posed,
+                        v[ds.find(a, 0)],
+                        v[ds.find(a, 0)],
+                        posed,
+                        ("self", a),
+                        meta["poses"][p]["family"],
+                    )
+                )
     elif which in ("extreme", "dressed"):
         from .dataset import load_dataset
 
@@ -116,7 +133,7 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
                     )
     else:
         raise ValueError(
-            f"unknown evaluation set {which!r}; known: {', '.join((*SETS, VALIDATION))}"
+            f"unknown evaluation set {which!r}; known: {', '.join((*SETS, VALIDATION, SELF))}"
         )
     if not out:
         raise ValueError(
