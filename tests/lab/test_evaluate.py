@@ -76,3 +76,12 @@ def test_motion_evaluation_reports_error_and_jitter(tiny_dataset):
     res = motion_evaluation(tiny_dataset, model=None, max_cases=2)
     assert set(res) == {"prior"}
     assert 0 < res["prior"]["error_mm"] < 60 and res["prior"]["jitter_mm"] > 0
+
+
+def test_the_self_set_asks_a_body_to_come_back_as_itself(tiny_dataset):
+    from nit_addon.lab.evaluate import triplets
+
+    cases = triplets(tiny_dataset, "self")
+    assert cases and all(c.identity_key[0] == "self" for c in cases)
+    for c in cases:
+        assert np.array_equal(c.truth, c.source) and np.array_equal(c.identity, c.source_rest)
