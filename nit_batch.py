@@ -158,13 +158,10 @@ def main(argv: list[str]) -> int:
     if not os.path.isdir(os.path.dirname(out)):
         print(f"nit_batch: the folder of {out} does not exist", file=sys.stderr)
         return 2
-    try:  # before any work: a folder that cannot be written in is known now, not after the bake
-        import tempfile
-
-        with tempfile.TemporaryFile(dir=os.path.dirname(out)):
-            pass
-    except OSError as e:
-        print(f"nit_batch: cannot write in {os.path.dirname(out)}: {e.strerror}", file=sys.stderr)
+    # before any work: a folder that cannot be written in is known now, not after the bake
+    problem = nit.cannot_write_in(os.path.dirname(out))
+    if problem:
+        print(f"nit_batch: cannot write in {os.path.dirname(out)}: {problem}", file=sys.stderr)
         return 2
     if hasattr(a, "blend") and not os.path.isfile(a.blend):
         print(f"nit_batch: no .blend at {a.blend}", file=sys.stderr)

@@ -247,23 +247,6 @@ def cache_folder(folder: str = "") -> str:
     return os.path.join(os.path.dirname(blend), f"{stem}_nit")
 
 
-def _unwritable(folder: str) -> str | None:
-    """Why ``folder`` cannot be made or written in, or None."""
-    import tempfile
-
-    made = not os.path.isdir(folder)
-    try:
-        os.makedirs(folder, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as e:
-        return e.strerror or str(e)
-    finally:
-        if made and os.path.isdir(folder) and not os.listdir(folder):
-            os.rmdir(folder)  # made only to try it: the bake makes it again when it writes
-    return None
-
-
 def choose_output(output: str, n_frames: int, folder: str = "") -> tuple[str, str | None]:
     """(the output an animation of n frames gets, a warning or None), decided before any work:
     "AUTO" is shape keys up to the core's limit and a PC2 cache beyond where a cache folder can
@@ -274,14 +257,14 @@ def choose_output(output: str, n_frames: int, folder: str = "") -> tuple[str, st
             return "SHAPE_KEYS", None
         if not where:
             return "SHAPE_KEYS", f"{n_frames} frames as shape keys: save the .blend for a PC2 cache"
-        problem = _unwritable(where)
+        problem = nit.cannot_write_in(where)
         if problem:
             return "SHAPE_KEYS", f"{n_frames} frames as shape keys: {where}: {problem}"
         return "PC2", None
     if output == "PC2":
         if not where:
             raise NitError("the PC2 cache is written beside the .blend: save the file first")
-        problem = _unwritable(where)
+        problem = nit.cannot_write_in(where)
         if problem:
             raise NitError(f"the PC2 cache cannot go in {where} ({problem}); nothing was made")
     return output, None

@@ -72,6 +72,7 @@ _LAZY = {
     "write_pc2": "mesh_io",
     "PC2Writer": "mesh_io",
     "atomic_path": "files",
+    "cannot_write_in": "files",
     "load_template": "template",
     "load_samples": "samples",
 }
@@ -119,6 +120,7 @@ __all__ = [
     "WeightsError",
     "atomic_path",
     "body",
+    "cannot_write_in",
     "iter_transfer_sequence",
     "load_model",
     "load_samples",

@@ -31,14 +31,11 @@ def _never_over_inputs(outputs, inputs) -> None:
 
 def _writable(folder: Path) -> None:
     """A ValueError before any work where ``folder`` cannot be made or written in."""
-    import tempfile
+    from . import cannot_write_in
 
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as e:
-        raise ValueError(f"cannot write in {folder}: {e.strerror or e}") from e
+    problem = cannot_write_in(folder)
+    if problem:
+        raise ValueError(f"cannot write in {folder}: {problem}")
 
 
 def _transfer(a: argparse.Namespace) -> None:
@@ -103,6 +100,7 @@ def _retarget(a: argparse.Namespace) -> None:
     ident = body(verts, str(a.identity))
     model = load_model(a.weights)
     # every frame or none: written as they come into a hidden folder, moved into place at the end
+    a.output.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=".nit-frames-", dir=a.output))
     try:
         bar, tuning = _bar(None, "retarget", "frame", total=len(files)), None

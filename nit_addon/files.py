@@ -31,8 +31,25 @@ def temporary_beside(path: Path, suffix: str | None = None) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}{suffix}")
 
 
-def atomic_write(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` whole or not at all; returns the path."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
-    return Path(path)
+def cannot_write_in(folder: str | os.PathLike) -> str | None:
+    """Why ``folder`` cannot be made or written in (the system's reason), or None when it can;
+    asked before any work. Leaves nothing behind: the folders it makes to try are removed."""
+    import tempfile
+
+    folder = Path(folder)
+    made = []
+    probe = folder
+    while not probe.exists() and probe != probe.parent:
+        made.append(probe)
+        probe = probe.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as e:
+        return e.strerror or str(e)
+    finally:
+        for path in made:  # innermost first
+            if path.is_dir() and not any(path.iterdir()):
+                path.rmdir()
+    return None
