@@ -30,8 +30,13 @@ def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
     """(yaw about Z in radians, pelvis joint (3,)) of a (13718, 3) body: where its pelvis faces,
     from the mean rotation of the hip and belly triangles against the neutral body. Pitch and roll
     do not disturb it."""
-    fwd = pelvis_rotation(verts) @ np.array([0.0, -1.0, 0.0])
-    return float(np.arctan2(fwd[0], -fwd[1])), load_template().pelvis(verts)
+    return _yaw(pelvis_rotation(verts)), load_template().pelvis(verts)
+
+
+def _yaw(rotation: np.ndarray) -> float:
+    """The yaw about Z, radians, of where a pelvis turned by ``rotation`` faces."""
+    fwd = rotation @ np.array([0.0, -1.0, 0.0])
+    return float(np.arctan2(fwd[0], -fwd[1]))
 
 
 # a pelvis tipped further than this from upright is a body lying down (or upside down), which the
@@ -39,11 +44,11 @@ def facing(verts: np.ndarray) -> tuple[float, np.ndarray]:
 MAX_TILT_DEG = 45.0
 
 
-def uprighting(verts: np.ndarray) -> np.ndarray:
-    """(3, 3) the rotation that stands a body up, as column vectors: the identity for a body
-    within MAX_TILT_DEG of upright (every pose of the training set), else the smallest rotation
-    that takes its pelvis's up axis to +Z."""
-    up = pelvis_rotation(verts) @ np.array([0.0, 0.0, 1.0])
+def uprighting(rotation: np.ndarray) -> np.ndarray:
+    """(3, 3) the rotation that stands up a body whose pelvis is turned by ``rotation``
+    (``pelvis_rotation``), as column vectors: the identity within MAX_TILT_DEG of upright (every
+    pose of the training set), else the smallest rotation that takes the pelvis's up axis to +Z."""
+    up = rotation @ np.array([0.0, 0.0, 1.0])
     if up[2] >= np.cos(np.radians(MAX_TILT_DEG)):
         return np.eye(3)
     z = np.array([0.0, 0.0, 1.0])
@@ -60,15 +65,14 @@ def to_canonical(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     """(the body stood up if it lies, turned to face -Y with its pelvis at the origin; the
     rotation back (3, 3); the pelvis (3,)) for one (13718, 3) float64 body; ``from_canonical``
     undoes it."""
-    tilt = uprighting(verts)
+    rotation = pelvis_rotation(verts)  # once: both the tilt and the yaw come from it
+    tilt = uprighting(rotation)
+    pelvis = load_template().pelvis(verts)
     if not np.array_equal(tilt, np.eye(3)):
-        pelvis = load_template().pelvis(verts)
         upright = (verts - pelvis) @ tilt.T + pelvis
-        yaw, _ = facing(upright)
-        back = tilt.T @ rot_z(yaw)  # canonical -> upright -> world
+        back = tilt.T @ rot_z(_yaw(pelvis_rotation(upright)))  # canonical -> upright -> world
         return (verts - pelvis) @ back, back, pelvis
-    yaw, pelvis = facing(verts)
-    back = rot_z(yaw)  # canonical -> world, as column vectors
+    back = rot_z(_yaw(rotation))  # canonical -> world, as column vectors
     return (verts - pelvis) @ back, back, pelvis  # row vectors: x @ back == back.T @ x
 
 
