@@ -204,6 +204,9 @@ def test_a_random_human_is_an_identity(empty):
     core = empty
     source = human("Source", rig="default")
     raise_arm(source, RIG_ARMS["default"], frames=((1, 1.0),))
+    # MPFB draws a new seed each time by default; seed 1 is a young adult male. (A drawn baby's
+    # arms cannot reach above its head, which is what the test asks of the raised arm.)
+    bpy.context.scene.MPFB_RAND_seed = 1
     bpy.ops.mpfb.create_random_human()
     identity = next(o for o in bpy.data.objects if o.type == "MESH" and o.name not in ("Source",))
     bpy.context.scene.frame_set(1)
