@@ -84,11 +84,14 @@ class BodyModel:
     """anny, float32, with the 254 default local changes; bodies as (B, 13718, 3) float32 metres
     with the pelvis (root bone head) at the origin."""
 
-    def __init__(self):
+    def __init__(self, topology: str = "anny"):
         import anny
 
         self.anny_version = anny.__version__
-        self.model = anny.Anny(local_changes="default").to(torch.float32)
+        self.topology = topology
+        self.model = anny.Anny(topology=topology, local_changes="default").to(torch.float32)
+        self.faces = self.model.get_triangular_faces().numpy().astype(np.int64)
+        self.n_vertices = int(self.model.template_vertices.shape[0])
         self.lc_labels = list(self.model.local_change_labels)
         self.template = load_template()
         self._neutral_normals_faces = torch.as_tensor(self.template.faces)
@@ -111,7 +114,7 @@ class BodyModel:
         skinned with anny's own weights, so a dressed body has exact ground truth in every pose."""
         assert len(ids) == len(poses)
         m = self.model
-        out = np.empty((len(ids), self.template.n_vertices, 3), dtype=np.float32)
+        out = np.empty((len(ids), self.n_vertices, 3), dtype=np.float32)
         for s in range(0, len(ids), batch):
             bi, bp = ids[s : s + batch], poses[s : s + batch]
             pose_t = P.pose_matrices(bp, list(m.bone_labels), m.reference_bone_orientations.numpy())
@@ -121,6 +124,7 @@ class BodyModel:
             rest = m.get_rest_model(coeffs)
             rest_v = rest["rest_vertices"]
             if any(i.garments for i in bi):
+                assert self.topology == "anny", "garments are displaced on the template"
                 rest_v = rest_v + torch.from_numpy(
                     np.stack(
                         [

@@ -1,0 +1,336 @@
+"""Fitting NIT's template onto a mesh of another topology (``registration.register`` calls it).
+
+Two steps:
+1. **The rig.** The shipped rig (``assets/rig.npz``, built from anny by ``lab.build_rig``: a linear
+   shape space of anny's rest bodies, the bone heads as a function of it, anny's skinning weights
+   and bone tree) is posed by linear blend skinning and fitted to the mesh by robust two-way
+   closest points (Geman-McClure), from several turns about Z and with the arms down (A-pose) or
+   out (T-pose), keeping the best. Shape and pose make the template's vertices land where they
+   belong on the body (a bare closest-point fit slides along the surface: TOPOLOGY.md).
+2. **Non-rigid refinement.** Each template vertex is pulled to its closest point on the mesh,
+   with a Laplacian stiffness on the displacement from the rig's fit that falls over a few steps.
+
+torch and scipy; no anny.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
+import torch
+
+from .surface import Surface, face_normals, vertex_normals
+from .template import ASSETS, load_template
+
+RIG_PATH = ASSETS / "rig.npz"
+PLANE_SIGMA = 0.06  # steps with a smaller Geman-McClure scale measure point-to-plane
+PLANE_SLACK = 0.1  # the weight of the point-to-point distance beside the point-to-plane one
+N_SAMPLES = 12000  # points sampled on the mesh's surface for the rig's fit
+N_COARSE = 900  # template vertices in the first, coarse steps
+YAWS = 8  # turns about Z tried at the start
+STEPS = (30, 80, 60, 70)  # coarse per start; all parameters, far then near; fine
+SIGMAS = (0.12, 0.15, 0.05, 0.015)  # Geman-McClure scale of each step, metres
+STIFFNESS = (3.0, 1.0, 0.3, 0.1)  # the refinement's Laplacian weights, step by step
+MAX_PULL_M = 0.04  # a template vertex farther than this from the mesh is not pulled
+T_POSE_DEG = 45.0  # the arms raised from the rig's A-pose to horizontal
+
+
+@dataclass
+class Fit:
+    vertices: np.ndarray  # (13718, 3) float64, the template on the mesh
+    rig_residual_mm: float  # how far the fitted rig's body is from the mesh, both ways (mean)
+    residual_mm: float  # the template's body vertices from the mesh's surface after refinement
+    seconds: float
+    rig_vertices: np.ndarray  # (13718, 3) the rig's fit before the refinement
+
+
+class Rig:
+    """The shipped rig as torch tensors; ``pose`` gives its vertices (all, or ``subset``)."""
+
+    def __init__(self, path=RIG_PATH):
+        with np.load(path) as z:
+            a = {k: z[k] for k in z.files}
+        self.mean = torch.from_numpy(a["mean"].astype(np.float32))
+        self.basis = torch.from_numpy(a["basis"].astype(np.float32))
+        self.heads_mean = torch.from_numpy(a["heads_mean"].astype(np.float32))
+        self.heads_basis = torch.from_numpy(a["heads_basis"].astype(np.float32))
+        self.parents = [int(p) for p in a["parents"]]
+        idx = a["skin_indices"].astype(np.int64)
+        w = np.zeros((len(idx), len(self.parents)), dtype=np.float32)
+        np.add.at(w, (np.arange(len(idx))[:, None], idx), a["skin_weights"].astype(np.float32))
+        self.weights = torch.from_numpy(w)  # (V, bones) dense: one matmul blends the bones
+        self._levels()
+        import json
+
+        self.bones = json.loads(a["meta_json"].tobytes().decode())["bone_labels"]
+        self.n_components = len(self.basis)
+
+    def bone(self, name: str) -> int:
+        return self.bones.index(name)
+
+    def pose(self, beta, rotvec, trans, log_scale, subset=None) -> torch.Tensor:
+        sub = slice(None) if subset is None else subset
+        rest = self.mean[sub] + torch.einsum("k,kvi->vi", beta, self.basis[:, sub])
+        heads = self.heads_mean + torch.einsum("k,kbi->bi", beta, self.heads_basis)
+        rot = _rodrigues(rotvec)
+        rw, tw = [], []  # per depth of the tree, its bones' world rotations and translations
+        for bones, parent_pos in self.levels:
+            r, h = rot[bones], heads[bones]
+            if parent_pos is None:  # the root: turned about its head
+                rw.append(r)
+                tw.append(h - (r @ h[..., None])[..., 0])
+                continue
+            r_all, t_all = torch.cat(rw), torch.cat(tw)
+            rp, tp = r_all[parent_pos], t_all[parent_pos]
+            r = rp @ r
+            rw.append(r)
+            tw.append((rp @ h[..., None])[..., 0] + tp - (r @ h[..., None])[..., 0])
+        rw, tw = torch.cat(rw)[self.unorder], torch.cat(tw)[self.unorder]
+        blend = self.weights[sub] @ torch.cat([rw, tw[..., None]], -1).reshape(-1, 12)
+        blend = blend.reshape(-1, 3, 4)
+        x = (blend[:, :, :3] @ rest[..., None])[..., 0] + blend[:, :, 3]
+        return torch.exp(log_scale) * x + trans
+
+    def _levels(self):
+        """The bones by depth in the tree, each level with its parents' positions in the order
+        the levels are computed (``pose`` runs one batched product a level)."""
+        depth = []
+        for p in self.parents:
+            depth.append(0 if p < 0 else depth[p] + 1)
+        depth = np.asarray(depth)
+        order = np.concatenate([np.flatnonzero(depth == d) for d in range(depth.max() + 1)])
+        position = np.empty(len(order), dtype=np.int64)
+        position[order] = np.arange(len(order))
+        self.levels = []
+        for d in range(depth.max() + 1):
+            bones = np.flatnonzero(depth == d)
+            parents = (
+                None if d == 0 else torch.from_numpy(position[np.asarray(self.parents)[bones]])
+            )
+            self.levels.append((torch.from_numpy(bones), parents))
+        self.unorder = torch.from_numpy(position)
+
+
+@cache
+def load_rig() -> Rig:
+    return Rig()
+
+
+def _rodrigues(r: torch.Tensor) -> torch.Tensor:
+    theta = torch.sqrt((r * r).sum(-1, keepdim=True) + 1e-12)
+    k = r / theta
+    zero = torch.zeros_like(k[:, 0])
+    kx = torch.stack(
+        [zero, -k[:, 2], k[:, 1], k[:, 2], zero, -k[:, 0], -k[:, 1], k[:, 0], zero], 1
+    ).reshape(-1, 3, 3)
+    s, c = torch.sin(theta)[..., None], torch.cos(theta)[..., None]
+    return torch.eye(3) + s * kx + (1 - c) * kx @ kx
+
+
+def sample_surface(verts: np.ndarray, faces: np.ndarray, n: int, seed: int = 0):
+    """n points spread over the mesh by area, and their triangles' unit normals."""
+    fn = face_normals(verts, faces)
+    area = np.linalg.norm(fn, axis=1)
+    if not area.sum() > 0:
+        raise ValueError("the mesh has no area: every triangle is degenerate")
+    rng = np.random.default_rng(seed)
+    f = rng.choice(len(faces), size=n, p=area / area.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    tri = verts[faces[f]]
+    pts = tri[:, 0] + u[:, None] * (tri[:, 1] - tri[:, 0]) + v[:, None] * (tri[:, 2] - tri[:, 0])
+    return pts, fn[f] / np.maximum(area[f], 1e-20)[:, None]
+
+
+class _Objective:
+    """Robust two-way closest-point distance between the posed rig and the mesh's samples."""
+
+    def __init__(self, samples, normals, rig: Rig, body: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self.samples = samples
+        self.normals = normals
+        self.s_t = torch.from_numpy(samples.astype(np.float32))
+        self.n_t = torch.from_numpy(normals.astype(np.float32))
+        self.tree = cKDTree(samples)
+        self.rig = rig
+        self.body = body
+        self.faces = load_template().faces
+
+    def __call__(self, x: torch.Tensor, sigma: float, x_normals=None):
+        from scipy.spatial import cKDTree
+
+        xn = x.detach().numpy().astype(np.float64)
+        _, j = self.tree.query(xn)
+        _, i = cKDTree(xn).query(self.samples)
+        w1 = torch.ones(len(xn))
+        w2 = torch.ones(len(self.samples))
+        if x_normals is not None:  # pairs whose surfaces face apart are no pairs
+            w1 = torch.from_numpy(((x_normals * self.normals[j]).sum(1) > 0.2).astype(np.float32))
+            w2 = torch.from_numpy(((x_normals[i] * self.normals).sum(1) > 0.2).astype(np.float32))
+        # point-to-plane, plus a little point-to-point: the samples are centimetres apart, and a
+        # point-to-point distance to them would be biased by their spacing
+        # spacing; far from the mesh (a large sigma) point-to-point finds the body's turn better
+        n_t = self.n_t
+        r1, r2 = x - self.s_t[j], x[i] - self.s_t
+        d1, d2 = (r1 * r1).sum(1), (r2 * r2).sum(1)
+        if sigma <= PLANE_SIGMA:
+            d1 = ((r1 * n_t[j]).sum(1)) ** 2 + PLANE_SLACK * d1
+            d2 = ((r2 * n_t).sum(1)) ** 2 + PLANE_SLACK * d2
+        s2 = sigma * sigma
+        rho1 = (w1 * s2 * d1 / (d1 + s2)).sum() / w1.sum().clamp(min=1)
+        rho2 = (w2 * s2 * d2 / (d2 + s2)).sum() / w2.sum().clamp(min=1)
+        return rho1 + rho2
+
+
+class _Params:
+    def __init__(self, rig: Rig, yaw: float, arms_deg: float, trans, log_scale):
+        rot = torch.zeros(len(rig.bones), 3)
+        rot[0, 2] = yaw
+        if arms_deg:
+            a = np.deg2rad(arms_deg)
+            rot[rig.bone("upperarm01.L"), 1] = -a
+            rot[rig.bone("upperarm01.R"), 1] = a
+        self.beta = torch.zeros(rig.n_components, requires_grad=True)
+        self.rot = rot.requires_grad_(True)
+        self.trans = torch.as_tensor(trans, dtype=torch.float32).clone().requires_grad_(True)
+        self.log_scale = torch.tensor(float(log_scale), requires_grad=True)
+
+    def pose(self, rig: Rig, subset=None):
+        return rig.pose(self.beta, self.rot, self.trans, self.log_scale, subset)
+
+    def regulariser(self) -> torch.Tensor:
+        return 2e-7 * (self.beta**2).sum() + 3e-6 * (self.rot[1:] ** 2).sum()
+
+
+def _optimise(params: _Params, rig, objective, subset, steps, sigma, which, lr=0.02):
+    groups = {
+        "global": [
+            {"params": [params.trans], "lr": lr * 0.25},
+            {"params": [params.log_scale], "lr": lr * 0.25},
+        ],
+    }
+    groups["all"] = groups["global"] + [
+        {"params": [params.beta], "lr": lr * 5},
+        {"params": [params.rot], "lr": lr},
+    ]
+    opt = torch.optim.Adam(groups[which], lr=lr)
+    root_only = which == "global"
+    full = subset is None
+    faces = objective.faces
+    loss = None
+    for _ in range(steps):
+        opt.zero_grad()
+        x = params.pose(rig, subset)
+        normals = None
+        if full:
+            normals = vertex_normals(x.detach().numpy().astype(np.float64), faces)[objective.body]
+            x = x[objective.body]
+        loss = objective(x, sigma, normals)
+        total = loss + params.regulariser()
+        total.backward()
+        if root_only:  # only the root's rotation (the body's turn and lean) moves
+            params.rot.grad[1:] = 0
+            params.beta.grad = None
+        opt.step()
+    return float(loss.detach())
+
+
+def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
+    """The template fitted onto the mesh (verts (V, 3) metres, Z up, faces (F, 3) triangles).
+    progress(fraction) is called as it goes; it may raise to stop the fit."""
+    t0 = time.perf_counter()
+    torch.manual_seed(0)
+    tell = progress or (lambda f: None)
+    verts = np.asarray(verts, dtype=np.float64)
+    rig = load_rig()
+    t = load_template()
+    body = np.flatnonzero(t.components == 0)
+    samples, normals = sample_surface(verts, faces, N_SAMPLES)
+    objective = _Objective(samples, normals, rig, body)
+    coarse = torch.from_numpy(
+        np.sort(np.random.default_rng(0).choice(body, N_COARSE, replace=False))
+    )
+    centre = samples.mean(0)
+    rest = rig.mean.numpy().astype(np.float64)
+    spread = np.sqrt(((samples - centre) ** 2).sum(1).mean())
+    rest_spread = np.sqrt(((rest - rest.mean(0)) ** 2).sum(1).mean())
+    log_scale = float(np.log(spread / rest_spread))
+    starts = []
+    with torch.no_grad():
+        zero = torch.zeros(rig.n_components)
+    n_starts = 2 * YAWS
+    for k in range(n_starts):
+        yaw = 2 * np.pi * (k % YAWS) / YAWS
+        arms = T_POSE_DEG if k >= YAWS else 0.0
+        p = _Params(rig, yaw, arms, np.zeros(3), log_scale)
+        with torch.no_grad():
+            x0 = p.pose(rig, coarse).numpy().mean(0)
+            p.trans.copy_(torch.from_numpy(centre - x0))
+        loss = _optimise(p, rig, objective, coarse, STEPS[0], SIGMAS[0], "global")
+        starts.append((loss, k, p))
+        tell(0.3 * (k + 1) / n_starts)
+    del zero
+    starts.sort(key=lambda s: s[0])
+    best = None
+    for rank, (_, _, p) in enumerate(starts[:2]):
+        _optimise(p, rig, objective, coarse, STEPS[1], SIGMAS[1], "all")
+        loss = _optimise(p, rig, objective, coarse, STEPS[2], SIGMAS[2], "all")
+        if best is None or loss < best[0]:
+            best = (loss, p)
+        tell(0.3 + 0.25 * (rank + 1))
+    p = best[1]
+    _optimise(p, rig, objective, None, STEPS[3], SIGMAS[3], "all", lr=0.01)
+    tell(0.85)
+    with torch.no_grad():
+        x = p.pose(rig).numpy().astype(np.float64)
+    surface = Surface(verts, faces)
+    rig_residual = _two_way_mm(x[body], t.faces, t.components, samples, surface)
+    rig_x = x
+    x = refine_onto(x, surface)
+    _, _, _, dist = surface.closest(x[body])
+    tell(1.0)
+    return Fit(x, rig_residual, float(1000 * dist.mean()), time.perf_counter() - t0, rig_x)
+
+
+def _two_way_mm(x_body, tfaces, comps, samples, surface: Surface) -> float:
+    """The mean of the template body's distance to the mesh and the mesh's samples' distance to
+    the template's body vertices, mm."""
+    from scipy.spatial import cKDTree
+
+    d1 = surface.closest(x_body)[3]
+    d2, _ = cKDTree(x_body).query(samples)
+    return float(500 * (d1.mean() + d2.mean()))
+
+
+def refine_onto(x: np.ndarray, surface: Surface) -> np.ndarray:
+    """The template (V, 3) pulled onto the mesh: each body vertex to its closest point on it,
+    smoothed by a Laplacian stiffness on the displacement that falls step by step."""
+    from .geometry import uniform_laplacian
+
+    t = load_template()
+    lap = uniform_laplacian(t.faces, t.n_vertices)
+    ltl = (lap.T @ lap).tocsc()
+    body = t.components == 0
+    fn = face_normals(surface.verts, surface.faces)
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-20)
+    x0 = x.copy()
+    cur = x.copy()
+    eye = sp.identity(t.n_vertices, format="csc")
+    for lam in STIFFNESS:
+        face, _, closest, dist = surface.closest(cur)
+        n = vertex_normals(cur, t.faces)
+        keep = body & (dist < MAX_PULL_M) & ((n * fn[face]).sum(1) > 0.3)
+        w = sp.diags(keep.astype(np.float64), format="csc")
+        a = (w + lam * ltl + 1e-8 * eye).tocsc()
+        rhs = keep[:, None] * (closest - x0)
+        solve = sp.linalg.factorized(a)
+        d = np.stack([solve(rhs[:, i]) for i in range(3)], 1)
+        cur = x0 + d
+    return cur
