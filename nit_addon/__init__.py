@@ -12,6 +12,10 @@ Transfers:
 - ``morph(pose, identity_a, identity_b, weights)``: bodies between two identities
 - ``to_identity_mesh(result, identity)``: a result on a MakeHuman identity's 19,158 vertices
 
+Any other mesh topology: ``transfer(..., pose_faces=F, identity_faces=G)`` (and the sequences)
+register it once a process; ``register(vertices, faces)`` -> ``Registration`` (``.save(path)``,
+``load_registration(path)``, ``.residual_mm``), ``registration_for(vertices, faces)`` (cached).
+
 Inputs and files: ``body`` (a checked body, so that nothing checks it twice), ``read_mesh``,
 ``read_template_mesh``, ``write_mesh``, ``write_pc2``, ``atomic_path``, ``load_template``,
 ``load_samples``. Weights: ``load_model``, ``save_model``, ``new_model``, ``model_card``.
@@ -53,6 +57,11 @@ _LAZY = {
     "prior_transfer": "api",
     "morph": "api",
     "to_identity_mesh": "api",
+    "registration_for": "api",
+    "register": "registration",
+    "Registration": "registration",
+    "RegistrationError": "registration",
+    "load_registration": "registration",
     "Frames": "events",
     "Progress": "events",
     "body": "validate",
@@ -131,6 +140,11 @@ __all__ = [
     "prior_transfer",
     "read_mesh",
     "read_template_mesh",
+    "register",
+    "registration_for",
+    "Registration",
+    "RegistrationError",
+    "load_registration",
     "save_model",
     "to_identity_mesh",
     "transfer",

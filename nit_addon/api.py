@@ -23,6 +23,8 @@ from .defaults import (
     FINETUNE_MODES,
     GROUNDS,
     METHODS,
+    N_BASE_MESH_VERTICES,
+    N_TEMPLATE_VERTICES,
     REFINE_SEQUENCE,
     REFINE_TRANSFER,
 )
@@ -38,6 +40,8 @@ if TYPE_CHECKING:
 # factorises once. Keyed by (the identity's key, "given" or "canonical").
 _PRIORS: LRUCache[RotationPrior] = LRUCache(4)
 _FOLLOWERS = LRUCache(2)  # MakeHuman helper maps, per identity
+_REGISTRATIONS = LRUCache(8)  # registrations of other topologies seen in this process, per topology
+_BINDINGS = LRUCache(2)  # foreign identities' vertices bound to their template bodies
 
 
 def _prior(ident: Body, canonical: np.ndarray | None = None) -> RotationPrior:
@@ -117,6 +121,8 @@ def transfer(
     finetune_reference: str | None = None,
     ground: str = DEFAULT_GROUND,
     model: NIT | None = None,
+    pose_faces=None,
+    identity_faces=None,
 ) -> np.ndarray:
     """The identity target's body in the pose source's pose.
 
@@ -130,20 +136,31 @@ def transfer(
     compare with (``FinetuneConfig.reference``; None: its default, the consensus). ground:
     "contact" (default: the result's lowest point at the source's, so that feet on the source's
     floor are on it) or "pelvis" (the pelvis on the source's).
+
+    pose_faces, identity_faces: the faces ((F, 3) triangles, (F, 4) quads or polygons) of a pose
+    source or identity on another mesh topology (any humanoid mesh, in metres), or a
+    ``Registration`` of it; None for the template and the MakeHuman base mesh. A topology is
+    registered (``register``, about 15 s) the first time it is seen in the process. With a foreign
+    identity the result is on the identity's own mesh: its vertex count and order, and what the
+    template lacks (clothes, hair) follows the body.
     """
     _check_choice("method", method, METHODS)
     if not isinstance(pose, Body) and np.ndim(pose) == 3:
         raise ValueError(
-            f"transfer takes one pose source, (13718, 3); got {np.shape(pose)[0]} frames: give a "
-            "sequence to transfer_sequence"
+            f"transfer takes one pose source, (vertices, 3); got {np.shape(pose)[0]} frames: give "
+            "a sequence to transfer_sequence"
         )
+    foreign = {"pose_faces": pose_faces, "identity_faces": identity_faces}
     if method == "prior":
-        return prior_transfer(pose, identity, ground=ground)
+        if pose_faces is None and identity_faces is None:
+            return prior_transfer(pose, identity, ground=ground)
+        return transfer_sequence([pose], identity, method="prior", ground=ground, **foreign)[0]
     steps = _steps(finetune_steps)
     poses = [pose]
     return transfer_sequence(
         poses,
         identity,
+        **foreign,
         finetune="frame" if steps else "none",
         finetune_steps=steps,
         refine=refine,
@@ -205,6 +222,8 @@ def iter_transfer_sequence(
     ground: str = DEFAULT_GROUND,
     model: NIT | None = None,
     chunk: int = 16,
+    pose_faces=None,
+    identity_faces=None,
 ) -> Iterator[Frames | Progress]:
     """``transfer_sequence`` as events, so that a caller (the Blender operator) can show progress,
     write frames as they come and stop between them: ``Frames(start, (n, 13718, 3) float32)`` as
@@ -219,13 +238,32 @@ def iter_transfer_sequence(
     default for sequences, which then stay within 30 ms a frame. ground: each frame's lowest point
     at its source's ("contact", the default) or its pelvis on the source's ("pelvis"). method
     "prior" yields one frame at a time from the identity's factorised prior, and ignores the rest.
+    pose_faces, identity_faces: as for ``transfer``; a clip on another topology is registered
+    once and every frame read through it.
     """
     _check_choice("method", method, METHODS)
     _check_choice("finetune", finetune, FINETUNE_MODES)
     _check_choice("ground", ground, GROUNDS)
     steps = _steps(finetune_steps)
-    frames = _pose_frames(poses)
-    ident = body(identity, "identity target")
+    if pose_faces is None and identity_faces is None:
+        frames = _pose_frames(poses)
+        ident = body(identity, "identity target")
+        yield from _template_events(
+            frames, ident, method, finetune, steps, refine, finetune_reference, ground, model, chunk
+        )
+        return
+    yield from _foreign_events(
+        poses,
+        identity,
+        pose_faces,
+        identity_faces,
+        (method, finetune, steps, refine, finetune_reference, ground, model, chunk),
+    )
+
+
+def _template_events(
+    frames, ident, method, finetune, steps, refine, reference, ground, model, chunk
+):
     if method == "prior":
         prior = _prior(ident)
         for k in range(len(frames)):
@@ -235,8 +273,109 @@ def iter_transfer_sequence(
             yield Frames(k, checked_result(out.astype(np.float32)[None], f"the prior's frame {k}"))
         return
     yield from _network_frames(
-        frames, ident, finetune, steps, refine, finetune_reference, ground, model, chunk
+        frames, ident, finetune, steps, refine, reference, ground, model, chunk
     )
+
+
+def registration_for(verts, faces, what: str = "mesh"):
+    """The Registration of a mesh of another topology, made once a process per topology; None for
+    the template and the MakeHuman base mesh (``faces`` may be theirs, or None). ``faces`` may be a
+    Registration, which is checked against the mesh and returned."""
+    from .registration import (
+        Registration,
+        check_mesh_vertices,
+        register,
+        topology_key,
+        triangles,
+    )
+
+    if faces is None:
+        return None
+    v = check_mesh_vertices(verts.given if isinstance(verts, Body) else verts, what)
+    if isinstance(faces, Registration):
+        faces.check_mesh(v, what)
+        return faces
+    f = triangles(faces, len(v))
+    if len(v) == N_BASE_MESH_VERTICES:
+        return None
+    if len(v) == N_TEMPLATE_VERTICES:
+        from .template import load_template
+
+        if np.array_equal(f, load_template().faces):
+            return None
+    return _REGISTRATIONS.get(topology_key(f, len(v)), lambda: register(v, f))
+
+
+class _Read(Sequence):
+    """Pose frames of another topology read as template Bodies through their registration (or
+    template frames checked as Bodies), each frame's floor (its lowest point, as given) kept for
+    the contact placement of its result."""
+
+    def __init__(self, poses, reg):
+        self.poses, self.reg, self.floors = poses, reg, {}
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    def __getitem__(self, k: int) -> Body:
+        what = f"pose source frame {k}"
+        raw = self.poses[k]
+        if self.reg is None:
+            b = body(raw, what)
+            self.floors[k] = float(b.vertices[:, 2].min()) + float(b.origin[2])
+            return b
+        from .registration import check_mesh_vertices
+
+        v = check_mesh_vertices(raw, what)
+        self.reg.check_mesh(v, what)
+        self.floors[k] = float(v[:, 2].min())
+        return body(self.reg.read(v), what)
+
+
+def _first_frame(poses):
+    if isinstance(poses, np.ndarray):
+        if poses.ndim != 3 or len(poses) == 0:
+            raise ValueError(
+                f"poses: expected an array of shape (frames, vertices, 3), got {poses.shape}"
+            )
+        return poses[0]
+    if len(poses) == 0:
+        raise ValueError("poses: expected one frame or more, got none")
+    return poses[0]
+
+
+def _foreign_events(poses, identity, pose_faces, identity_faces, options):
+    """``iter_transfer_sequence`` where a side is on another topology: frames read through the
+    pose's registration, the result carried back onto the identity's own vertices, and then
+    placed by ``ground`` on each frame's own floor."""
+    method, finetune, steps, refine, reference, ground, model, chunk = options
+    pose_reg = registration_for(_first_frame(poses), pose_faces, "pose source")
+    frames = _Read(poses, pose_reg)
+    id_reg = registration_for(identity, identity_faces, "identity target")
+    binding = None
+    if id_reg is None:
+        ident = body(identity, "identity target")
+    else:
+        from .registration import check_mesh_vertices
+
+        given = check_mesh_vertices(identity, "identity target")
+        ident = body(id_reg.read(given), "identity target")
+        binding = _BINDINGS.get(ident.key + id_reg.key.encode(), lambda: id_reg.bind(given))
+    events = _template_events(
+        frames, ident, method, finetune, steps, refine, reference, "pelvis", model, chunk
+    )
+    for event in events:
+        if isinstance(event, Progress):
+            yield event
+            continue
+        out = event.vertices.astype(np.float64)
+        if binding is not None:
+            out = np.stack([binding.apply(o) for o in out])
+        for j in range(len(out)):
+            floor = frames.floors.pop(event.start + j)
+            if ground == "contact":
+                out[j, :, 2] += floor - out[j, :, 2].min()
+        yield Frames(event.start, checked_result(out.astype(np.float32), "the result"))
 
 
 def _network_frames(frames, ident, mode, steps, refine, reference, ground, model, chunk):

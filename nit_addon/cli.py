@@ -39,17 +39,21 @@ def _writable(folder: Path) -> None:
 
 
 def _transfer(a: argparse.Namespace) -> None:
-    from . import body, load_model, prior_transfer, read_mesh, to_identity_mesh, transfer
+    from . import body, load_model, read_mesh, to_identity_mesh, transfer
 
     _never_over_inputs([a.output], [a.pose, a.identity])
     if a.output.is_dir():
         raise ValueError(f"the output {a.output} is a folder: give a file name")
     _writable(a.output.parent)
-    pose = body(read_mesh(a.pose)[0], str(a.pose))
+    pose_verts, pose_faces = read_mesh(a.pose)
+    pose_faces = _foreign(pose_verts, pose_faces, a.pose_registration, a.pose)
     verts, faces = read_mesh(a.identity)
-    ident = body(verts, str(a.identity))
+    identity_faces = _foreign(verts, faces, a.identity_registration, a.identity)
+    pose = pose_verts if pose_faces is not None else body(pose_verts, str(a.pose))
+    ident = verts if identity_faces is not None else body(verts, str(a.identity))
+    foreign = {"pose_faces": pose_faces, "identity_faces": identity_faces}
     if a.prior:
-        out = prior_transfer(pose, ident, ground=a.ground)
+        out = transfer(pose, ident, method="prior", ground=a.ground, **foreign)
     else:
         model = load_model(a.weights)
         out = transfer(
@@ -59,8 +63,44 @@ def _transfer(a: argparse.Namespace) -> None:
             model=model,
             refine=a.refine,
             ground=a.ground,
+            **foreign,
         )
-    print(f"wrote {_write(a.output, to_identity_mesh(out, ident), a.identity, faces)}")
+    if identity_faces is None:
+        out = to_identity_mesh(out, ident)
+    print(f"wrote {_write(a.output, out, a.identity, faces)}")
+
+
+def _foreign(verts, faces, registration: Path | None, path: Path):
+    """What the core takes as a mesh's ``*_faces``: None on the template or the MakeHuman base
+    mesh, its registration file's contents where one is given, else its faces (it is registered
+    on first use)."""
+    from . import ACCEPTED_VERTEX_COUNTS, load_registration
+
+    if registration is not None:
+        return load_registration(registration)
+    if len(verts) in ACCEPTED_VERTEX_COUNTS:
+        return None
+    if faces is None or len(faces) == 0:
+        raise ValueError(
+            f"{path}: a mesh of {len(verts)} vertices with no faces cannot be registered"
+        )
+    return faces
+
+
+def _register(a: argparse.Namespace) -> None:
+    from . import read_mesh, register
+
+    _never_over_inputs([a.output], [a.mesh])
+    _writable(a.output.parent)
+    verts, faces = read_mesh(a.mesh)
+    if faces is None or len(faces) == 0:
+        raise ValueError(f"{a.mesh}: a mesh with no faces cannot be registered")
+    reg = register(verts.astype("float64"), faces)
+    reg.save(a.output)
+    print(
+        f"wrote {a.output}: {reg.n_vertices} vertices, residual {reg.residual_mm:.2f} mm "
+        f"(body fit {reg.body_residual_mm:.1f} mm), {reg.seconds:.1f} s"
+    )
 
 
 class _PoseFiles(Sequence):
@@ -97,7 +137,10 @@ def _retarget(a: argparse.Namespace) -> None:
         raise ValueError(f"{next(t for t in targets if t.is_dir())} is a folder, not a frame file")
     _writable(a.output)
     verts, faces = read_mesh(a.identity)
-    ident = body(verts, str(a.identity))
+    identity_faces = _foreign(verts, faces, a.identity_registration, a.identity)
+    ident = verts if identity_faces is not None else body(verts, str(a.identity))
+    first, first_faces = read_mesh(files[0])
+    pose_faces = _foreign(first, first_faces, a.pose_registration, Path(files[0]))
     model = load_model(a.weights)
     # every frame or none: written as they come into a hidden folder, moved into place at the end
     a.output.mkdir(parents=True, exist_ok=True)
@@ -112,12 +155,17 @@ def _retarget(a: argparse.Namespace) -> None:
             refine=a.refine,
             ground=a.ground,
             chunk=4,
+            pose_faces=pose_faces,
+            identity_faces=identity_faces,
         ):
             if isinstance(event, Progress):
                 tuning = tuning or _bar(None, "fine-tune", "step", total=event.total)
                 tuning.update(1)
                 continue
-            for j, frame in enumerate(to_identity_mesh(event.vertices, ident)):
+            done = event.vertices
+            if identity_faces is None:
+                done = to_identity_mesh(done, ident)
+            for j, frame in enumerate(done):
                 _write(stage / targets[event.start + j].name, frame, a.identity, faces)
             bar.update(len(event.vertices))
             if event.start % 32 + len(event.vertices) > 32:
@@ -174,6 +222,16 @@ def _ground_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _registration_arguments(p: argparse.ArgumentParser) -> None:
+    for side in ("pose", "identity"):
+        p.add_argument(
+            f"--{side}-registration",
+            dest=f"{side}_registration",
+            type=Path,
+            help=f"the {side} mesh's registration from `nit register` (else it is registered)",
+        )
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="nit", description="Neural Identity Transfer for human meshes"
@@ -205,6 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the geometric method only: no network, no torch weights",
     )
     _ground_argument(p)
+    _registration_arguments(p)
     p.set_defaults(func=_transfer)
 
     p = sub.add_parser("retarget", help="an animation (one mesh file per frame) onto one identity")
@@ -221,7 +280,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--weights", type=Path)
     _ground_argument(p)
+    _registration_arguments(p)
     p.set_defaults(func=_retarget)
+
+    p = sub.add_parser(
+        "register",
+        help="fit NIT's template onto a mesh of another topology and save it (.npz), once per mesh",
+    )
+    p.add_argument("mesh", type=Path, help="an OBJ or PLY humanoid, metres, Z up, best at rest")
+    p.add_argument("-o", "--output", type=Path, required=True)
+    p.set_defaults(func=_register)
 
     try:
         from .lab.commands import add_commands

@@ -1,0 +1,162 @@
+"""Characters on other mesh topologies (issue 14): registration, transfer with either side or both
+on another mesh, the cache, files and refusals. The foreign mesh is the template's hierarchy level
+1 (2,297 vertices) with its vertices shuffled, so that its truth in any pose is exact; it is turned
+and moved in the scene."""
+
+import numpy as np
+import pytest
+
+import nit_addon as nit
+from nit_addon.lab.remesh import coarse
+
+TURN = np.deg2rad(130.0)
+ROT = np.array([[np.cos(TURN), -np.sin(TURN), 0], [np.sin(TURN), np.cos(TURN), 0], [0, 0, 1]])
+SHIFT = np.array([2.0, -1.0, 0.3])
+
+
+def placed(v):
+    return np.asarray(v, np.float64) @ ROT.T + SHIFT
+
+
+def centred_error_mm(a, b):
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    return float(1000 * np.linalg.norm(a - a.mean(0) - b + b.mean(0), axis=1).mean())
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    return coarse(seed=3)
+
+
+@pytest.fixture(scope="module")
+def chloe_foreign(samples, mesh):
+    return placed(mesh.apply(samples["rest"]["Chloe"]))
+
+
+@pytest.fixture(scope="module")
+def registration(chloe_foreign, mesh):
+    return nit.registration_for(chloe_foreign, mesh.faces, "Chloe on another mesh")
+
+
+def test_registration_reads_the_body_back(registration, chloe_foreign, samples):
+    read = registration.read(chloe_foreign)
+    truth = placed(samples["rest"]["Chloe"])
+    err = np.linalg.norm(read - truth, axis=1) * 1000
+    assert err.mean() < 15.0, err.mean()
+    assert 0 < registration.residual_mm < 3.0
+    assert registration.body_residual_mm < nit.registration.MAX_BODY_RESIDUAL_MM
+    nit.body(read, "read")  # a valid template body: every check passes
+
+
+def test_topology_is_registered_once(registration, mesh, samples):
+    other = placed(mesh.apply(samples["rest"]["Bruno"]))
+    assert nit.registration_for(other, mesh.faces) is registration
+
+
+def test_foreign_identity_result_is_its_own_mesh(registration, chloe_foreign, samples, mesh):
+    walk = samples["walk"][6]
+    kw = {"finetune_steps": 0, "refine": False}
+    out = nit.transfer(walk, chloe_foreign, identity_faces=mesh.faces, **kw)
+    assert out.shape == (mesh.n_vertices, 3) and out.dtype == np.float32
+    on_template = mesh.apply(nit.transfer(walk, samples["rest"]["Chloe"], **kw))
+    assert centred_error_mm(out, on_template) < 12.0
+    # standing on the source's floor, where the source stands
+    assert abs(out[:, 2].min() - walk[:, 2].min()) < 1e-4
+    assert np.linalg.norm(out.mean(0)[:2] - walk.mean(0)[:2]) < 0.1
+
+
+def test_foreign_pose_source_and_both(registration, samples, mesh):
+    walk = placed(samples["walk"][9])  # the result turns and moves with it
+    kw = {"finetune_steps": 0, "refine": False}
+    on_template = nit.transfer(walk, samples["rest"]["Bruno"], **kw)
+    src = mesh.apply(walk)
+    out = nit.transfer(src, samples["rest"]["Bruno"], pose_faces=mesh.faces, **kw)
+    assert out.shape == (nit.N_TEMPLATE_VERTICES, 3)
+    assert centred_error_mm(out, on_template) < 12.0
+    assert abs(out[:, 2].min() - src[:, 2].min()) < 1e-4
+    bruno = placed(mesh.apply(samples["rest"]["Bruno"]))
+    both = nit.transfer(src, bruno, pose_faces=registration, identity_faces=mesh.faces, **kw)
+    assert both.shape == (mesh.n_vertices, 3)
+    assert centred_error_mm(both, mesh.apply(on_template)) < 15.0
+
+
+def test_foreign_sequence_and_prior(registration, samples, mesh, chloe_foreign):
+    frames = np.stack([mesh.apply(f) for f in samples["walk"][:3]])
+    seq = nit.transfer_sequence(
+        frames, chloe_foreign, pose_faces=mesh.faces, identity_faces=mesh.faces, finetune="none"
+    )
+    assert seq.shape == (3, mesh.n_vertices, 3) and np.isfinite(seq).all()
+    prior = nit.transfer(
+        frames[1], chloe_foreign, method="prior", pose_faces=mesh.faces, identity_faces=mesh.faces
+    )
+    assert centred_error_mm(prior, seq[1]) < 25.0
+
+
+def test_identity_comes_back_as_itself(registration, chloe_foreign, mesh):
+    # the identity as its own pose source: its own vertices back, within the network's error
+    out = nit.transfer(
+        chloe_foreign,
+        chloe_foreign,
+        pose_faces=mesh.faces,
+        identity_faces=mesh.faces,
+        method="prior",
+    )
+    assert centred_error_mm(out, chloe_foreign) < 3.0
+
+
+def test_save_load_and_damaged_files(registration, chloe_foreign, tmp_path):
+    path = registration.save(tmp_path / "chloe.npz")
+    back = nit.load_registration(path)
+    assert np.allclose(back.read(chloe_foreign), registration.read(chloe_foreign), atol=1e-5)
+    assert back.residual_mm == pytest.approx(registration.residual_mm)
+    assert nit.load_registration(registration.to_bytes()).n_vertices == registration.n_vertices
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(ValueError, match="not a NIT registration"):
+        nit.load_registration(bad)
+    with pytest.raises(ValueError, match="registration is for a mesh of 2297"):
+        registration.read(np.zeros((100, 3)))
+
+
+def test_a_box_is_refused():
+    import trimesh
+
+    box = trimesh.creation.box((0.5, 0.35, 1.7)).subdivide().subdivide().subdivide().subdivide()
+    with pytest.raises(nit.RegistrationError, match=r"no human body fits this mesh: .* mm"):
+        nit.register(np.asarray(box.vertices), box.faces)
+
+
+@pytest.mark.parametrize(
+    "verts, faces, message",
+    [
+        (np.random.default_rng(0).random((50, 3)), np.array([[0, 1, 2]]), "300 to 200,000"),
+        (np.full((400, 3), np.nan), np.array([[0, 1, 2]]), "NaN"),
+        (np.random.default_rng(0).random((400, 3)) * 170, np.array([[0, 1, 2]]), "centimetres"),
+        (np.random.default_rng(0).random((400, 3)), np.array([[0, 1, 999]]), "indices"),
+    ],
+)
+def test_bad_meshes_are_refused_before_any_work(verts, faces, message):
+    with pytest.raises(ValueError, match=message):
+        nit.register(verts, faces)
+
+
+def test_quads_are_triangulated():
+    from nit_addon.registration import triangles
+
+    tri = triangles(np.array([[0, 1, 2, 3]]), 4)
+    assert tri.tolist() == [[0, 1, 2], [0, 2, 3]]
+    assert triangles([[0, 1, 2], [0, 2, 3, 4]], 5).shape == (3, 3)
+
+
+def test_cli_register_and_transfer(registration, chloe_foreign, mesh, samples, tmp_path):
+    from nit_addon.cli import main
+
+    ident = nit.write_mesh(tmp_path / "chloe.obj", chloe_foreign, mesh.faces)
+    pose = nit.write_mesh(tmp_path / "walk.obj", samples["walk"][4])
+    reg = registration.save(tmp_path / "chloe_reg.npz")
+    out = tmp_path / "out.obj"
+    argv = ["transfer", "--pose", str(pose), "--identity", str(ident), "-o", str(out)]
+    assert main([*argv, "--identity-registration", str(reg), "--finetune-steps", "0"]) == 0
+    verts, faces = nit.read_mesh(out)
+    assert verts.shape == (mesh.n_vertices, 3)
+    assert np.array_equal(faces, mesh.faces)
