@@ -44,6 +44,9 @@ def is_body_count(n: int) -> bool:
     return n in nit.ACCEPTED_VERTEX_COUNTS
 
 
+MIN_FOREIGN_VERTICES = 300  # a mesh of another topology is registered (nit.register)
+
+
 # role in messages -> its name on the panel
 LABELS = {
     "pose source": "Pose source",
@@ -74,10 +77,11 @@ def check_count(obj, role: str):
             "the human again, or undo the deletion (MPFB's Hide helpers mask hides them)",
             short=f"{LABELS.get(role, role)}: MPFB human without its helpers",
         )
-    if not is_body_count(n):
+    if not is_body_count(n) and n < MIN_FOREIGN_VERTICES:
         raise NitError(
-            f"{role} {obj.name!r} has {n:,} vertices; NIT accepts {nit.ACCEPTED_COUNTS_TEXT}",
-            short=f"{LABELS.get(role, role)}: {n:,} vertices, not a NIT body",
+            f"{role} {obj.name!r} has {n:,} vertices; NIT accepts {nit.ACCEPTED_COUNTS_TEXT}, or "
+            f"a humanoid mesh of any other topology with {MIN_FOREIGN_VERTICES} vertices or more",
+            short=f"{LABELS.get(role, role)}: {n:,} vertices, not a body",
         )
     return obj
 
@@ -174,7 +178,7 @@ def unmasked(*objects):
             mod.show_viewport = True
 
 
-def world_vertices(obj, depsgraph, role: str):
+def world_vertices(obj, depsgraph, role: str, faces: bool = False):
     """The evaluated mesh (armature, shape keys and modifiers applied) in world space, (V, 3)
     float64. Read it inside ``unmasked``, so that hiding modifiers do not count."""
     import numpy as np
@@ -188,17 +192,87 @@ def world_vertices(obj, depsgraph, role: str):
     me = ev.to_mesh()
     try:
         n = len(me.vertices)
-        if not is_body_count(n):
+        if n != len(obj.data.vertices) and not is_body_count(n) and not faces:
             raise NitError(
-                f"{role} {obj.name!r} has {n:,} vertices after its modifiers; NIT accepts "
-                f"{nit.ACCEPTED_COUNTS_TEXT}. Disable the modifiers that add or remove vertices"
+                f"{role} {obj.name!r} has {n:,} vertices after its modifiers and "
+                f"{len(obj.data.vertices):,} without: NIT reads the mesh as its modifiers leave it "
+                "and needs the same vertices on every frame. Apply or disable the modifiers that "
+                "add or remove vertices"
             )
         out = np.empty((n, 3), dtype=np.float32)
         me.vertices.foreach_get("co", out.ravel())
+        tris = None
+        if faces:
+            me.calc_loop_triangles()
+            tris = np.empty((len(me.loop_triangles), 3), dtype=np.int32)
+            me.loop_triangles.foreach_get("vertices", tris.ravel())
     finally:
         ev.to_mesh_clear()
     m = np.array(ev.matrix_world, dtype=np.float64)
-    return out.astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+    world = out.astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+    return (world, tris) if faces else world
+
+
+REGISTRATION_PROPERTY = "nit_registration"  # on the mesh data: the saved Registration, base64
+
+
+def stored_registration(obj):
+    """The registration kept with the object's mesh (``register_object``), or None."""
+    import base64
+
+    data = obj.data.get(REGISTRATION_PROPERTY) if obj.type == "MESH" else None
+    if not data:
+        return None
+    try:
+        return nit.load_registration(base64.b64decode(data))
+    except ValueError:
+        return None  # damaged: registered again
+
+
+def registration_status(obj) -> str | None:
+    """What the panel shows for a picked object: None on the template or the MakeHuman mesh."""
+    if obj is None or obj.type != "MESH" or is_body_count(len(obj.data.vertices)):
+        return None
+    residual = obj.data.get(REGISTRATION_PROPERTY + "_residual_mm")
+    n = obj.data.get(REGISTRATION_PROPERTY + "_vertices")
+    if residual is None or n != len(obj.data.vertices):
+        return "Not registered yet"
+    return f"Registered, {residual:.1f} mm residual"
+
+
+def register_object(obj, depsgraph, role: str, progress=None):
+    """The object's Registration: the stored one where its mesh's topology is unchanged, else a
+    new fit of its evaluated mesh (about 15 s), stored in the .blend with the mesh data."""
+    import base64
+
+    world, tris = world_vertices(obj, depsgraph, role, faces=True)
+    reg = stored_registration(obj)
+    key = (
+        nit.topology_key(tris.astype("int64"), len(world))
+        if tris is not None
+        else None
+    )
+    if reg is not None and reg.key == key:
+        return reg
+    try:
+        reg = nit.register(world, tris, progress=progress)
+    except ValueError as e:
+        raise NitError(f"{role} {obj.name!r}: {e}") from e
+    obj.data[REGISTRATION_PROPERTY] = base64.b64encode(reg.to_bytes()).decode()
+    obj.data[REGISTRATION_PROPERTY + "_residual_mm"] = round(reg.residual_mm, 3)
+    obj.data[REGISTRATION_PROPERTY + "_vertices"] = reg.n_vertices
+    return reg
+
+
+def read_input(obj, depsgraph, role: str):
+    """(what the core takes as the body, its ``*_faces``): a checked Body and None on the template
+    or the MakeHuman base mesh; the world vertices and the object's Registration on any other
+    mesh."""
+    n = len(obj.data.vertices)
+    if is_body_count(n):
+        return read_body(obj, depsgraph, role), None
+    reg = register_object(obj, depsgraph, role)
+    return world_vertices(obj, depsgraph, role), reg
 
 
 def read_body(obj, depsgraph, role: str):
@@ -224,6 +298,7 @@ class FrameReader(Sequence):
     def __init__(self, context, obj, frames: list[int], role: str, timings: dict, progress):
         self.context, self.obj, self.frames, self.role = context, obj, frames, role
         self.timings, self.progress, self.reads = timings, progress, 0
+        self.foreign = not is_body_count(len(obj.data.vertices))  # read as world vertices
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -235,7 +310,8 @@ class FrameReader(Sequence):
         if scene.frame_current != f:
             scene.frame_set(f)
         dg = self.context.evaluated_depsgraph_get()
-        out = read_body(self.obj, dg, f"{self.role} (frame {f})")
+        read = world_vertices if self.foreign else read_body
+        out = read(self.obj, dg, f"{self.role} (frame {f})")
         self.timings["evaluate"] += time.perf_counter() - t0
         self.reads += 1
         self.progress.update("reading frames", min(self.reads, len(self.frames)))

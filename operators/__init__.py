@@ -6,6 +6,7 @@ synchronous, and modal wrappers exist only for the UI."""
 
 from .install import NIT_OT_install_dependencies
 from .morph import NIT_OT_morph_identity
+from .register import NIT_OT_register_mesh
 from .retarget import NIT_OT_retarget_animation
 from .transfer import NIT_OT_transfer_identity
 
@@ -13,5 +14,6 @@ CLASSES = (
     NIT_OT_transfer_identity,
     NIT_OT_retarget_animation,
     NIT_OT_morph_identity,
+    NIT_OT_register_mesh,
     NIT_OT_install_dependencies,
 )

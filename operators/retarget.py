@@ -124,8 +124,10 @@ class NIT_OT_retarget_animation(NitOperator):
                 t0 = time.perf_counter()
                 scene.frame_set(frames[0])
                 dg = context.evaluated_depsgraph_get()
-                ident_b = inputs.read_body(ident, dg, "identity target")
-                outputs.check_result_count(ident, len(ident_b.given))
+                ident_b, identity_faces = inputs.read_input(ident, dg, "identity target")
+                pose_faces = inputs.read_input(pose, dg, "pose source")[1]
+                given = ident_b.given if identity_faces is None else ident_b
+                outputs.check_result_count(ident, len(given))
                 t["evaluate"] += time.perf_counter() - t0
                 reader = inputs.FrameReader(context, pose, frames, "pose source", t, prog)
                 if output == "SHAPE_KEYS":
@@ -144,6 +146,8 @@ class NIT_OT_retarget_animation(NitOperator):
                         ground=self.ground.lower(),
                         model=model,
                         chunk=4,
+                        pose_faces=pose_faces,
+                        identity_faces=identity_faces,
                     )
                     for event in events:
                         if isinstance(event, core.Progress):
@@ -151,7 +155,10 @@ class NIT_OT_retarget_animation(NitOperator):
                             prog.update(step, n + sink.written)
                         else:
                             t0 = time.perf_counter()
-                            sink.write(event.start, core.to_identity_mesh(event.vertices, ident_b))
+                            done = event.vertices
+                            if identity_faces is None:
+                                done = core.to_identity_mesh(done, ident_b)
+                            sink.write(event.start, done)
                             t["write"] += time.perf_counter() - t0
                             prog.update("transferring", n + sink.written)
                         yield

@@ -42,8 +42,8 @@ class NIT_OT_transfer_identity(NitOperator):
         network = self.method == "NETWORK"
         with inputs.unmasked(pose, ident):
             dg = context.evaluated_depsgraph_get()
-            pose_b = inputs.read_body(pose, dg, "pose source")
-            ident_b = inputs.read_body(ident, dg, "identity target")
+            pose_b, pose_faces = inputs.read_input(pose, dg, "pose source")
+            ident_b, identity_faces = inputs.read_input(ident, dg, "identity target")
         steps = dependencies.finetune_steps(context, self.finetune_steps)
         model = dependencies.load_network(context) if network else None
         result = core.transfer(
@@ -54,8 +54,11 @@ class NIT_OT_transfer_identity(NitOperator):
             refine=self.refine,
             ground=self.ground.lower(),
             model=model,
+            pose_faces=pose_faces,
+            identity_faces=identity_faces,
         )
-        result = core.to_identity_mesh(result, ident_b)
+        if identity_faces is None:
+            result = core.to_identity_mesh(result, ident_b)
         name = outputs.result_name(ident, pose, self.method)
         made = outputs.new_result_object(context, ident, name, pose, len(result))
         obj = made.obj

@@ -165,6 +165,13 @@ class NIT_PT_sidebar(_InTheNitTab, bpy.types.Panel):
         col.prop(s, "pose_object", text="", icon="ARMATURE_DATA")
         col.label(text="Identity (whose body):")
         col.prop(s, "identity_object", text="", icon="USER")
+        for obj in (s.pose_object, s.identity_object):
+            status = inputs.registration_status(obj)
+            if status is not None:  # a mesh of another topology
+                row = col.row(align=True)
+                row.label(text=f"{obj.name}: {status}", icon="MESH_DATA")
+                op = row.operator("nit.register_mesh", text="", icon="FILE_REFRESH")
+                op.object_name = obj.name
         col = layout.column(align=True)
         col.prop(s, "method", text="")
         col.prop(s, "placement", text="")
