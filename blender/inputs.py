@@ -247,11 +247,7 @@ def register_object(obj, depsgraph, role: str, progress=None):
 
     world, tris = world_vertices(obj, depsgraph, role, faces=True)
     reg = stored_registration(obj)
-    key = (
-        nit.topology_key(tris.astype("int64"), len(world))
-        if tris is not None
-        else None
-    )
+    key = nit.topology_key(tris.astype("int64"), len(world)) if tris is not None else None
     if reg is not None and reg.key == key:
         return reg
     try:

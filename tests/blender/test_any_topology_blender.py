@@ -2,11 +2,10 @@
 copy of a bundled character, with UVs) is registered once, transferred and retargeted through the
 operators; its results keep its vertex count and UVs."""
 
+import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
-import numpy as np
-
 from kit import body, evaluated_world  # noqa: E402
 
 
