@@ -281,7 +281,8 @@ def register(vertices, faces, *, progress=None) -> Registration:
     if not MIN_VERTICES <= len(v) <= MAX_VERTICES:
         raise ValueError(
             f"the mesh to register has {len(v)} vertices; NIT registers meshes of "
-            f"{MIN_VERTICES:,} to {MAX_VERTICES:,}"
+            f"{MIN_VERTICES:,} to {MAX_VERTICES:,} (and takes the {N_VERTICES}-vertex template and "
+            "the 19158-vertex MakeHuman base mesh as they are)"
         )
     f = triangles(faces, len(v))
     from .fitting import fit_template

@@ -36,21 +36,23 @@ def test_numpy_frames_and_neighbours_match_the_torch_and_scipy_ones(template):
     from scipy.spatial import cKDTree
 
     from nit_addon.geometry import local_frames, reference_neighbors
-    from nit_addon.makehuman import _lowest_neighbour, _nearest
+    from nit_addon.makehuman import _nearest
+    from nit_addon.surface import lowest_neighbour, vertex_frames
 
     rng = np.random.default_rng(4)
     base, helpers = _base_mesh(template, rng)
     follower = HelperFollower(base)
-    assert np.array_equal(follower._ref, reference_neighbors(template.faces, template.n_vertices))
+    ref = follower.follower.ref
+    assert np.array_equal(ref, reference_neighbors(template.faces, template.n_vertices))
     verts = template.neutral.astype(np.float64) + rng.normal(
         scale=0.003, size=template.neutral.shape
     )
     want = local_frames(
         torch.from_numpy(verts)[None],
         torch.as_tensor(template.faces),
-        torch.as_tensor(_lowest_neighbour(template.faces, template.n_vertices)),
+        torch.as_tensor(lowest_neighbour(template.faces, template.n_vertices)),
     )[0].numpy()
-    assert np.abs(follower._frames(verts) - want).max() < 1e-9
+    assert np.abs(vertex_frames(verts, template.faces, ref) - want).max() < 1e-9
     d, i = _nearest(template.neutral.astype(np.float64), base[helpers], 4)
     d_ref, i_ref = cKDTree(template.neutral).query(base[helpers], k=4)
     assert np.array_equal(i, i_ref) and np.abs(d - d_ref).max() < 1e-9
