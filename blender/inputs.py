@@ -241,15 +241,15 @@ def registration_status(obj) -> str | None:
 
 
 def register_object(obj, depsgraph, role: str, progress=None):
-    """The object's Registration: the stored one where its mesh's topology is unchanged, else a
-    new fit of its evaluated mesh (about 15 s), stored in the .blend with the mesh data."""
+    """(the object's Registration, its evaluated world vertices as read for it): the stored
+    registration where its mesh's topology is unchanged, else a new fit of the evaluated mesh
+    (about 15 s), stored in the .blend with the mesh data."""
     import base64
 
     world, tris = world_vertices(obj, depsgraph, role, faces=True)
     reg = stored_registration(obj)
-    key = nit.topology_key(tris.astype("int64"), len(world)) if tris is not None else None
-    if reg is not None and reg.key == key:
-        return reg
+    if reg is not None and reg.key == nit.topology_key(tris.astype("int64"), len(world)):
+        return reg, world
     try:
         reg = nit.register(world, tris, progress=progress)
     except ValueError as e:
@@ -257,7 +257,7 @@ def register_object(obj, depsgraph, role: str, progress=None):
     obj.data[REGISTRATION_PROPERTY] = base64.b64encode(reg.to_bytes()).decode()
     obj.data[REGISTRATION_PROPERTY + "_residual_mm"] = round(reg.residual_mm, 3)
     obj.data[REGISTRATION_PROPERTY + "_vertices"] = reg.n_vertices
-    return reg
+    return reg, world
 
 
 def read_input(obj, depsgraph, role: str):
@@ -267,8 +267,8 @@ def read_input(obj, depsgraph, role: str):
     n = len(obj.data.vertices)
     if is_body_count(n):
         return read_body(obj, depsgraph, role), None
-    reg = register_object(obj, depsgraph, role)
-    return world_vertices(obj, depsgraph, role), reg
+    reg, world = register_object(obj, depsgraph, role)
+    return world, reg
 
 
 def read_body(obj, depsgraph, role: str):

@@ -151,7 +151,7 @@ def sample_surface(verts: np.ndarray, faces: np.ndarray, n: int, seed: int = 0):
 class _Objective:
     """Robust two-way closest-point distance between the posed rig and the mesh's samples."""
 
-    def __init__(self, samples, normals, rig: Rig, body: np.ndarray):
+    def __init__(self, samples, normals, body: np.ndarray):
         from scipy.spatial import cKDTree
 
         self.samples = samples
@@ -159,7 +159,6 @@ class _Objective:
         self.s_t = torch.from_numpy(samples.astype(np.float32))
         self.n_t = torch.from_numpy(normals.astype(np.float32))
         self.tree = cKDTree(samples)
-        self.rig = rig
         self.body = body
         self.faces = load_template().faces
 
@@ -253,7 +252,7 @@ def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     t = load_template()
     body = np.flatnonzero(t.components == 0)
     samples, normals = sample_surface(verts, faces, N_SAMPLES)
-    objective = _Objective(samples, normals, rig, body)
+    objective = _Objective(samples, normals, body)
     coarse = torch.from_numpy(
         np.sort(np.random.default_rng(0).choice(body, N_COARSE, replace=False))
     )
@@ -263,8 +262,6 @@ def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     rest_spread = np.sqrt(((rest - rest.mean(0)) ** 2).sum(1).mean())
     log_scale = float(np.log(spread / rest_spread))
     starts = []
-    with torch.no_grad():
-        zero = torch.zeros(rig.n_components)
     n_starts = 2 * YAWS
     for k in range(n_starts):
         yaw = 2 * np.pi * (k % YAWS) / YAWS
@@ -276,7 +273,6 @@ def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
         loss = _optimise(p, rig, objective, coarse, STEPS[0], SIGMAS[0], "global")
         starts.append((loss, k, p))
         tell(0.3 * (k + 1) / n_starts)
-    del zero
     starts.sort(key=lambda s: s[0])
     best = None
     for rank, (_, _, p) in enumerate(starts[:2]):
@@ -291,7 +287,7 @@ def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     with torch.no_grad():
         x = p.pose(rig).numpy().astype(np.float64)
     surface = Surface(verts, faces)
-    rig_residual = _two_way_mm(x[body], t.faces, t.components, samples, surface)
+    rig_residual = _two_way_mm(x[body], samples, surface)
     rig_x = x
     x = refine_onto(x, surface)
     _, _, _, dist = surface.closest(x[body])
@@ -299,7 +295,7 @@ def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     return Fit(x, rig_residual, float(1000 * dist.mean()), time.perf_counter() - t0, rig_x)
 
 
-def _two_way_mm(x_body, tfaces, comps, samples, surface: Surface) -> float:
+def _two_way_mm(x_body, samples, surface: Surface) -> float:
     """The mean of the template body's distance to the mesh and the mesh's samples' distance to
     the template's body vertices, mm."""
     from scipy.spatial import cKDTree

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .files import atomic_path
-from .surface import Follower, nearest_vertices
+from .surface import Follower, face_normals, nearest_vertices
 from .template import N_VERTICES, load_template
 
 FORMAT = "nit-registration 1"
@@ -101,11 +101,6 @@ class Registration:
     def key(self) -> str:
         return topology_key(self.faces, self.n_vertices)
 
-    def matches(self, n_vertices: int, faces: np.ndarray | None = None) -> bool:
-        if n_vertices != self.n_vertices:
-            return False
-        return faces is None or topology_key(faces, n_vertices) == self.key
-
     def check_mesh(self, verts: np.ndarray, what: str) -> None:
         if len(verts) != self.n_vertices:
             raise ValueError(
@@ -125,13 +120,13 @@ class Registration:
 
     def _inner_follower(self) -> Follower:
         if self._follower is None:
-            f = Follower.__new__(Follower)
-            f.faces = load_template().faces
-            from .surface import lowest_neighbour
-
-            f.ref = lowest_neighbour(f.faces, N_VERTICES)
-            f.nearest, f.weights, f.local = self.inner_nearest, self.inner_weights, self.inner_local
-            self._follower = f
+            self._follower = Follower.restored(
+                load_template().faces,
+                N_VERTICES,
+                self.inner_nearest,
+                self.inner_weights,
+                self.inner_local,
+            )
         return self._follower
 
     def bind(self, verts) -> Binding:
@@ -143,6 +138,19 @@ class Registration:
     def save(self, path) -> Path:
         """Write it to ``path`` (.npz), whole or not at all."""
         path = Path(path)
+        with atomic_path(path, suffix=".npz") as tmp:
+            self._write(tmp)
+        return path
+
+    def to_bytes(self) -> bytes:
+        """The saved file's bytes (for storing it inside a .blend)."""
+        import io
+
+        buf = io.BytesIO()
+        self._write(buf)
+        return buf.getvalue()
+
+    def _write(self, target) -> None:
         meta = {
             "format": FORMAT,
             "n_vertices": self.n_vertices,
@@ -151,32 +159,17 @@ class Registration:
             "seconds": self.seconds,
             "template_vertices": N_VERTICES,
         }
-        with atomic_path(path, suffix=".npz") as tmp:
-            np.savez_compressed(
-                tmp,
-                faces=self.faces.astype(np.int32),
-                read_faces=self.read_faces.astype(np.int32),
-                read_bary=self.read_bary.astype(np.float32),
-                inner=self.inner.astype(np.int32),
-                inner_nearest=self.inner_nearest.astype(np.int32),
-                inner_weights=self.inner_weights.astype(np.float32),
-                inner_local=self.inner_local.astype(np.float32),
-                meta_json=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
-            )
-        return path
-
-    def to_bytes(self) -> bytes:
-        """The saved file's bytes (for storing it inside a .blend)."""
-        import os
-        import tempfile
-
-        fd, name = tempfile.mkstemp(suffix=".npz")
-        os.close(fd)
-        try:
-            self.save(name)
-            return Path(name).read_bytes()
-        finally:
-            os.remove(name)
+        np.savez_compressed(
+            target,
+            faces=self.faces.astype(np.int32),
+            read_faces=self.read_faces.astype(np.int32),
+            read_bary=self.read_bary.astype(np.float32),
+            inner=self.inner.astype(np.int32),
+            inner_nearest=self.inner_nearest.astype(np.int32),
+            inner_weights=self.inner_weights.astype(np.float32),
+            inner_local=self.inner_local.astype(np.float32),
+            meta_json=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+        )
 
 
 class Binding:
@@ -242,8 +235,8 @@ def load_registration(path) -> Registration:
 
 
 def check_mesh_vertices(verts, what: str) -> np.ndarray:
-    """A user mesh's vertices as float64 (V, 3), or a ValueError: shape, count, NaN, units."""
-    from .validate import MAX_BODY_EXTENT_M, UnitsError
+    """A user mesh's vertices as float64 (V, 3), or a ValueError: shape, NaN, units (any count)."""
+    from .validate import finite_metres
 
     if hasattr(verts, "detach"):
         verts = verts.detach().cpu().numpy()
@@ -252,22 +245,7 @@ def check_mesh_vertices(verts, what: str) -> np.ndarray:
         raise ValueError(
             f"{what}: expected (vertices, 3) float coordinates, got {v.shape} {v.dtype}"
         )
-    if not np.isfinite(v).all():
-        bad = ~np.isfinite(v).all(axis=1)
-        raise ValueError(
-            f"{what} has {int(bad.sum())} vertices with NaN or infinite coordinates "
-            f"(first: vertex {int(np.flatnonzero(bad)[0])})"
-        )
-    extent = float(np.ptp(v, axis=0).max())
-    if extent > MAX_BODY_EXTENT_M:
-        raise UnitsError(
-            f"{what} is {extent:.1f} units across; NIT works in metres and a human body is "
-            f"under {MAX_BODY_EXTENT_M:.0f} m. If it is in centimetres, multiply it by 0.01",
-            factor=0.01,
-        )
-    if extent < 0.3:
-        raise UnitsError(f"{what} is only {extent:.3f} units across: not a human body in metres")
-    return v.astype(np.float64)
+    return finite_metres(v, what)
 
 
 def register(vertices, faces, *, progress=None) -> Registration:
@@ -303,8 +281,6 @@ def register(vertices, faces, *, progress=None) -> Registration:
     follows = (t.components != 0) | (dist > MAX_ON_SURFACE_M)
     read = np.einsum("vc,vci->vi", bary, v[f[face]])
     # and vertices that projection merges (two onto one point of a crease): they follow too
-    from .surface import face_normals
-
     area = np.linalg.norm(face_normals(read, t.faces), axis=1)
     follows[t.faces[area < 1e-9].ravel()] = True
     inner = np.flatnonzero(follows)

@@ -67,6 +67,16 @@ class Follower:
             "hkij,hkj->hki", frames, np.asarray(points, np.float64)[:, None, :] - surface[nearest]
         )
 
+    @classmethod
+    def restored(cls, faces, n_vertices: int, nearest, weights, local) -> Follower:
+        """A follower from the arrays of one built before on a surface of ``n_vertices`` with these
+        faces (a saved registration's)."""
+        f = cls.__new__(cls)
+        f.faces = np.asarray(faces, dtype=np.int64)
+        f.ref = lowest_neighbour(f.faces, n_vertices)
+        f.nearest, f.weights, f.local = nearest, weights, local
+        return f
+
     def apply(self, surface: np.ndarray) -> np.ndarray:
         """(P, 3) float64: the points on the deformed ``surface`` (V, 3)."""
         r = np.asarray(surface, dtype=np.float64)

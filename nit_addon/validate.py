@@ -56,6 +56,12 @@ def _array(verts, what: str) -> np.ndarray:
             f"{N_VERTICES} vertices in anny order, or the {N_BASE_MESH_VERTICES}-vertex "
             "MakeHuman/MPFB base mesh with helpers"
         )
+    return finite_metres(v, what)
+
+
+def finite_metres(v: np.ndarray, what: str) -> np.ndarray:
+    """(V, 3) coordinates as float64, or a ValueError for NaN or infinite ones and a UnitsError
+    for a size no human body has in metres (any topology: ``_array`` and registration share it)."""
     bad = ~np.isfinite(v).all(axis=1)
     if bad.any():
         raise ValueError(

@@ -36,7 +36,7 @@ class NIT_OT_register_mesh(NitOperator):
         try:
             with inputs.unmasked(obj):
                 dg = context.evaluated_depsgraph_get()
-                reg = inputs.register_object(
+                reg, _ = inputs.register_object(
                     obj, dg, "mesh", progress=lambda f: wm.progress_update(int(100 * f))
                 )
         finally:
