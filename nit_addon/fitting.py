@@ -24,6 +24,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 import torch
 
+from . import landmarks
 from .surface import Surface, face_normals, vertex_normals
 from .template import ASSETS, load_template
 
@@ -38,6 +39,13 @@ SIGMAS = (0.12, 0.15, 0.05, 0.015)  # Geman-McClure scale of each step, metres
 STIFFNESS = (3.0, 1.0, 0.3, 0.1)  # the refinement's Laplacian weights, step by step
 MAX_PULL_M = 0.04  # a template vertex farther than this from the mesh is not pulled
 T_POSE_DEG = 45.0  # the arms raised from the rig's A-pose to horizontal
+LANDMARK_PULL = (80, 0.05)  # steps and rate of a landmark start's pull to the rings alone
+LANDMARK_STEPS = 40  # then steps with the surface, all parameters
+LANDMARK_WEIGHT = (2.0, 2.0, 0.5)  # the landmarks' weight in those steps and the two after
+LANDMARK_SIGMA = 0.1  # Geman-McClure scale of a ring centroid's distance, metres
+# the rings that place a landmark start (Kabsch): the trunk's, seen from the head, and the
+# shoulders' and hips' (see landmarks.FRACTIONS)
+TRUNK_RINGS = (3, 4, 5, 6, 12, 13, 19, 20, 27, 34)
 
 
 @dataclass
@@ -208,7 +216,79 @@ class _Params:
         return 2e-7 * (self.beta**2).sum() + 3e-6 * (self.rot[1:] ** 2).sum()
 
 
-def _optimise(params: _Params, rig, objective, subset, steps, sigma, which, lr=0.02):
+@cache
+def _template_rings():
+    """The template's rings at rest (the rig's mean body) and its extremities' distances."""
+    rig, t = load_rig(), load_template()
+    rest = rig.mean.numpy().astype(np.float64)
+    body = t.components == 0
+    left_hand = rest[np.argmax(rest[:, 0])]  # the body's left is +X
+    left_foot = np.array([0.1, 0.0, rest[:, 2].min()])
+    return landmarks.template_rings(rest, t.faces, body, left_hand, left_foot)
+
+
+class _Landmarks:
+    """The mesh's ring centroids as targets for the template's: a robust distance between them."""
+
+    def __init__(self, rings: landmarks.Rings):
+        tr, _ = _template_rings()
+        w = tr.weights.tocoo()
+        self.vertices = torch.from_numpy(np.unique(w.col))
+        col = np.searchsorted(self.vertices.numpy(), w.col)
+        self.weights = torch.zeros(w.shape[0], len(self.vertices))
+        self.weights[w.row, col] = torch.from_numpy(w.data.astype(np.float32))
+        self.targets = torch.from_numpy(rings.points.astype(np.float32))
+        self.rings = rings
+
+    def __call__(self, params: _Params, rig: Rig, far: bool = False) -> torch.Tensor:
+        """Geman-McClure on the centroids' distances; far: their plain distance (a pull that
+        does not fade however far a limb is, for the first steps)."""
+        x = params.pose(rig, self.vertices)
+        d = ((self.weights @ x - self.targets) ** 2).sum(1)
+        if far:
+            return torch.sqrt(d + 1e-4).mean()
+        s2 = LANDMARK_SIGMA**2
+        return (s2 * d / (d + s2)).mean()
+
+    def pull(self, params: _Params, rig: Rig, steps: int, lr: float) -> None:
+        """The limbs (every bone's turn), the scale and the place moved to the centroids alone."""
+        opt = torch.optim.Adam([params.rot, params.trans, params.log_scale], lr=lr)
+        for _ in range(steps):
+            opt.zero_grad()
+            (self(params, rig, far=True) + params.regulariser()).backward()
+            params.trans.grad *= 0.25
+            params.log_scale.grad *= 0.25
+            opt.step()
+
+    def place(self, params: _Params, rig: Rig) -> None:
+        """The root's turn, the scale and the translation that best put the template's trunk
+        rings on the mesh's (Kabsch with scale), any way up."""
+        tr, _ = _template_rings()
+        src = tr.points[list(TRUNK_RINGS)]
+        dst = self.rings.points[list(TRUNK_RINGS)]
+        sc, dc = src.mean(0), dst.mean(0)
+        a, b = src - sc, dst - dc
+        u, sv, vt = np.linalg.svd(b.T @ a)
+        d = np.sign(np.linalg.det(u @ vt))
+        r = u @ np.diag([1, 1, d]) @ vt
+        scale = (sv * [1, 1, d]).sum() / (a**2).sum()
+        h = rig.heads_mean[0].numpy().astype(np.float64)
+        t = dc - scale * r @ sc
+        with torch.no_grad():
+            params.rot[0] = torch.from_numpy(_rotvec(r).astype(np.float32))
+            params.log_scale.fill_(float(np.log(scale)))
+            params.trans.copy_(torch.from_numpy((t - scale * h + scale * r @ h).astype(np.float32)))
+
+
+def _rotvec(r: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(r).as_rotvec()
+
+
+def _optimise(params: _Params, rig, objective, subset, steps, sigma, which, lr=0.02, marks=None):
+    """Adam on the robust distance (and the landmarks' with weight marks[1], where given as
+    (landmarks, weight))."""
     groups = {
         "global": [
             {"params": [params.trans], "lr": lr * 0.25},
@@ -233,6 +313,8 @@ def _optimise(params: _Params, rig, objective, subset, steps, sigma, which, lr=0
             x = x[objective.body]
         loss = objective(x, sigma, normals)
         total = loss + params.regulariser()
+        if marks is not None:
+            total = total + marks[1] * marks[0](params, rig)
         total.backward()
         if root_only:  # only the root's rotation (the body's turn and lean) moves
             params.rot.grad[1:] = 0
@@ -261,23 +343,36 @@ def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     spread = np.sqrt(((samples - centre) ** 2).sum(1).mean())
     rest_spread = np.sqrt(((rest - rest.mean(0)) ** 2).sum(1).mean())
     log_scale = float(np.log(spread / rest_spread))
+    marks = _mesh_landmarks(verts, faces)
+    n_starts = 2 * YAWS + len(marks)
     starts = []
-    n_starts = 2 * YAWS
     for k in range(n_starts):
+        lm = marks[k - 2 * YAWS] if k >= 2 * YAWS else None
         yaw = 2 * np.pi * (k % YAWS) / YAWS
-        arms = T_POSE_DEG if k >= YAWS else 0.0
-        p = _Params(rig, yaw, arms, np.zeros(3), log_scale)
-        with torch.no_grad():
-            x0 = p.pose(rig, coarse).numpy().mean(0)
-            p.trans.copy_(torch.from_numpy(centre - x0))
-        loss = _optimise(p, rig, objective, coarse, STEPS[0], SIGMAS[0], "global")
-        starts.append((loss, k, p))
+        arms = T_POSE_DEG if YAWS <= k < 2 * YAWS else 0.0
+        p = _Params(rig, 0.0 if lm else yaw, arms, np.zeros(3), log_scale)
+        if lm is not None:  # placed by the rings, its limbs pulled to them
+            lm.place(p, rig)
+            lm.pull(p, rig, *LANDMARK_PULL)
+            w = LANDMARK_WEIGHT[0]
+            _optimise(p, rig, objective, coarse, LANDMARK_STEPS, SIGMAS[1], "all", marks=(lm, w))
+            with torch.no_grad():
+                loss = float(objective(p.pose(rig, coarse), SIGMAS[0]))
+        else:
+            with torch.no_grad():
+                x0 = p.pose(rig, coarse).numpy().mean(0)
+                p.trans.copy_(torch.from_numpy(centre - x0))
+            loss = _optimise(p, rig, objective, coarse, STEPS[0], SIGMAS[0], "global")
+        starts.append((loss, k, p, lm))
         tell(0.3 * (k + 1) / n_starts)
     starts.sort(key=lambda s: s[0])
     best = None
-    for rank, (_, _, p) in enumerate(starts[:2]):
-        _optimise(p, rig, objective, coarse, STEPS[1], SIGMAS[1], "all")
-        loss = _optimise(p, rig, objective, coarse, STEPS[2], SIGMAS[2], "all")
+    for rank, (_, _, p, lm) in enumerate(starts[:2]):
+        w1, w2 = LANDMARK_WEIGHT[1:]
+        _optimise(p, rig, objective, coarse, STEPS[1], SIGMAS[1], "all", marks=lm and (lm, w1))
+        loss = _optimise(
+            p, rig, objective, coarse, STEPS[2], SIGMAS[2], "all", marks=lm and (lm, w2)
+        )
         if best is None or loss < best[0]:
             best = (loss, p)
         tell(0.3 + 0.25 * (rank + 1))
@@ -293,6 +388,16 @@ def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     _, _, _, dist = surface.closest(x[body])
     tell(1.0)
     return Fit(x, rig_residual, float(1000 * dist.mean()), time.perf_counter() - t0, rig_x)
+
+
+def _mesh_landmarks(verts, faces) -> list[_Landmarks]:
+    """The mesh's rings under each labelling of left and right, or none where its extremities
+    are not a head, hands and feet (the A- and T-pose starts still run)."""
+    _, pattern = _template_rings()
+    try:
+        return [_Landmarks(r) for r in landmarks.mesh_rings(verts, faces, pattern)]
+    except landmarks.NoLandmarks:
+        return []
 
 
 def _two_way_mm(x_body, samples, surface: Surface) -> float:
