@@ -2,7 +2,7 @@
 retopology (``notoes``, 12,272 vertices): anny builds the same identity and pose on it and on the
 template, so the template's true place on the foreign mesh is known.
 
-    python benchmarks/registration.py correspondence [N_IDENTITIES=2]
+    python benchmarks/registration.py correspondence [N_IDENTITIES=2 [FAMILY,FAMILY...]]
         register posed foreign bodies (moved and turned in the scene): the template read back
         against its true place (mean / p95 mm), the rig's body residual, seconds
     python benchmarks/registration.py transfer [N_TRIPLETS=12]
@@ -61,7 +61,7 @@ def identities(pairs: Pairs, n: int, seed: int):
     return [sample_identity(rng, pairs.template.lc_labels, extreme_rate=0.0) for _ in range(n)]
 
 
-def correspondence(n_ids: int) -> None:
+def correspondence(n_ids: int, families=FAMILIES) -> None:
     import nit_addon as nit
 
     pairs = Pairs()
@@ -70,9 +70,10 @@ def correspondence(n_ids: int) -> None:
     print(f"foreign mesh: anny {FOREIGN!r}, {pairs.foreign.n_vertices} vertices; moved and turned")
     print("pose            read-back mean / p95 mm   body residual mm   seconds   outcome")
     rows = []
-    for family in FAMILIES:
+    draws = {f: [pose_of(f, rng) for _ in ids] for f in FAMILIES}  # the same whichever are run
+    for family in families:
         for k, ident in enumerate(ids):
-            tmpl, fgn = pairs.make([ident], [pose_of(family, rng)])
+            tmpl, fgn = pairs.make([ident], [draws[family][k]])
             turn, shift = 40.0 + 77.0 * k, (1.5 * k - 1.0, 0.7, 0.0)
             truth, mesh = placed(tmpl[0], turn, shift), placed(fgn[0], turn, shift)
             t0 = time.perf_counter()
@@ -97,11 +98,104 @@ def correspondence(n_ids: int) -> None:
     )
 
 
+def centred_mm(a, b) -> float:
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    return float(1000 * np.linalg.norm(a - a.mean(0) - b + b.mean(0), axis=1).mean())
+
+
+def transfer(n_triplets: int) -> None:
+    """Each triplet: an identity at rest, a pose; every case scored against its own exact truth
+    (on the template or on the foreign mesh), with transfer()'s defaults."""
+    import nit_addon as nit
+    from nit_addon.lab import poses as P
+    from nit_addon.lab.synth import sample_identity
+
+    pairs = Pairs()
+    rng = np.random.default_rng(23)
+    labels = pairs.template.lc_labels
+    faces = pairs.foreign.faces
+    cases = ("template", "identity", "pose", "pose*", "both", "T-posed identity")
+    print(
+        f"foreign mesh: anny {FOREIGN!r} ({pairs.foreign.n_vertices} vertices); pose sources "
+        "turned and moved; pose* = the pose source registered on itself (its own posed mesh, "
+        "as the first frame of a mesh cache is), the others read through the identity's "
+        "registration at rest (the first character's); centred error against the truth, mm"
+    )
+    print("triplet  family          " + "  ".join(f"{c:>9s}" for c in cases))
+    rows = []
+    for n in range(n_triplets):
+        ident = sample_identity(rng, labels, extreme_rate=0.25)
+        family = P.FAMILIES[n % len(P.FAMILIES)]
+        pose = P.family_pose(family, rng)
+        src_id = sample_identity(rng, labels, extreme_rate=0.0)
+        t_pose = {"shoulder.L.abd": 45.0, "shoulder.R.abd": 45.0}
+        tm, fg = pairs.make([ident, ident, src_id, ident], [{}, pose, pose, t_pose])
+        turn, shift = 60.0 * n, (0.5 * n, -0.3 * n, 0.0)
+        id_t, id_f, truth_t, truth_f = tm[0], fg[0], tm[1], fg[1]
+        src_t, src_f = placed(tm[2], turn, shift), placed(fg[2], turn, shift)
+        truth_t, truth_f = placed(truth_t, turn, shift), placed(truth_f, turn, shift)
+        # the first character registered at rest serves every later one on its mesh (the
+        # correspondence is the topology's), as in a session
+        reg_rest = nit.registration_for(id_f, faces)
+        reg_posed = nit.register(src_f, faces)
+        err = {
+            "template": centred_mm(nit.transfer(src_t, id_t), truth_t),
+            "identity": centred_mm(nit.transfer(src_t, id_f, identity_faces=reg_rest), truth_f),
+            "pose": centred_mm(nit.transfer(src_f, id_t, pose_faces=reg_rest), truth_t),
+            "pose*": centred_mm(nit.transfer(src_f, id_t, pose_faces=reg_posed), truth_t),
+            "both": centred_mm(
+                nit.transfer(src_f, id_f, pose_faces=reg_rest, identity_faces=reg_rest), truth_f
+            ),
+            "T-posed identity": centred_mm(
+                nit.transfer(src_t, fg[3], identity_faces=reg_rest), truth_f
+            ),
+        }
+        rows.append([err[c] for c in cases])
+        line = "  ".join(f"{err[c]:9.1f}" for c in cases)
+        print(f"{n:7d}  {family:14s}  {line}   ({ident.kind})", flush=True)
+    m = np.asarray(rows).mean(0)
+    print("mean                    " + "  ".join(f"{v:9.1f}" for v in m))
+    base = m[0]
+    bound = max(1.25 * base, base + 3.0)
+    print(
+        f"bound 1.25x template or +3 mm: {bound:.1f} mm; identity, pose, both within it: "
+        + ", ".join(
+            f"{c} {'yes' if v <= bound else 'NO'}" for c, v in zip(cases[1:5], m[1:5], strict=True)
+        )
+    )
+    frame_cost(pairs, faces, src_id, id_t)
+
+
+def frame_cost(pairs, faces, src_id, id_t, n_frames: int = 32) -> None:
+    """The per-frame cost of a foreign pose sequence (a walk) beyond the same on the template."""
+    import nit_addon as nit
+    from nit_addon.lab import poses as P
+
+    rng = np.random.default_rng(5)
+    clip = [P.family_pose("walk", rng, strength=0.8, phase=k / n_frames) for k in range(n_frames)]
+    frames_t, frames_f = pairs.make([src_id] * n_frames, clip)
+    reg = nit.registration_for(frames_f[0], faces)
+    for _ in range(2):  # the second of each is timed (the first warms caches)
+        t0 = time.perf_counter()
+        nit.transfer_sequence(frames_t, id_t)
+        t_template = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        nit.transfer_sequence(frames_f, id_t, pose_faces=reg)
+        t_foreign = time.perf_counter() - t0
+    print(
+        f"walk of {n_frames} frames: template {1000 * t_template / n_frames:.1f} ms a frame, "
+        f"foreign pose source {1000 * t_foreign / n_frames:.1f} ms a frame "
+        f"(+{1000 * (t_foreign - t_template) / n_frames:.1f} ms)"
+    )
+
+
 def main() -> None:
     what = sys.argv[1] if len(sys.argv) > 1 else "correspondence"
     n = int(sys.argv[2]) if len(sys.argv) > 2 else None
     if what == "correspondence":
-        correspondence(n or 2)
+        correspondence(n or 2, *(sys.argv[3].split(","),) if len(sys.argv) > 3 else ())
+    elif what == "transfer":
+        transfer(n or 12)
     else:
         raise SystemExit(f"unknown benchmark {what!r}: correspondence or transfer")
 

@@ -240,23 +240,42 @@ def registration_status(obj) -> str | None:
     return f"Registered, {residual:.1f} mm residual"
 
 
-def register_object(obj, depsgraph, role: str, progress=None):
-    """(the object's Registration, its evaluated world vertices as read for it): the stored
-    registration where its mesh's topology is unchanged, else a new fit of the evaluated mesh
-    (about 15 s), stored in the .blend with the mesh data."""
-    import base64
-
+def registration_input(obj, depsgraph, role: str):
+    """(its evaluated world vertices, their triangles, the stored Registration where the mesh's
+    topology is unchanged, else None)."""
     world, tris = world_vertices(obj, depsgraph, role, faces=True)
     reg = stored_registration(obj)
-    if reg is not None and reg.key == nit.topology_key(tris.astype("int64"), len(world)):
-        return reg, world
+    if reg is not None and reg.key != nit.topology_key(tris.astype("int64"), len(world)):
+        reg = None
+    return world, tris, reg
+
+
+def fit_registration(name: str, world, tris, role: str, progress=None):
+    """A new fit of the mesh (about 20 s; no bpy, so that it may run in a thread); its refusal
+    as a NitError that names the object."""
     try:
-        reg = nit.register(world, tris, progress=progress)
+        return nit.register(world, tris, progress=progress)
     except ValueError as e:
-        raise NitError(f"{role} {obj.name!r}: {e}") from e
+        raise NitError(f"{role} {name!r}: {e}") from e
+
+
+def store_registration(obj, reg) -> None:
+    """Keep the registration with the object's mesh data (in the .blend)."""
+    import base64
+
     obj.data[REGISTRATION_PROPERTY] = base64.b64encode(reg.to_bytes()).decode()
     obj.data[REGISTRATION_PROPERTY + "_residual_mm"] = round(reg.residual_mm, 3)
     obj.data[REGISTRATION_PROPERTY + "_vertices"] = reg.n_vertices
+
+
+def register_object(obj, depsgraph, role: str, progress=None):
+    """(the object's Registration, its evaluated world vertices as read for it): the stored
+    registration where its mesh's topology is unchanged, else a new fit of the evaluated mesh,
+    stored in the .blend with the mesh data."""
+    world, tris, reg = registration_input(obj, depsgraph, role)
+    if reg is None:
+        reg = fit_registration(obj.name, world, tris, role, progress)
+        store_registration(obj, reg)
     return reg, world
 
 

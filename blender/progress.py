@@ -4,6 +4,7 @@ step in background mode, with an ETA from the average so far."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 import bpy
@@ -67,3 +68,43 @@ class Progress:
         ws = getattr(self.context, "workspace", None)
         if ws is not None:
             ws.status_text_set(None)
+
+
+class Cancelled(Exception):
+    """Raised inside a job's work at its next report once the user cancelled it."""
+
+
+class Job:
+    """``work(progress)`` in a thread, for a modal operator to watch: ``progress(fraction)``
+    records how far it is and raises Cancelled once ``cancel()`` was called, so that the work
+    stops at its next report. The work must not touch bpy."""
+
+    def __init__(self, work):
+        self.fraction = 0.0
+        self.result = self.error = None
+        self._cancelled = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(work,), daemon=True)
+
+    def start(self) -> Job:
+        self._thread.start()
+        return self
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def cancel(self) -> None:
+        """Stop the work at its next report and wait for it."""
+        self._cancelled.set()
+        self._thread.join()
+
+    def _progress(self, fraction: float) -> None:
+        if self._cancelled.is_set():
+            raise Cancelled
+        self.fraction = float(fraction)
+
+    def _run(self, work) -> None:
+        try:
+            self.result = work(self._progress)
+        except BaseException as e:  # handed to the operator, which reports it
+            self.error = e

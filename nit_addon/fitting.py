@@ -30,6 +30,7 @@ from .template import ASSETS, load_template
 
 RIG_PATH = ASSETS / "rig.npz"
 PLANE_SIGMA = 0.06  # steps with a smaller Geman-McClure scale measure point-to-plane
+DESCRIPTOR_WEIGHT = 0.5  # geodesic distances' weight beside positions when pairing points
 PLANE_SLACK = 0.1  # the weight of the point-to-point distance beside the point-to-plane one
 N_SAMPLES = 12000  # points sampled on the mesh's surface for the rig's fit
 N_COARSE = 900  # template vertices in the first, coarse steps
@@ -169,13 +170,40 @@ class _Objective:
         self.tree = cKDTree(samples)
         self.body = body
         self.faces = load_template().faces
+        self.kappa_template = None
 
-    def __call__(self, x: torch.Tensor, sigma: float, x_normals=None):
+    def with_descriptors(self, rings: landmarks.Rings, verts: np.ndarray) -> _Objective:
+        """This objective with its pairs found in space and geodesic distance together: each
+        point carries its distances to the five extremities (the template's scaled to the
+        mesh's reference lengths), so that a pair on the thigh is not half a thigh apart along it
+        (closest points alone slide)."""
+        from scipy.spatial import cKDTree
+
+        tr, _ = _template_rings()
+        out = object.__new__(_Objective)
+        out.__dict__.update(self.__dict__)
+        near = cKDTree(verts).query(self.samples)[1]
+        ref = rings.references
+        d_samples = landmarks.descriptors(rings.distances[:, near], ref, ref)
+        d_template = landmarks.descriptors(tr.distances, tr.references, ref)
+        out.kappa_samples = DESCRIPTOR_WEIGHT * d_samples
+        out.kappa_template = DESCRIPTOR_WEIGHT * d_template
+        out.tree = cKDTree(np.hstack([self.samples, out.kappa_samples]))
+        out.aug_samples = np.hstack([self.samples, out.kappa_samples])
+        return out
+
+    def __call__(self, x: torch.Tensor, sigma: float, x_normals=None, index=None):
+        """index: the template vertices x stands for (their descriptors)."""
         from scipy.spatial import cKDTree
 
         xn = x.detach().numpy().astype(np.float64)
-        _, j = self.tree.query(xn)
-        _, i = cKDTree(xn).query(self.samples)
+        if self.kappa_template is not None:
+            xa = np.hstack([xn, self.kappa_template[index]])
+            _, j = self.tree.query(xa)
+            _, i = cKDTree(xa).query(self.aug_samples)
+        else:
+            _, j = self.tree.query(xn)
+            _, i = cKDTree(xn).query(self.samples)
         w1 = torch.ones(len(xn))
         w2 = torch.ones(len(self.samples))
         if x_normals is not None:  # pairs whose surfaces face apart are no pairs
@@ -311,7 +339,7 @@ def _optimise(params: _Params, rig, objective, subset, steps, sigma, which, lr=0
         if full:
             normals = vertex_normals(x.detach().numpy().astype(np.float64), faces)[objective.body]
             x = x[objective.body]
-        loss = objective(x, sigma, normals)
+        loss = objective(x, sigma, normals, objective.body if full else subset.numpy())
         total = loss + params.regulariser()
         if marks is not None:
             total = total + marks[1] * marks[0](params, rig)
@@ -344,40 +372,46 @@ def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     rest_spread = np.sqrt(((rest - rest.mean(0)) ** 2).sum(1).mean())
     log_scale = float(np.log(spread / rest_spread))
     marks = _mesh_landmarks(verts, faces)
-    n_starts = 2 * YAWS + len(marks)
-    starts = []
-    for k in range(n_starts):
-        lm = marks[k - 2 * YAWS] if k >= 2 * YAWS else None
-        yaw = 2 * np.pi * (k % YAWS) / YAWS
-        arms = T_POSE_DEG if YAWS <= k < 2 * YAWS else 0.0
-        p = _Params(rig, 0.0 if lm else yaw, arms, np.zeros(3), log_scale)
-        if lm is not None:  # placed by the rings, its limbs pulled to them
+    # with landmarks, one start per labelling of left and right, placed by the rings, its pairs
+    # found by place and geodesic distance; without, turns about Z with the arms down and out
+    starts = [None] * len(marks) if marks else list(range(2 * YAWS))
+    candidates = []
+    for k, lm in enumerate(marks or starts):
+        if marks:
+            p = _Params(rig, 0.0, 0.0, np.zeros(3), log_scale)
+            obj = objective.with_descriptors(lm.rings, verts) if DESCRIPTOR_WEIGHT else objective
             lm.place(p, rig)
             lm.pull(p, rig, *LANDMARK_PULL)
             w = LANDMARK_WEIGHT[0]
-            _optimise(p, rig, objective, coarse, LANDMARK_STEPS, SIGMAS[1], "all", marks=(lm, w))
+            _optimise(p, rig, obj, coarse, LANDMARK_STEPS, SIGMAS[1], "all", marks=(lm, w))
             with torch.no_grad():
-                loss = float(objective(p.pose(rig, coarse), SIGMAS[0]))
+                loss = float(obj(p.pose(rig, coarse), SIGMAS[0], None, coarse.numpy()))
         else:
+            lm, obj = None, objective
+            yaw = 2 * np.pi * (k % YAWS) / YAWS
+            p = _Params(rig, yaw, T_POSE_DEG if k >= YAWS else 0.0, np.zeros(3), log_scale)
             with torch.no_grad():
                 x0 = p.pose(rig, coarse).numpy().mean(0)
                 p.trans.copy_(torch.from_numpy(centre - x0))
-            loss = _optimise(p, rig, objective, coarse, STEPS[0], SIGMAS[0], "global")
-        starts.append((loss, k, p, lm))
-        tell(0.3 * (k + 1) / n_starts)
-    starts.sort(key=lambda s: s[0])
+            loss = _optimise(p, rig, obj, coarse, STEPS[0], SIGMAS[0], "global")
+        candidates.append((loss, k, p, lm, obj))
+        tell(0.3 * (k + 1) / len(starts))
+    candidates.sort(key=lambda s: s[0])
+    # every labelling goes on (they look alike until the near steps); of the plain starts, two
     best = None
-    for rank, (_, _, p, lm) in enumerate(starts[:2]):
+    kept = candidates if marks else candidates[:2]
+    for rank, (_, _, p, lm, obj) in enumerate(kept):
         w1, w2 = LANDMARK_WEIGHT[1:]
-        _optimise(p, rig, objective, coarse, STEPS[1], SIGMAS[1], "all", marks=lm and (lm, w1))
-        loss = _optimise(
-            p, rig, objective, coarse, STEPS[2], SIGMAS[2], "all", marks=lm and (lm, w2)
-        )
+        _optimise(p, rig, obj, coarse, STEPS[1], SIGMAS[1], "all", marks=lm and (lm, w1))
+        _optimise(p, rig, obj, coarse, STEPS[2], SIGMAS[2], "all", marks=lm and (lm, w2))
+        with torch.no_grad():  # judged alike: the plain distance, and the rings' where there are
+            loss = float(objective(p.pose(rig, coarse), SIGMAS[2], None, coarse.numpy()))
+            loss += 0.0 if lm is None else LANDMARK_WEIGHT[0] * float(lm(p, rig))
         if best is None or loss < best[0]:
-            best = (loss, p)
-        tell(0.3 + 0.25 * (rank + 1))
-    p = best[1]
-    _optimise(p, rig, objective, None, STEPS[3], SIGMAS[3], "all", lr=0.01)
+            best = (loss, p, obj)
+        tell(0.3 + 0.55 * (rank + 1) / len(kept))
+    _, p, obj = best
+    _optimise(p, rig, obj, None, STEPS[3], SIGMAS[3], "all", lr=0.01)
     tell(0.85)
     with torch.no_grad():
         x = p.pose(rig).numpy().astype(np.float64)

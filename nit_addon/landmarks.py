@@ -33,6 +33,11 @@ MIN_HAND_MARGIN = 0.8  # a hand must be nearer the head than this share of a foo
 N_CANDIDATES = 8  # geodesic farthest points among which the five extremities are chosen
 NEAR_TIP = 0.35  # an extremity moves to the most extreme vertex this near (share of the median)
 MAX_PATTERN_MISMATCH = 0.25  # mean relative mismatch of their distances to the template's
+ARM_SHARE = 0.5  # a hand's arm: within this share of its reference length of it
+LEG_SHARE = 0.45  # a foot's leg, likewise
+WELD_M = 1e-5  # vertices this near are one place
+MIN_PIECE = 0.3  # the largest piece must hold this share of the mesh's places
+DESCRIPTOR_REACH = 0.25  # the share of a reference length over which a descriptor flattens
 
 
 class NoLandmarks(ValueError):
@@ -47,9 +52,24 @@ class Rings:
     points: np.ndarray
     weights: sp.csr_matrix
     extremities: np.ndarray  # (5,) vertex indices, in the order above
+    distances: np.ndarray  # (5, V) each vertex's geodesic distance to them (inf off the body)
+    references: np.ndarray  # (5,) each extremity's reference length (``_references``)
+
+
+def descriptors(distances: np.ndarray, references: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(V, 5) pose-blind coordinates of the vertices: their geodesic distances to the extremities
+    as shares of each reference length, flattened with distance (a bent hip or knee stretches the
+    skin and the far paths with it; near a tip the distance is trustworthy), in metres of
+    ``scale`` (the reference lengths of the mesh the descriptors are compared on)."""
+    t = distances / references[:, None]
+    d = scale[:, None] * DESCRIPTOR_REACH * (1 - np.exp(-t / DESCRIPTOR_REACH))
+    return np.where(np.isfinite(distances), d, 1e3).T  # off the body: paired with nothing
 
 
 def edge_graph(verts: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
+    """The mesh's edges weighted by their lengths (shortest paths on them zigzag a little longer
+    than the surface's; adding the lines across pairs of triangles measured worse: 12.4 against
+    11.3 mm read-back on five hard poses)."""
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     e = np.unique(np.sort(e, axis=1), axis=0)
     e = e[e[:, 0] != e[:, 1]]
@@ -153,21 +173,32 @@ def _references(dist: np.ndarray, ext: np.ndarray) -> np.ndarray:
     return np.array([0.5 * (d[0, 3] + d[0, 4]), d[0, 1], d[0, 2], d[0, 3], d[0, 4]])
 
 
-def rings(verts, faces, graph, piece, ext, dist, order=(0, 1, 2, 3, 4)) -> Rings:
+def rings(verts, faces, piece, ext, dist, order=(0, 1, 2, 3, 4)) -> Rings:
     """The ring centroids, with the extremities taken in ``order`` (a relabelling of left and
     right)."""
     ext, dist = ext[list(order)], dist[list(order)]
     ref = _references(dist, ext)
     area = vertex_areas(verts, faces) * piece
+    # the head's rings run down the trunk alone: the arms and legs are cut off them (a ring that
+    # took in the arms would move with them)
+    limbs = np.zeros(len(verts), dtype=bool)
+    for e, share in (
+        (HAND_L, ARM_SHARE),
+        (HAND_R, ARM_SHARE),
+        (FOOT_L, LEG_SHARE),
+        (FOOT_R, LEG_SHARE),
+    ):
+        limbs |= dist[e] < share * ref[e]
     rows, cols, vals = [], [], []
     r = 0
     for e in range(5):
         band = BAND * ref[e]
         for f in FRACTIONS[e]:
             off = np.abs(dist[e] - f * ref[e])
-            near = np.flatnonzero((off < band) & piece)
+            on = piece & ~limbs if e == HEAD else piece
+            near = np.flatnonzero((off < band) & on)
             if len(near) < 3:  # too coarse a mesh for this band: take the nearest few vertices
-                near = np.argsort(np.where(piece, off, np.inf))[:6]
+                near = np.argsort(np.where(on, off, np.inf))[:6]
                 w = area[near] + 1e-12
             else:
                 w = area[near] * (1 - off[near] / band) + 1e-12
@@ -179,17 +210,26 @@ def rings(verts, faces, graph, piece, ext, dist, order=(0, 1, 2, 3, 4)) -> Rings
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
         shape=(r, len(verts)),
     )
-    return Rings(np.asarray(weights @ verts), weights, ext)
+    dist = np.where(piece, dist, np.inf)
+    return Rings(np.asarray(weights @ verts), weights, ext, dist, ref)
 
 
 def mesh_rings(verts: np.ndarray, faces: np.ndarray, pattern: np.ndarray) -> list[Rings]:
     """The mesh's ring centroids under each of the four ways to call its hands and feet left and
-    right (which is which is not intrinsic: the rig's fit tells)."""
-    graph = edge_graph(verts, faces)
+    right (which is which is not intrinsic: the rig's fit tells). Vertices at one place (a mesh
+    split along its UV seams or its parts) are one for the distances."""
+    _, first, inverse = np.unique(
+        np.round(verts / WELD_M), axis=0, return_index=True, return_inverse=True
+    )
+    inverse = inverse.ravel()
+    graph = edge_graph(verts[first], inverse[faces])
     piece = largest_piece(graph)
+    if piece.sum() < MIN_PIECE * len(first):
+        raise NoLandmarks(f"the largest piece is {piece.sum()} of {len(first)} vertices")
     ext, dist = extremities(graph, piece, pattern)
+    ext, dist, piece = first[ext], dist[:, inverse], piece[inverse]
     orders = [(0, 1, 2, 3, 4), (0, 2, 1, 3, 4), (0, 1, 2, 4, 3), (0, 2, 1, 4, 3)]
-    return [rings(verts, faces, graph, piece, ext, dist, o) for o in orders]
+    return [rings(verts, faces, piece, ext, dist, o) for o in orders]
 
 
 def template_rings(rest: np.ndarray, faces: np.ndarray, body: np.ndarray, left_hand, left_foot):
@@ -204,4 +244,4 @@ def template_rings(rest: np.ndarray, faces: np.ndarray, body: np.ndarray, left_h
     if np.linalg.norm(rest[ext[4]] - left_foot) < np.linalg.norm(rest[ext[3]] - left_foot):
         order[3], order[4] = 4, 3
     ext, dist = ext[order], dist[order]
-    return rings(rest, faces[keep], graph, piece, ext, dist), dist[:, ext]
+    return rings(rest, faces[keep], piece, ext, dist), dist[:, ext]

@@ -51,3 +51,25 @@ def test_foreign_identity_through_the_operators(scene, addon, core):
     assert r == {"FINISHED"}
     anim = bpy.data.objects["Lowpoly in Walker.001"]
     assert len(anim.data.vertices) == n and "UVMap" in anim.data.uv_layers
+
+
+def test_registration_job_is_cancelled_with_nothing_kept(scene, addon, core):
+    """The Register button's fit runs in a thread (the modal operator watches it); Esc stops the
+    real fit at its next progress report, and nothing is stored on the mesh."""
+    import importlib
+    import time
+
+    nit, s, t = core
+    progress = importlib.import_module(addon.__name__ + ".blender.progress")
+    inputs = importlib.import_module(addon.__name__ + ".blender.inputs")
+    obj = decimated_copy(addon, "Lowpoly", s["rest"]["Chloe"], t.faces)
+    world, tris, reg = inputs.registration_input(obj, bpy.context.evaluated_depsgraph_get(), "m")
+    assert reg is None
+    job = progress.Job(lambda p: inputs.fit_registration("Lowpoly", world, tris, "m", p)).start()
+    t0 = time.perf_counter()
+    while job.fraction == 0.0 and job.running:
+        time.sleep(0.05)
+    job.cancel()
+    assert not job.running and time.perf_counter() - t0 < 15.0
+    assert isinstance(job.error, progress.Cancelled) and job.result is None
+    assert "nit_registration" not in obj.data

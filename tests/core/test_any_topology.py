@@ -118,6 +118,35 @@ def test_save_load_and_damaged_files(registration, chloe_foreign, tmp_path):
         registration.read(np.zeros((100, 3)))
 
 
+def crouching_body() -> np.ndarray:
+    """The rig's mean body crouched (hips and knees bent far, arms reaching forward), posed by
+    the rig's own skinning: a template body far from any start of the fit."""
+    import torch
+
+    from nit_addon.fitting import load_rig
+
+    rig = load_rig()
+    rot = torch.zeros(len(rig.bones), 3)
+    for side, out in (("L", 1.0), ("R", -1.0)):
+        rot[rig.bone(f"upperleg01.{side}")] = torch.tensor([-1.7, 0.0, 0.0])
+        rot[rig.bone(f"lowerleg01.{side}")] = torch.tensor([2.0, 0.0, 0.0])
+        rot[rig.bone(f"upperarm01.{side}")] = torch.tensor([-1.3, -out * 0.7, 0.0])
+    zero = torch.zeros(rig.n_components)
+    with torch.no_grad():
+        return rig.pose(zero, rot, torch.zeros(3), torch.tensor(0.0)).numpy().astype(np.float64)
+
+
+def test_a_crouching_mesh_registers(mesh):
+    """The first mesh seen of a topology may be posed (the first frame of a mesh cache): its
+    landmarks (geodesic extremities and rings) find the limbs where the A- and T-pose starts
+    alone did not."""
+    body = crouching_body()
+    foreign = placed(mesh.apply(body))
+    reg = nit.register(foreign, mesh.faces)
+    err = 1000 * np.linalg.norm(reg.read(foreign) - placed(body), axis=1)
+    assert np.median(err) < 10.0 and err.mean() < 20.0, (np.median(err), err.mean())
+
+
 def test_a_box_is_refused():
     import trimesh
 
