@@ -10,6 +10,9 @@ template, so the template's true place on the foreign mesh is known.
         the foreign mesh against both on the template (centred error against the truth, mm), and
         the per-frame cost of a foreign pose sequence beyond the template path
 
+    python benchmarks/registration.py picture [OUT=docs/foreign_topology.png]
+        one triplet with both characters on the foreign mesh, coloured by error
+
 Figures go to stdout; the README quotes them with the machine they ran on.
 """
 
@@ -189,13 +192,81 @@ def frame_cost(pairs, faces, src_id, id_t, n_frames: int = 32) -> None:
     )
 
 
+def picture(out: str) -> None:
+    """A sitting pose source and an identity at rest, both on the foreign mesh: the pose
+    source's registration (the template read from it) and the result on the identity's own mesh,
+    beside the same triplet on the template, each coloured by its error against the truth."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import nit_addon as nit
+    from nit_addon.lab.render import error_colors, fit_extent, render
+    from nit_addon.lab.synth import sample_identity
+
+    pairs = Pairs()
+    rng = np.random.default_rng(7)
+    labels = pairs.template.lc_labels
+    ident = sample_identity(rng, labels, extreme_rate=0.0)
+    src_id = sample_identity(rng, labels, extreme_rate=0.0)
+    pose = pose_of("sit", rng)
+    tm, fg = pairs.make([ident, ident, src_id], [{}, pose, pose])
+    faces_f, faces_t = pairs.foreign.faces, nit.load_template().faces
+    reg = nit.register(fg[2], faces_f)  # the pose source registered on itself, sitting
+    read = reg.read(fg[2])
+    read_err = 1000 * np.linalg.norm(read - tm[2], axis=1)
+    both = nit.transfer(fg[2], fg[0], pose_faces=reg, identity_faces=faces_f)
+    on_t = nit.transfer(tm[2], tm[0])
+
+    def err(a, b):
+        a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+        return 1000 * np.linalg.norm(a - a.mean(0) - b + b.mean(0), axis=1)
+
+    e_both, e_t = err(both, fg[1]), err(on_t, tm[1])
+    panels = [
+        (
+            fg[0],
+            faces_f,
+            None,
+            f"identity on its own mesh\n({pairs.foreign.n_vertices:,} vertices)",
+        ),
+        (fg[2], faces_f, None, "pose source, another\ncharacter on that mesh"),
+        (read, faces_t, read_err, f"its registration (posed)\nread-back {read_err.mean():.1f} mm"),
+        (both, faces_f, e_both, f"result on the identity's mesh\n{e_both.mean():.1f} mm"),
+        (on_t, faces_t, e_t, f"same triplet on the template\n{e_t.mean():.1f} mm"),
+    ]
+    ext = fit_extent(np.concatenate([np.asarray(p[0], np.float64) for p in panels]), "front")
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.0 * len(panels), 4.6))
+    for ax, (v, f, e, title) in zip(axes, panels, strict=True):
+        v = np.asarray(v, np.float64)
+        v = v - [v[:, 0].mean(), v[:, 1].mean(), 0.0]
+        colors = None if e is None else error_colors(e, vmax=30.0)
+        ax.imshow(render(v, f, view="front", size=(300, 420), extent=ext, colors=colors))
+        ax.set_title(title, fontsize=10)
+        ax.axis("off")
+    fig.suptitle(
+        "Characters on another mesh (anny 'notoes'): error in mm, white-blue 0, yellow 15, red "
+        "30 or more",
+        fontsize=11,
+    )
+    fig.tight_layout()
+    fig.savefig(out, dpi=80)
+    print(
+        f"wrote {out}: read-back {read_err.mean():.1f}, both foreign {e_both.mean():.1f}, "
+        f"template {e_t.mean():.1f} mm"
+    )
+
+
 def main() -> None:
     what = sys.argv[1] if len(sys.argv) > 1 else "correspondence"
-    n = int(sys.argv[2]) if len(sys.argv) > 2 else None
+    n = int(sys.argv[2]) if len(sys.argv) > 2 and sys.argv[2].isdigit() else None
     if what == "correspondence":
         correspondence(n or 2, *(sys.argv[3].split(","),) if len(sys.argv) > 3 else ())
     elif what == "transfer":
         transfer(n or 12)
+    elif what == "picture":
+        picture(sys.argv[2] if len(sys.argv) > 2 else "docs/foreign_topology.png")
     else:
         raise SystemExit(f"unknown benchmark {what!r}: correspondence or transfer")
 

@@ -240,14 +240,40 @@ def registration_status(obj) -> str | None:
     return f"Registered, {residual:.1f} mm residual"
 
 
-def registration_input(obj, depsgraph, role: str):
+def registration_input(obj, depsgraph, role: str, rest: bool = False):
     """(its evaluated world vertices, their triangles, the stored Registration where the mesh's
-    topology is unchanged, else None)."""
-    world, tris = world_vertices(obj, depsgraph, role, faces=True)
+    topology is unchanged, else None); rest: read with its armatures at rest (``at_rest``)."""
+    if rest:
+        with at_rest(obj, depsgraph):
+            world, tris = world_vertices(obj, depsgraph, role, faces=True)
+    else:
+        world, tris = world_vertices(obj, depsgraph, role, faces=True)
     reg = stored_registration(obj)
     if reg is not None and reg.key != nit.topology_key(tris.astype("int64"), len(world)):
         reg = None
     return world, tris, reg
+
+
+@contextmanager
+def at_rest(obj, depsgraph):
+    """The armatures that deform the object switched to their rest position while it is read for
+    its registration (a body registers best standing, and the correspondence then serves every
+    pose), each put back after."""
+    switched = []
+    try:
+        for mod in obj.modifiers:
+            arm = mod.object if mod.type == "ARMATURE" and mod.show_viewport else None
+            if arm is not None and arm.type == "ARMATURE" and arm.data.pose_position == "POSE":
+                arm.data.pose_position = "REST"
+                switched.append(arm.data)
+        if switched:
+            depsgraph.update()
+        yield
+    finally:
+        for data in switched:
+            data.pose_position = "POSE"
+        if switched:
+            depsgraph.update()
 
 
 def fit_registration(name: str, world, tris, role: str, progress=None):
@@ -270,11 +296,12 @@ def store_registration(obj, reg) -> None:
 
 def register_object(obj, depsgraph, role: str, progress=None):
     """(the object's Registration, its evaluated world vertices as read for it): the stored
-    registration where its mesh's topology is unchanged, else a new fit of the evaluated mesh,
-    stored in the .blend with the mesh data."""
+    registration where its mesh's topology is unchanged, else a new fit of the evaluated mesh
+    with its armatures at rest, stored in the .blend with the mesh data."""
     world, tris, reg = registration_input(obj, depsgraph, role)
     if reg is None:
-        reg = fit_registration(obj.name, world, tris, role, progress)
+        rest, rest_tris, _ = registration_input(obj, depsgraph, role, rest=True)
+        reg = fit_registration(obj.name, rest, rest_tris, role, progress)
         store_registration(obj, reg)
     return reg, world
 

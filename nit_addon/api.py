@@ -344,12 +344,39 @@ def _first_frame(poses):
     return poses[0]
 
 
+STANDING_PROBES = 8  # frames of a foreign pose sequence looked at to register it on
+
+
+def _standing_frame(poses, faces):
+    """The frame of a pose sequence to register its topology on, where it is not registered yet:
+    of up to ``STANDING_PROBES`` frames spread over it, the one nearest a rest pose
+    (``fitting.standing``): a body registers best standing, and the correspondence then serves
+    every frame."""
+    from .registration import Registration, topology_key, triangles
+
+    if len(poses) == 1 or faces is None or isinstance(faces, Registration):
+        return poses[0]
+    first = np.asarray(poses[0])
+    f = triangles(faces, len(first))
+    if topology_key(f, len(first)) in _REGISTRATIONS or len(first) in (
+        N_TEMPLATE_VERTICES,
+        N_BASE_MESH_VERTICES,
+    ):
+        return poses[0]
+    from .fitting import standing
+
+    probes = np.unique(np.linspace(0, len(poses) - 1, STANDING_PROBES).round().astype(int))
+    scores = [standing(np.asarray(poses[int(k)], np.float64), f) for k in probes]
+    return poses[int(probes[int(np.argmax(scores))])]
+
+
 def _foreign_events(poses, identity, pose_faces, identity_faces, options):
     """``iter_transfer_sequence`` where a side is on another topology: frames read through the
     pose's registration, the result carried back onto the identity's own vertices, and then
     placed by ``ground`` on each frame's own floor."""
     method, finetune, steps, refine, reference, ground, model, chunk = options
-    pose_reg = registration_for(_first_frame(poses), pose_faces, "pose source")
+    _first_frame(poses)  # the sequence's own checks
+    pose_reg = registration_for(_standing_frame(poses, pose_faces), pose_faces, "pose source")
     frames = _Read(poses, pose_reg)
     id_reg = registration_for(identity, identity_faces, "identity target")
     binding = None

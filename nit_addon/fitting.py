@@ -46,6 +46,7 @@ LANDMARK_WEIGHT = (2.0, 2.0, 0.5)  # the landmarks' weight in those steps and th
 LANDMARK_SIGMA = 0.1  # Geman-McClure scale of a ring centroid's distance, metres
 # the rings that place a landmark start (Kabsch): the trunk's, seen from the head, and the
 # shoulders' and hips' (see landmarks.FRACTIONS)
+NECK_RING = 2  # the head's ring at the neck (landmarks.FRACTIONS)
 TRUNK_RINGS = (3, 4, 5, 6, 12, 13, 19, 20, 27, 34)
 
 
@@ -432,6 +433,26 @@ def _mesh_landmarks(verts, faces) -> list[_Landmarks]:
         return [_Landmarks(r) for r in landmarks.mesh_rings(verts, faces, pattern)]
     except landmarks.NoLandmarks:
         return []
+
+
+def standing(verts: np.ndarray, faces: np.ndarray) -> float:
+    """How near a rest pose (A or T) a mesh stands: the mean ratio of straight-line to geodesic
+    distance between its five extremities (bent knees, elbows, hips or back lower it), less 0.5
+    for each hand raised above the neck; -inf where no landmarks are found."""
+    _, pattern = _template_rings()
+    try:
+        r = landmarks.mesh_rings(verts, faces, pattern)[0]
+    except landmarks.NoLandmarks:
+        return -np.inf
+    tips = verts[r.extremities]
+    iu = np.triu_indices(5, 1)
+    straight = np.linalg.norm(tips[:, None] - tips[None], axis=-1)[iu]
+    ratio = float((straight / r.distances[:, r.extremities][iu]).mean())
+    belly = r.points[len(landmarks.FRACTIONS[landmarks.HEAD]) - 1]  # the head's last ring
+    axis = (tips[landmarks.HEAD] - belly) / np.linalg.norm(tips[landmarks.HEAD] - belly)
+    neck = (r.points[NECK_RING] - belly) @ axis
+    raised = sum((tips[h] - belly) @ axis > neck for h in (landmarks.HAND_L, landmarks.HAND_R))
+    return ratio - 0.5 * raised
 
 
 def _two_way_mm(x_body, samples, surface: Surface) -> float:

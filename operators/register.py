@@ -16,9 +16,9 @@ ROLE = "mesh to register"
 
 
 class NIT_OT_register_mesh(NitOperator):
-    """Fit NIT's template onto a mesh of another topology (about 20 s, any pose) and store the
-    registration with the mesh, so that NIT can use it as a pose source or an identity. Redone
-    only when the mesh's topology changes"""
+    """Fit NIT's template onto a mesh of another topology (about 20 s, any pose; a rigged mesh
+    is read with its armature at rest) and store the registration with the mesh, so that NIT can
+    use it as a pose source or an identity. Redone only when the mesh's topology changes"""
 
     bl_idname = "nit.register_mesh"
     bl_label = "Register Mesh"
@@ -40,7 +40,7 @@ class NIT_OT_register_mesh(NitOperator):
             return f"NIT: {obj.name!r} is on NIT's own topology; it needs no registration"
         with inputs.unmasked(obj):
             world, tris, reg = inputs.registration_input(
-                obj, context.evaluated_depsgraph_get(), ROLE
+                obj, context.evaluated_depsgraph_get(), ROLE, rest=True
             )
         if reg is not None:
             return f"NIT: {obj.name!r} is registered already ({reg.residual_mm:.1f} mm residual)"

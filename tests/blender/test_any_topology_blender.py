@@ -73,3 +73,50 @@ def test_registration_job_is_cancelled_with_nothing_kept(scene, addon, core):
     assert not job.running and time.perf_counter() - t0 < 15.0
     assert isinstance(job.error, progress.Cancelled) and job.result is None
     assert "nit_registration" not in obj.data
+
+
+def test_a_rigged_foreign_mesh_registers_at_rest(scene, addon, core):
+    """A foreign character driven by an armature, posed with its left arm raised over its head:
+    the registration reads it with the armature at rest (put back after), so the fit sees the
+    body standing, and the posed mesh is then read through it with the arm up."""
+    nit, s, t = core
+    obj = decimated_copy(addon, "Rigged", s["rest"]["Chloe"], t.faces)
+    co = np.array([v.co[:] for v in obj.data.vertices])
+    shoulder = np.array([0.17, co[:, 1].mean(), co[:, 2].max() - 0.3])
+    arm = bpy.data.armatures.new("Rig")
+    rig = bpy.data.objects.new("Rig", arm)
+    bpy.context.scene.collection.objects.link(rig)
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    for name, head, tail in (
+        ("body", (0, 0, co[:, 2].min()), (0, 0, shoulder[2])),
+        ("arm", tuple(shoulder), tuple(shoulder + [0.3, 0, -0.25])),
+    ):
+        b = arm.edit_bones.new(name)
+        b.head, b.tail = head, tail
+    bpy.ops.object.mode_set(mode="OBJECT")
+    on_arm = co[:, 0] > shoulder[0]
+    for name, members in (("body", ~on_arm), ("arm", on_arm)):
+        vg = obj.vertex_groups.new(name=name)
+        vg.add([int(i) for i in np.flatnonzero(members)], 1.0, "REPLACE")
+    obj.modifiers.new("Armature", "ARMATURE").object = rig
+    from mathutils import Matrix, Vector
+
+    pb = rig.pose.bones["arm"]
+    rest = pb.bone.matrix_local.copy()
+    down = (rest.to_3x3() @ Vector((0.0, 1.0, 0.0))).normalized()
+    turn = down.rotation_difference(Vector((0.2, 0.0, 1.0)).normalized()).to_matrix().to_4x4()
+    head = rest.translation.copy()
+    pb.matrix = Matrix.Translation(head) @ turn @ Matrix.Translation(-head) @ rest  # raised
+    bpy.context.view_layer.update()
+    posed = evaluated_world(obj)
+    assert posed[on_arm, 2].max() > co[:, 2].max()  # the hand is above the head
+    r = bpy.ops.nit.register_mesh(object_name="Rigged")
+    assert r == {"FINISHED"}
+    assert arm.pose_position == "POSE"
+    inputs = __import__(addon.__name__ + ".blender.inputs", fromlist=["stored_registration"])
+    reg = inputs.stored_registration(obj)
+    assert reg.body_residual_mm < 8.0, reg.body_residual_mm  # the standing body's fit
+    read = reg.read(posed)  # the posed mesh through it: the left hand over the head
+    left_hand = read[:, 0] > 0.45 * read[:, 0].max()
+    assert read[left_hand, 2].max() > read[~left_hand, 2].max() - 0.05

@@ -147,6 +147,20 @@ def test_a_crouching_mesh_registers(mesh):
     assert np.median(err) < 10.0 and err.mean() < 20.0, (np.median(err), err.mean())
 
 
+def test_a_sequence_registers_on_its_most_standing_frame(samples):
+    """A foreign pose sequence not registered yet is registered on the frame nearest a rest
+    pose, of a few spread over it: here the walk's frame, not the crouch before it."""
+    from nit_addon.api import _standing_frame
+    from nit_addon.fitting import standing
+
+    mesh = coarse(seed=11)  # a topology no other test registers
+
+    crouch, walk = placed(mesh.apply(crouching_body())), placed(mesh.apply(samples["walk"][3]))
+    assert standing(walk, mesh.faces) > standing(crouch, mesh.faces)
+    frames = np.stack([crouch, crouch, walk])
+    assert np.array_equal(_standing_frame(frames, mesh.faces), walk)
+
+
 def test_a_box_is_refused():
     import trimesh
 
