@@ -193,9 +193,10 @@ def frame_cost(pairs, faces, src_id, id_t, n_frames: int = 32) -> None:
 
 
 def picture(out: str) -> None:
-    """A sitting pose source and an identity at rest, both on the foreign mesh: the pose
-    source's registration (the template read from it) and the result on the identity's own mesh,
-    beside the same triplet on the template, each coloured by its error against the truth."""
+    """A sitting pose source and an identity at rest, both on the foreign mesh, each coloured by
+    its error against the truth: the result through the character's registration at rest, the
+    same triplet on the template, and the pose source registered on itself (sitting): its
+    read-back and the result through it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -213,48 +214,54 @@ def picture(out: str) -> None:
     pose = pose_of("sit", rng)
     tm, fg = pairs.make([ident, ident, src_id], [{}, pose, pose])
     faces_f, faces_t = pairs.foreign.faces, nit.load_template().faces
-    reg = nit.register(fg[2], faces_f)  # the pose source registered on itself, sitting
-    read = reg.read(fg[2])
-    read_err = 1000 * np.linalg.norm(read - tm[2], axis=1)
-    both = nit.transfer(fg[2], fg[0], pose_faces=reg, identity_faces=faces_f)
-    on_t = nit.transfer(tm[2], tm[0])
+    at_rest = nit.register(fg[0], faces_f)  # the character, standing
+    sitting = nit.register(fg[2], faces_f)  # the pose source registered on itself
+    read = sitting.read(fg[2])
 
     def err(a, b):
         a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
         return 1000 * np.linalg.norm(a - a.mean(0) - b + b.mean(0), axis=1)
 
-    e_both, e_t = err(both, fg[1]), err(on_t, tm[1])
+    both = nit.transfer(fg[2], fg[0], pose_faces=at_rest, identity_faces=at_rest)
+    both_s = nit.transfer(fg[2], fg[0], pose_faces=sitting, identity_faces=at_rest)
+    on_t = nit.transfer(tm[2], tm[0])
+    e_read, e_both, e_s, e_t = (
+        err(read, tm[2]),
+        err(both, fg[1]),
+        err(both_s, fg[1]),
+        err(on_t, tm[1]),
+    )
+    n = pairs.foreign.n_vertices
     panels = [
-        (
-            fg[0],
-            faces_f,
-            None,
-            f"identity on its own mesh\n({pairs.foreign.n_vertices:,} vertices)",
-        ),
-        (fg[2], faces_f, None, "pose source, another\ncharacter on that mesh"),
-        (read, faces_t, read_err, f"its registration (posed)\nread-back {read_err.mean():.1f} mm"),
-        (both, faces_f, e_both, f"result on the identity's mesh\n{e_both.mean():.1f} mm"),
-        (on_t, faces_t, e_t, f"same triplet on the template\n{e_t.mean():.1f} mm"),
+        (fg[0], faces_f, None, f"identity, its own mesh\n({n:,} vertices)"),
+        (fg[2], faces_f, None, "pose source: another\ncharacter on that mesh"),
+        (both, faces_f, e_both, f"result (registered\nstanding): {e_both.mean():.1f} mm"),
+        (on_t, faces_t, e_t, f"same triplet, template\nmeshes: {e_t.mean():.1f} mm"),
+        (read, faces_t, e_read, f"source registered\nsitting: {e_read.mean():.1f} mm off"),
+        (both_s, faces_f, e_s, f"result through that\nregistration: {e_s.mean():.1f} mm"),
     ]
     ext = fit_extent(np.concatenate([np.asarray(p[0], np.float64) for p in panels]), "front")
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.0 * len(panels), 4.6))
+    fig, axes = plt.subplots(1, len(panels), figsize=(2.6 * len(panels), 5.0))
     for ax, (v, f, e, title) in zip(axes, panels, strict=True):
         v = np.asarray(v, np.float64)
         v = v - [v[:, 0].mean(), v[:, 1].mean(), 0.0]
         colors = None if e is None else error_colors(e, vmax=30.0)
-        ax.imshow(render(v, f, view="front", size=(300, 420), extent=ext, colors=colors))
+        ax.imshow(render(v, f, view="front", size=(260, 400), extent=ext, colors=colors))
         ax.set_title(title, fontsize=10)
         ax.axis("off")
-    fig.suptitle(
-        "Characters on another mesh (anny 'notoes'): error in mm, white-blue 0, yellow 15, red "
-        "30 or more",
-        fontsize=11,
+    fig.text(
+        0.5,
+        0.02,
+        "anny's 'notoes' mesh; error against the exact truth, mm: white-blue 0, yellow 15, red 30 "
+        "or more",
+        ha="center",
+        fontsize=10,
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.05, 1, 0.9))
     fig.savefig(out, dpi=80)
     print(
-        f"wrote {out}: read-back {read_err.mean():.1f}, both foreign {e_both.mean():.1f}, "
-        f"template {e_t.mean():.1f} mm"
+        f"wrote {out}: standing {e_both.mean():.1f}, template {e_t.mean():.1f}, sitting read-back "
+        f"{e_read.mean():.1f}, through it {e_s.mean():.1f} mm"
     )
 
 
