@@ -347,27 +347,36 @@ def _first_frame(poses):
 STANDING_PROBES = 8  # frames of a foreign pose sequence looked at to register it on
 
 
-def _standing_frame(poses, faces):
-    """The frame of a pose sequence to register its topology on, where it is not registered yet:
-    of up to ``STANDING_PROBES`` frames spread over it, the one nearest a rest pose
-    (``fitting.standing``): a body registers best standing, and the correspondence then serves
-    every frame."""
+def _standing_frame(poses, faces, identity=None, identity_faces=None):
+    """The mesh to register the pose sequence's topology on, where it is not registered yet: of
+    up to ``STANDING_PROBES`` frames spread over it, and the identity where it is on the same
+    mesh (it usually stands at rest), the one nearest a rest pose (``fitting.standing``): a body
+    registers best standing, and the correspondence then serves every frame."""
     from .registration import Registration, topology_key, triangles
 
-    if len(poses) == 1 or faces is None or isinstance(faces, Registration):
+    if faces is None or isinstance(faces, Registration):
         return poses[0]
     first = np.asarray(poses[0])
     f = triangles(faces, len(first))
-    if topology_key(f, len(first)) in _REGISTRATIONS or len(first) in (
-        N_TEMPLATE_VERTICES,
-        N_BASE_MESH_VERTICES,
-    ):
+    key = topology_key(f, len(first))
+    if key in _REGISTRATIONS or len(first) in (N_TEMPLATE_VERTICES, N_BASE_MESH_VERTICES):
         return poses[0]
+    probes = np.unique(np.linspace(0, len(poses) - 1, STANDING_PROBES).round().astype(int))
+    meshes = [poses[int(k)] for k in probes]
+    if identity_faces is not None and not isinstance(identity_faces, Registration):
+        given = identity.given if isinstance(identity, Body) else identity
+        given = np.asarray(given)
+        if (
+            given.shape == first.shape
+            and topology_key(triangles(identity_faces, len(given)), len(given)) == key
+        ):
+            meshes.append(given)
+    if len(meshes) == 1:
+        return meshes[0]
     from .fitting import standing
 
-    probes = np.unique(np.linspace(0, len(poses) - 1, STANDING_PROBES).round().astype(int))
-    scores = [standing(np.asarray(poses[int(k)], np.float64), f) for k in probes]
-    return poses[int(probes[int(np.argmax(scores))])]
+    scores = [standing(np.asarray(m, np.float64), f) for m in meshes]
+    return meshes[int(np.argmax(scores))]
 
 
 def _foreign_events(poses, identity, pose_faces, identity_faces, options):
@@ -376,7 +385,8 @@ def _foreign_events(poses, identity, pose_faces, identity_faces, options):
     placed by ``ground`` on each frame's own floor."""
     method, finetune, steps, refine, reference, ground, model, chunk = options
     _first_frame(poses)  # the sequence's own checks
-    pose_reg = registration_for(_standing_frame(poses, pose_faces), pose_faces, "pose source")
+    standing = _standing_frame(poses, pose_faces, identity, identity_faces)
+    pose_reg = registration_for(standing, pose_faces, "pose source")
     frames = _Read(poses, pose_reg)
     id_reg = registration_for(identity, identity_faces, "identity target")
     binding = None

@@ -354,7 +354,21 @@ def _optimise(params: _Params, rig, objective, subset, steps, sigma, which, lr=0
 
 def fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     """The template fitted onto the mesh (verts (V, 3) metres, Z up, faces (F, 3) triangles).
-    progress(fraction) is called as it goes; it may raise to stop the fit."""
+    progress(fraction) is called as it goes; it may raise to stop the fit.
+
+    torch runs on one thread here: its sums over several threads change order from run to run,
+    and the fit carried those last bits to 2.6 mm between two registrations of one mesh (two
+    processes of a batch bake would read one animation differently); one thread is exactly
+    repeatable and as fast (28.4 against 28.3 s)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _fit_template(verts, faces, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     t0 = time.perf_counter()
     torch.manual_seed(0)
     tell = progress or (lambda f: None)

@@ -161,6 +161,19 @@ def test_a_sequence_registers_on_its_most_standing_frame(samples):
     assert np.array_equal(_standing_frame(frames, mesh.faces), walk)
 
 
+def test_one_call_with_both_on_one_mesh_registers_the_standing_one(samples):
+    """Pose source and identity on one new mesh, the source crouched: the mesh is registered on
+    the identity, which stands (the same registration as registering it alone)."""
+    mesh = coarse(seed=12)  # a topology no other test registers
+    crouch = placed(mesh.apply(crouching_body()))
+    ident = mesh.apply(samples["rest"]["Bruno"])
+    kw = {"finetune_steps": 0, "refine": False}
+    nit.transfer(crouch, ident, pose_faces=mesh.faces, identity_faces=mesh.faces, **kw)
+    cached = nit.registration_for(crouch, mesh.faces)
+    alone = nit.register(ident, mesh.faces)
+    assert np.array_equal(cached.read(ident), alone.read(ident))  # the fit is exactly repeatable
+
+
 def test_a_box_is_refused():
     import trimesh
 
