@@ -120,3 +120,39 @@ def test_a_rigged_foreign_mesh_registers_at_rest(scene, addon, core):
     read = reg.read(posed)  # the posed mesh through it: the left hand over the head
     left_hand = read[:, 0] > 0.45 * read[:, 0].max()
     assert read[left_hand, 2].max() > read[~left_hand, 2].max() - 0.05
+
+
+def test_batch_script_takes_a_foreign_identity(scene, addon, core, tmp_path):
+    """nit_batch.py with a registered foreign identity in the .blend: the result is its own mesh
+    (vertex count and UVs) and plays the core's frames through the stored registration."""
+    import importlib
+    import os
+    import subprocess
+    import sys
+
+    from kit import ROOT
+    from test_blender import keyed_pose_source
+
+    nit, s, t = core
+    keyed_pose_source(addon, s, t, 2, location=(1.0, 0.0, 0.0))
+    ident = decimated_copy(addon, "Lowpoly", s["rest"]["Chloe"], t.faces)
+    n, world = len(ident.data.vertices), evaluated_world(ident)
+    assert bpy.ops.nit.register_mesh(object_name="Lowpoly") == {"FINISHED"}
+    stored = importlib.import_module(addon.__name__ + ".blender.inputs").stored_registration(ident)
+    reg = nit.load_registration(stored.to_bytes())  # the extension's copy of the core is another
+    src, out = tmp_path / "in.blend", tmp_path / "out.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    cmd = [sys.executable, str(ROOT / "nit_batch.py"), str(src), "--pose-object", "Walker"]
+    cmd += ["--identity-object", "Lowpoly", "--frames", "1-2", "--finetune", "none", "-o", str(out)]
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path))
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    want = nit.transfer_sequence(
+        s["walk"][:2] + np.float32([1.0, 0.0, 0.0]), world, identity_faces=reg, finetune="none"
+    )
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    res = bpy.data.objects["Lowpoly in Walker"]
+    assert len(res.data.vertices) == n and "UVMap" in res.data.uv_layers
+    for k, f in enumerate((1, 2)):
+        bpy.context.scene.frame_set(f)
+        assert np.abs(evaluated_world(res) - want[k]).max() < 1e-4, f
