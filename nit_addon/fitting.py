@@ -171,26 +171,28 @@ class _Objective:
         self.tree = cKDTree(samples)
         self.body = body
         self.faces = load_template().faces
-        self.kappa_template = None
+        self.template_keys = None  # (13718, 5) weighted descriptors, where pairs use them
+        self.sample_points = samples  # what the reverse query searches: samples (+ descriptors)
 
     def with_descriptors(self, rings: landmarks.Rings, verts: np.ndarray) -> _Objective:
         """This objective with its pairs found in space and geodesic distance together: each
         point carries its distances to the five extremities (the template's scaled to the
         mesh's reference lengths), so that a pair on the thigh is not half a thigh apart along it
         (closest points alone slide)."""
+        import copy
+
         from scipy.spatial import cKDTree
 
         tr, _ = _template_rings()
-        out = object.__new__(_Objective)
-        out.__dict__.update(self.__dict__)
+        out = copy.copy(self)
         near = cKDTree(verts).query(self.samples)[1]
         ref = rings.references
-        d_samples = landmarks.descriptors(rings.distances[:, near], ref, ref)
-        d_template = landmarks.descriptors(tr.distances, tr.references, ref)
-        out.kappa_samples = DESCRIPTOR_WEIGHT * d_samples
-        out.kappa_template = DESCRIPTOR_WEIGHT * d_template
-        out.tree = cKDTree(np.hstack([self.samples, out.kappa_samples]))
-        out.aug_samples = np.hstack([self.samples, out.kappa_samples])
+        keys = DESCRIPTOR_WEIGHT * landmarks.descriptors(rings.distances[:, near], ref, ref)
+        out.template_keys = DESCRIPTOR_WEIGHT * landmarks.descriptors(
+            tr.distances, tr.references, ref
+        )
+        out.sample_points = np.hstack([self.samples, keys])
+        out.tree = cKDTree(out.sample_points)
         return out
 
     def __call__(self, x: torch.Tensor, sigma: float, x_normals=None, index=None):
@@ -198,13 +200,10 @@ class _Objective:
         from scipy.spatial import cKDTree
 
         xn = x.detach().numpy().astype(np.float64)
-        if self.kappa_template is not None:
-            xa = np.hstack([xn, self.kappa_template[index]])
-            _, j = self.tree.query(xa)
-            _, i = cKDTree(xa).query(self.aug_samples)
-        else:
-            _, j = self.tree.query(xn)
-            _, i = cKDTree(xn).query(self.samples)
+        if self.template_keys is not None:
+            xn = np.hstack([xn, self.template_keys[index]])
+        _, j = self.tree.query(xn)
+        _, i = cKDTree(xn).query(self.sample_points)
         w1 = torch.ones(len(xn))
         w2 = torch.ones(len(self.samples))
         if x_normals is not None:  # pairs whose surfaces face apart are no pairs
