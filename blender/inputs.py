@@ -243,10 +243,7 @@ def registration_status(obj) -> str | None:
 def registration_input(obj, depsgraph, role: str, rest: bool = False):
     """(its evaluated world vertices, their triangles, the stored Registration where the mesh's
     topology is unchanged, else None); rest: read with its armatures at rest (``at_rest``)."""
-    if rest:
-        with at_rest(obj, depsgraph):
-            world, tris = world_vertices(obj, depsgraph, role, faces=True)
-    else:
+    with at_rest(obj, depsgraph, rest):
         world, tris = world_vertices(obj, depsgraph, role, faces=True)
     reg = stored_registration(obj)
     if reg is not None and reg.key != nit.topology_key(tris.astype("int64"), len(world)):
@@ -255,20 +252,20 @@ def registration_input(obj, depsgraph, role: str, rest: bool = False):
 
 
 @contextmanager
-def at_rest(obj, depsgraph):
+def at_rest(obj, depsgraph, rest: bool = True):
     """The armatures that deform the object switched to their rest position while it is read for
     its registration (a body registers best standing, and the correspondence then serves every
-    pose), each put back after."""
+    pose), each put back after; yields whether any was (rest False: none is)."""
     switched = []
     try:
-        for mod in obj.modifiers:
+        for mod in obj.modifiers if rest else ():
             arm = mod.object if mod.type == "ARMATURE" and mod.show_viewport else None
             if arm is not None and arm.type == "ARMATURE" and arm.data.pose_position == "POSE":
                 arm.data.pose_position = "REST"
                 switched.append(arm.data)
         if switched:
             depsgraph.update()
-        yield
+        yield bool(switched)
     finally:
         for data in switched:
             data.pose_position = "POSE"
@@ -300,7 +297,10 @@ def register_object(obj, depsgraph, role: str, progress=None):
     with its armatures at rest, stored in the .blend with the mesh data."""
     world, tris, reg = registration_input(obj, depsgraph, role)
     if reg is None:
-        rest, rest_tris, _ = registration_input(obj, depsgraph, role, rest=True)
+        rest, rest_tris = world, tris
+        with at_rest(obj, depsgraph) as switched:
+            if switched:  # read again standing; without an armature the mesh just read serves
+                rest, rest_tris = world_vertices(obj, depsgraph, role, faces=True)
         reg = fit_registration(obj.name, rest, rest_tris, role, progress)
         store_registration(obj, reg)
     return reg, world

@@ -82,7 +82,11 @@ def _grounded(out: np.ndarray, src: Body, ground: str) -> np.ndarray:
     pelvis on the source's. Moving the source or turning it about Z moves the result alike."""
     if ground == "pelvis":
         return out
-    floor = float(src.vertices[:, 2].min()) + float(src.origin[2])
+    return _on_floor(out, float(src.vertices[:, 2].min()) + float(src.origin[2]))
+
+
+def _on_floor(out: np.ndarray, floor: float) -> np.ndarray:
+    """A (V, 3) result (a float64 copy) moved up or down so that its lowest point is at floor."""
     out = np.array(out, dtype=np.float64)
     out[:, 2] += floor - out[:, 2].min()
     return out
@@ -411,7 +415,7 @@ def _foreign_events(poses, identity, pose_faces, identity_faces, options):
         for j in range(len(out)):
             floor = frames.floors.pop(event.start + j)
             if ground == "contact":
-                out[j, :, 2] += floor - out[j, :, 2].min()
+                out[j] = _on_floor(out[j], floor)
         yield Frames(event.start, checked_result(out.astype(np.float32), "the result"))
 
 

@@ -454,7 +454,7 @@ def standing(verts: np.ndarray, faces: np.ndarray) -> float:
     for each hand raised above the neck; -inf where no landmarks are found."""
     _, pattern = _template_rings()
     try:
-        r = landmarks.mesh_rings(verts, faces, pattern)[0]
+        (r,) = landmarks.mesh_rings(verts, faces, pattern, landmarks.LABELLINGS[:1])
     except landmarks.NoLandmarks:
         return -np.inf
     tips = verts[r.extremities]

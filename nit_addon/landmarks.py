@@ -17,6 +17,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
+from .surface import face_normals
+
 # extremity order: head, left hand, right hand, left foot, right foot
 HEAD, HAND_L, HAND_R, FOOT_L, FOOT_R = range(5)
 # ring levels as fractions of each extremity's reference distance (see ``_references``): from a
@@ -86,8 +88,7 @@ def largest_piece(graph: sp.csr_matrix) -> np.ndarray:
 
 
 def vertex_areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    tri = verts[faces]
-    a = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    a = 0.5 * np.linalg.norm(face_normals(verts, faces), axis=1)
     out = np.zeros(len(verts))
     np.add.at(out, faces.ravel(), np.repeat(a / 3, 3))
     return out
@@ -214,10 +215,13 @@ def rings(verts, faces, piece, ext, dist, order=(0, 1, 2, 3, 4)) -> Rings:
     return Rings(np.asarray(weights @ verts), weights, ext, dist, ref)
 
 
-def mesh_rings(verts: np.ndarray, faces: np.ndarray, pattern: np.ndarray) -> list[Rings]:
-    """The mesh's ring centroids under each of the four ways to call its hands and feet left and
-    right (which is which is not intrinsic: the rig's fit tells). Vertices at one place (a mesh
-    split along its UV seams or its parts) are one for the distances."""
+LABELLINGS = ((0, 1, 2, 3, 4), (0, 2, 1, 3, 4), (0, 1, 2, 4, 3), (0, 2, 1, 4, 3))
+
+
+def mesh_rings(verts, faces, pattern: np.ndarray, labellings=LABELLINGS) -> list[Rings]:
+    """The mesh's ring centroids under each of ``labellings``, the four ways to call its hands and
+    feet left and right (which is which is not intrinsic: the rig's fit tells). Vertices at one
+    place (a mesh split along its UV seams or its parts) are one for the distances."""
     _, first, inverse = np.unique(
         np.round(verts / WELD_M), axis=0, return_index=True, return_inverse=True
     )
@@ -228,8 +232,7 @@ def mesh_rings(verts: np.ndarray, faces: np.ndarray, pattern: np.ndarray) -> lis
         raise NoLandmarks(f"the largest piece is {piece.sum()} of {len(first)} vertices")
     ext, dist = extremities(graph, piece, pattern)
     ext, dist, piece = first[ext], dist[:, inverse], piece[inverse]
-    orders = [(0, 1, 2, 3, 4), (0, 2, 1, 3, 4), (0, 1, 2, 4, 3), (0, 2, 1, 4, 3)]
-    return [rings(verts, faces, piece, ext, dist, o) for o in orders]
+    return [rings(verts, faces, piece, ext, dist, o) for o in labellings]
 
 
 def template_rings(rest: np.ndarray, faces: np.ndarray, body: np.ndarray, left_hand, left_foot):

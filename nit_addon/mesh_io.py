@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .files import atomic_path, temporary_beside
+from .surface import vertex_normals
 from .template import load_template
 from .validate import TopologyError, as_body
 
@@ -183,7 +184,7 @@ def _obj_like(text: str, verts: np.ndarray, like: Path) -> str:
             for c, i in zip(corners, idx, strict=True):
                 if len(c) == 3 and c[2]:
                     normal_of.setdefault(int(c[2]) - 1, i)
-    normals = _vertex_normals(verts, np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+    normals = vertex_normals(verts, np.asarray(faces, dtype=np.int64).reshape(-1, 3))
     out, k_v, k_n = [], 0, 0
     for ln in lines:
         if ln.startswith("v "):
@@ -195,17 +196,6 @@ def _obj_like(text: str, verts: np.ndarray, like: Path) -> str:
         else:
             out.append(ln)
     return "\n".join(out) + "\n"
-
-
-def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(V, 3) area-weighted unit vertex normals."""
-    face_n = np.cross(
-        verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]]
-    )
-    n = np.zeros_like(verts)
-    for k in range(3):
-        np.add.at(n, faces[:, k], face_n)
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
 def _material_libraries(text: str) -> list[str]:
