@@ -144,7 +144,7 @@ def transfer(
     pose_faces, identity_faces: the faces ((F, 3) triangles, (F, 4) quads or polygons) of a pose
     source or identity on another mesh topology (any humanoid mesh, in metres), or a
     ``Registration`` of it; None for the template and the MakeHuman base mesh. A topology is
-    registered (``register``, about 15 s) the first time it is seen in the process. With a foreign
+    registered (``register``, about 30 s) the first time it is seen in the process. With a foreign
     identity the result is on the identity's own mesh: its vertex count and order, and what the
     template lacks (clothes, hair) follows the body.
     """

@@ -4,8 +4,9 @@ Two steps:
 1. **The rig.** The shipped rig (``assets/rig.npz``, built from anny by ``lab.build_rig``: a linear
    shape space of anny's rest bodies, the bone heads as a function of it, anny's skinning weights
    and bone tree) is posed by linear blend skinning and fitted to the mesh by robust two-way
-   closest points (Geman-McClure), from several turns about Z and with the arms down (A-pose) or
-   out (T-pose), keeping the best. Shape and pose make the template's vertices land where they
+   closest points (Geman-McClure): from starts placed by geodesic landmarks (``landmarks``), or
+   several turns about Z with the arms down (A-pose) or out (T-pose), keeping the best; the last
+   steps by closest points alone. Shape and pose make the template's vertices land where they
    belong on the body (a bare closest-point fit slides along the surface: TOPOLOGY.md).
 2. **Non-rigid refinement.** Each template vertex is pulled to its closest point on the mesh,
    with a Laplacian stiffness on the displacement from the rig's fit that falls over a few steps.
@@ -34,9 +35,10 @@ DESCRIPTOR_WEIGHT = 0.5  # geodesic distances' weight beside positions when pair
 PLANE_SLACK = 0.1  # the weight of the point-to-point distance beside the point-to-plane one
 N_SAMPLES = 12000  # points sampled on the mesh's surface for the rig's fit
 N_COARSE = 900  # template vertices in the first, coarse steps
+N_FINE = 3000  # and in the fine steps before the last
 YAWS = 8  # turns about Z tried at the start
-STEPS = (30, 80, 60, 70)  # coarse per start; all parameters, far then near; fine
-SIGMAS = (0.12, 0.15, 0.05, 0.015)  # Geman-McClure scale of each step, metres
+STEPS = (30, 80, 60, 300, 70)  # coarse per start; all parameters, far then near; fine; last
+SIGMAS = (0.12, 0.15, 0.05, 0.015)  # Geman-McClure scale of each step, metres (fine and last)
 STIFFNESS = (3.0, 1.0, 0.3, 0.1)  # the refinement's Laplacian weights, step by step
 MAX_PULL_M = 0.04  # a template vertex farther than this from the mesh is not pulled
 T_POSE_DEG = 45.0  # the arms raised from the rig's A-pose to horizontal
@@ -377,8 +379,9 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     body = np.flatnonzero(t.components == 0)
     samples, normals = sample_surface(verts, faces, N_SAMPLES)
     objective = _Objective(samples, normals, body)
-    coarse = torch.from_numpy(
-        np.sort(np.random.default_rng(0).choice(body, N_COARSE, replace=False))
+    coarse, fine = (
+        torch.from_numpy(np.sort(np.random.default_rng(k).choice(body, n, replace=False)))
+        for k, n in enumerate((N_COARSE, N_FINE))
     )
     centre = samples.mean(0)
     rest = rig.mean.numpy().astype(np.float64)
@@ -424,8 +427,13 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
         if best is None or loss < best[0]:
             best = (loss, p, obj)
         tell(0.3 + 0.55 * (rank + 1) / len(kept))
-    _, p, obj = best
-    _optimise(p, rig, obj, None, STEPS[3], SIGMAS[3], "all", lr=0.01)
+    # the fine steps by closest points alone: the extremities' distances served to find the pose
+    # and would now pull the limbs along themselves (a mesh's foot tip without toes is 30 mm from
+    # the template's); many steps on a subset first (70 on the whole body stopped the thighs 19 mm
+    # low on a standing body)
+    _, p, _ = best
+    _optimise(p, rig, objective, fine, STEPS[3], SIGMAS[3], "all", lr=0.01)
+    _optimise(p, rig, objective, None, STEPS[4], SIGMAS[3], "all", lr=0.01)
     tell(0.85)
     with torch.no_grad():
         x = p.pose(rig).numpy().astype(np.float64)
