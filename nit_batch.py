@@ -57,7 +57,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
         "--finetune-steps",
         type=int,
         default=-1,
-        help=f"-1: the add-on's default ({nit.DEFAULT_FINETUNE_STEPS})",
+        help=f"-1: the add-on's default ({nit.TRANSFER_FINETUNE_STEPS} for one frame, "
+        f"{nit.DEFAULT_FINETUNE_STEPS} for an animation)",
     )
     p.add_argument(
         "--refine",

@@ -69,15 +69,18 @@ def preferences(context=None):
     return addon.preferences if addon is not None else None
 
 
-def default_finetune_steps(context=None) -> int:
-    """The preferences' fine-tune steps, which an operator's -1 stands for."""
+def default_finetune_steps(context=None, one: bool = False) -> int:
+    """The fine-tune steps that an operator's -1 stands for: an animation's, the preferences';
+    ``one`` transfer's, the core's (``TRANSFER_FINETUNE_STEPS``: refined, not fine-tuned)."""
+    if one:
+        return nit.TRANSFER_FINETUNE_STEPS
     prefs = preferences(context)
     return int(prefs.finetune_steps) if prefs is not None else nit.DEFAULT_FINETUNE_STEPS
 
 
-def finetune_steps(context, requested: int) -> int:
-    """An operator's fine-tune steps: -1 means the preferences' default."""
-    return requested if requested >= 0 else default_finetune_steps(context)
+def finetune_steps(context, requested: int, one: bool = False) -> int:
+    """An operator's fine-tune steps: -1 means the default (``default_finetune_steps``)."""
+    return requested if requested >= 0 else default_finetune_steps(context, one)
 
 
 def load_network(context=None):

@@ -20,12 +20,13 @@ def ground_property():
 
 
 def finetune_steps_property(description: str = "Test-time fine-tuning steps"):
-    """The fine-tune steps of an operator or of the panel: -1 stands for the preferences'
-    default."""
+    """The fine-tune steps of an operator or of the panel: -1 stands for the default
+    (``dependencies.default_finetune_steps``)."""
     return IntProperty(
         name="Fine-tune Steps",
         default=-1,
         min=-1,
         soft_max=200,
-        description=f"{description}; -1: the add-on preferences' default; 0: none",
+        description=f"{description}; -1: the default (one transfer: none, it measured no "
+        "better; an animation: the add-on preferences'); 0: none",
     )

@@ -45,6 +45,7 @@ from .defaults import (
     REFINE_SEQUENCE,
     REFINE_TRANSFER,
     SHAPE_KEY_FRAME_LIMIT,
+    TRANSFER_FINETUNE_STEPS,
 )
 
 __version__ = "0.1.0"
@@ -108,6 +109,7 @@ __all__ = [
     "Body",
     "DEFAULT_FINETUNE_MODE",
     "DEFAULT_FINETUNE_STEPS",
+    "TRANSFER_FINETUNE_STEPS",
     "DEFAULT_GROUND",
     "DEFAULT_METHOD",
     "FINETUNE_MODES",

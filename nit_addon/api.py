@@ -27,10 +27,12 @@ from .defaults import (
     N_TEMPLATE_VERTICES,
     REFINE_SEQUENCE,
     REFINE_TRANSFER,
+    TRANSFER_FINETUNE_STEPS,
 )
 from .events import Frames, Progress
 from .placement import from_canonical, to_canonical
 from .prior import RotationPrior
+from .sameness import SameBody
 from .validate import Body, body, checked_result
 
 if TYPE_CHECKING:
@@ -112,6 +114,7 @@ def prior_transfer(pose, identity, *, ground: str = DEFAULT_GROUND) -> np.ndarra
     src = body(pose, "pose source")
     ident = body(identity, "identity target")
     out = _grounded(_prior(ident).pose_like(src.vertices) + src.origin, src, ground)
+    out = SameBody(ident.vertices).blend(out, src)
     return checked_result(_to_identity_labels(out, ident).astype(np.float32), "the prior's result")
 
 
@@ -134,7 +137,8 @@ def transfer(
     Bodies (``nit_addon.body``). The result (13718, 3) float32 sits where the pose source sits:
     translate the source or turn it about Z and the result follows. method "prior" is
     ``prior_transfer``; "network" (the default) runs the network, ``model`` or the shipped weights.
-    finetune_steps None means the default 50; 0 means no fine-tuning. refine: the consensus of four
+    finetune_steps None means the default, 0 (no fine-tuning: it measured no better); 50 is the
+    paper's. refine: the consensus of four
     answers (``nit_addon.refine``), about 0.2 s more; with ``finetune_steps=0, refine=False`` it is
     the network's single feed-forward answer. finetune_reference: what the fine-tune's losses
     compare with (``FinetuneConfig.reference``; None: its default, the consensus). ground:
@@ -159,7 +163,7 @@ def transfer(
         if pose_faces is None and identity_faces is None:
             return prior_transfer(pose, identity, ground=ground)
         return transfer_sequence([pose], identity, method="prior", ground=ground, **foreign)[0]
-    steps = _steps(finetune_steps)
+    steps = TRANSFER_FINETUNE_STEPS if finetune_steps is None else _steps(finetune_steps)
     poses = [pose]
     return transfer_sequence(
         poses,
@@ -269,11 +273,11 @@ def _template_events(
     frames, ident, method, finetune, steps, refine, reference, ground, model, chunk
 ):
     if method == "prior":
-        prior = _prior(ident)
+        prior, same = _prior(ident), SameBody(ident.vertices)
         for k in range(len(frames)):
             f = frames[k]
             out = _grounded(prior.pose_like(f.vertices) + f.origin, f, ground)
-            out = _to_identity_labels(out, ident)
+            out = _to_identity_labels(same.blend(out, f), ident)
             yield Frames(k, checked_result(out.astype(np.float32)[None], f"the prior's frame {k}"))
         return
     yield from _network_frames(
@@ -428,6 +432,7 @@ def _network_frames(frames, ident, mode, steps, refine, reference, ground, model
     if reference is not None:
         cfg = FinetuneConfig(steps=steps, reference=reference)
     ident_c, _, _ = to_canonical(ident.vertices.astype(np.float64))
+    same = SameBody(ident.vertices)  # a source that is the identity's own body comes back itself
     placed = {}  # frame -> (rotation back, pelvis, origin), until its result is placed
 
     def canonical(idx) -> np.ndarray:
@@ -457,7 +462,7 @@ def _network_frames(frames, ident, mode, steps, refine, reference, ground, model
         out = np.empty(out_c.shape, dtype=np.float64)
         for j, o in enumerate(out_c.astype(np.float64)):
             back, pelvis, f = placed.pop(start + j)
-            out[j] = _grounded(from_canonical(o, back, pelvis) + f.origin, f, ground)
+            out[j] = same.blend(_grounded(from_canonical(o, back, pelvis) + f.origin, f, ground), f)
         out = _to_identity_labels(out, ident).astype(np.float32)
         yield Frames(
             start, checked_result(out, f"the result of frames {start}-{start + len(out) - 1}")

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import DEFAULT_FINETUNE_STEPS, FINETUNE_MODES, __version__
+from . import DEFAULT_FINETUNE_STEPS, FINETUNE_MODES, TRANSFER_FINETUNE_STEPS, __version__
 
 
 def _write(path: Path, verts, like: Path, faces) -> Path:
@@ -248,7 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
         dest="finetune_steps",
         type=int,
         default=None,
-        help=f"default {DEFAULT_FINETUNE_STEPS}; 0: none",
+        help=f"default {TRANSFER_FINETUNE_STEPS} (refined, not fine-tuned); the paper's "
+        f"{DEFAULT_FINETUNE_STEPS}",
     )
     p.add_argument(
         "--no-refine",

@@ -45,7 +45,11 @@ FINETUNE_MODES = {
     "none": ("None", "Feed-forward only (fastest)"),
 }
 DEFAULT_FINETUNE_MODE = "identity"
-DEFAULT_FINETUNE_STEPS = 50  # section 3.4 of the paper
+DEFAULT_FINETUNE_STEPS = 50  # section 3.4 of the paper: a fine-tune's steps, and a clip's default
+# one transfer is refined, not fine-tuned, unless asked: on 60 validation triplets (ExtAnny's
+# training identities in held-out poses) the fine-tune with the refinement measured 9.48 mm in
+# 1.13 s against 9.40 mm in 0.26 s without it (issue 15: it had to cut the error by 10%)
+TRANSFER_FINETUNE_STEPS = 0
 KEYFRAMES_FOR_IDENTITY_FINETUNE = 4  # the frames of a clip that the "identity" mode tunes on
 
 # the consensus of ``refine``: on for one transfer, off for sequences (for speed)

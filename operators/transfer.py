@@ -44,7 +44,7 @@ class NIT_OT_transfer_identity(NitOperator):
             dg = context.evaluated_depsgraph_get()
             pose_b, pose_faces = inputs.read_input(pose, dg, "pose source")
             ident_b, identity_faces = inputs.read_input(ident, dg, "identity target")
-        steps = dependencies.finetune_steps(context, self.finetune_steps)
+        steps = dependencies.finetune_steps(context, self.finetune_steps, one=True)
         model = dependencies.load_network(context) if network else None
         result = core.transfer(
             pose_b,

@@ -181,7 +181,8 @@ class NIT_PT_sidebar(_InTheNitTab, bpy.types.Panel):
         row.enabled = network
         row.prop(s, "finetune_steps", text="Fine-tune Steps")
         if s.finetune_steps < 0 and network:
-            col.label(text=f"-1: default ({dependencies.default_finetune_steps(context)} steps)")
+            steps = dependencies.default_finetune_steps(context, one=True)
+            col.label(text=f"-1: default ({steps} steps)")
         row = col.row(align=True)
         row.enabled = network
         row.prop(s, "refine")
@@ -300,7 +301,7 @@ class NITPreferences(bpy.types.AddonPreferences):
         default=nit.DEFAULT_FINETUNE_STEPS,
         min=0,
         soft_max=200,
-        description="Used where an operator's fine-tune steps are -1 (the paper's value)",
+        description="Used where Retarget Animation's fine-tune steps are -1 (the paper's value)",
     )
     weights_path: StringProperty(
         name="Weights",

@@ -122,8 +122,10 @@ def test_transfer_matches_the_core_away_from_the_origin(scene, addon, core):
     assert out.data.uv_layers.keys() == ["UVMap"] and out.data.materials[0].name == "Skin"
     assert "head" in out.vertex_groups
     pose_world = pose_local @ rot_z(40.0).T + np.array([3.0, -2.0, 0.5])
-    want = nit.transfer(pose_world.astype(np.float32), s["rest"]["Bruno"], finetune_steps=50)
+    # the operator's default (-1): one transfer's, refined without fine-tuning (issue 15)
+    want = nit.transfer(pose_world.astype(np.float32), s["rest"]["Bruno"], finetune_steps=0)
     assert np.abs(evaluated_world(out) - want).max() < 1e-4  # metres: 0.1 mm, float32 round trips
+    assert out["nit_finetune_steps"] == 0
     assert bpy.context.view_layer.objects.active == out
 
 

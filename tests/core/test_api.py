@@ -219,3 +219,27 @@ def test_fine_tuning_references_are_checked(samples, shipped_model):
             finetune_reference=reference,
         )
         assert np.isfinite(out).all()
+
+
+def test_a_character_given_as_its_own_identity_comes_back_itself(samples, shipped_model):
+    """Issue 15's self-consistency: Ada's walk retargeted onto Ada (at rest, or in another frame
+    of the walk) is the walk, moved and turned as the source is; another character is not
+    touched by the gate."""
+    from nit_addon.sameness import SameBody
+
+    model, _ = shipped_model
+    walk = np.asarray(samples["walk"], dtype=np.float64)
+    ada, bruno = samples["rest"]["Ada"], samples["rest"]["Bruno"]
+    c, s = np.cos(0.7), np.sin(0.7)
+    rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    src = walk[5] @ rz.T + np.array([1.5, -2.0, 0.0])
+    for ident in (ada, walk[12]):
+        for options in ({"finetune_steps": 0, "refine": True}, {"method": "prior"}):
+            out = transfer(src, ident, model=model, **options)
+            assert np.abs(out - src).max() < 1e-5, options
+    clip = transfer_sequence(walk[:3], ada, finetune="none", model=model)
+    assert np.abs(clip - walk[:3]).max() < 1e-5
+    assert SameBody(bruno).difference(walk[5]) > 0.05
+    assert SameBody(bruno).weight(walk[5]) == 0.0
+    other = transfer(src, bruno, finetune_steps=0, model=model)
+    assert np.abs(other - src).max() > 0.05
