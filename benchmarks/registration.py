@@ -9,6 +9,10 @@ template, so the template's true place on the foreign mesh is known.
         the same triplets (identity at rest, a pose) with the identity, the pose source or both on
         the foreign mesh against both on the template (centred error against the truth, mm), and
         the per-frame cost of a foreign pose sequence beyond the template path
+    python benchmarks/registration.py frames
+        that per-frame cost alone
+    python benchmarks/registration.py dressed
+        a dressed identity (ExtAnny's dressed set) on remeshes of our own making
 
     python benchmarks/registration.py picture [OUT=docs/foreign_topology.png]
         one triplet with both characters on the foreign mesh, coloured by error
@@ -169,8 +173,10 @@ def transfer(n_triplets: int) -> None:
     frame_cost(pairs, faces, src_id, id_t)
 
 
-def frame_cost(pairs, faces, src_id, id_t, n_frames: int = 32) -> None:
-    """The per-frame cost of a foreign pose sequence (a walk) beyond the same on the template."""
+def frame_cost(pairs, faces, src_id, id_t, n_frames: int = 32, repeats: int = 5) -> None:
+    """The per-frame cost of a foreign pose sequence (a walk) beyond the same on the template:
+    feed-forward frames (no fine-tune, whose one-off seconds would drown the difference), the
+    median of ``repeats`` runs after one that warms the caches."""
     import nit_addon as nit
     from nit_addon.lab import poses as P
 
@@ -178,18 +184,64 @@ def frame_cost(pairs, faces, src_id, id_t, n_frames: int = 32) -> None:
     clip = [P.family_pose("walk", rng, strength=0.8, phase=k / n_frames) for k in range(n_frames)]
     frames_t, frames_f = pairs.make([src_id] * n_frames, clip)
     reg = nit.registration_for(frames_f[0], faces)
-    for _ in range(2):  # the second of each is timed (the first warms caches)
-        t0 = time.perf_counter()
-        nit.transfer_sequence(frames_t, id_t)
-        t_template = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        nit.transfer_sequence(frames_f, id_t, pose_faces=reg)
-        t_foreign = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats + 1):
+        row = []
+        for frames, options in ((frames_t, {}), (frames_f, {"pose_faces": reg})):
+            t0 = time.perf_counter()
+            nit.transfer_sequence(frames, id_t, finetune="none", **options)
+            row.append(1000 * (time.perf_counter() - t0) / n_frames)
+        times.append(row)
+    t_template, t_foreign = np.median(times[1:], axis=0)
     print(
-        f"walk of {n_frames} frames: template {1000 * t_template / n_frames:.1f} ms a frame, "
-        f"foreign pose source {1000 * t_foreign / n_frames:.1f} ms a frame "
-        f"(+{1000 * (t_foreign - t_template) / n_frames:.1f} ms)"
+        f"walk of {n_frames} frames, feed-forward: template {t_template:.1f} ms a frame, "
+        f"foreign pose source {t_foreign:.1f} ms a frame (+{t_foreign - t_template:.1f} ms; median "
+        f"of {repeats})"
     )
+
+
+def dressed(dataset: str = "data/extanny", n: int = 8) -> None:
+    """A dressed identity (ExtAnny's dressed set: a garment layer over the body) on meshes of our
+    own making (``lab.remesh``: the coarse 2,297-vertex level and the 55k subdivided mesh, both
+    shuffled; exact truth through the same map), against the same triplets on the template:
+    ``transfer()``'s defaults, mean per-vertex error after alignment."""
+    import nit_addon as nit
+    from nit_addon.geometry import mean_vertex_error_mm
+    from nit_addon.lab import remesh
+    from nit_addon.lab.dataset import load_dataset
+    from nit_addon.lab.evaluate import triplets
+
+    seen, cases = set(), []
+    for c in triplets(load_dataset(dataset), "dressed", 200):  # one per identity and family
+        if (c.identity_key, c.family) not in seen:
+            seen.add((c.identity_key, c.family))
+            cases.append(c)
+    cases = cases[:n]
+
+    def err(out, truth) -> float:
+        return float(mean_vertex_error_mm(out, np.asarray(truth)).mean())
+
+    for name, mesh in (("coarse", remesh.coarse()), ("subdivided", remesh.subdivided())):
+        regs, rows = {}, []
+        for c in cases:
+            if c.identity_key not in regs:
+                regs[c.identity_key] = nit.register(mesh.apply(c.identity), mesh.faces)
+                r = regs[c.identity_key]
+                print(f"  {name}: {c.identity_key} registered in {r.seconds:.0f} s", flush=True)
+            out = nit.transfer(
+                c.source, mesh.apply(c.identity), identity_faces=regs[c.identity_key]
+            )
+            rows.append(
+                (err(nit.transfer(c.source, c.identity), c.truth), err(out, mesh.apply(c.truth)))
+            )
+            print(
+                f"{name:10s} {c.family:12s} template {rows[-1][0]:5.1f}  "
+                f"foreign {rows[-1][1]:5.1f} mm"
+            )
+        m = np.mean(rows, axis=0)
+        print(
+            f"{name}: mean of {len(rows)} template {m[0]:.1f}, dressed identity on it {m[1]:.1f} mm"
+        )
 
 
 def picture(out: str) -> None:
@@ -272,10 +324,22 @@ def main() -> None:
         correspondence(n or 2, *(sys.argv[3].split(","),) if len(sys.argv) > 3 else ())
     elif what == "transfer":
         transfer(n or 12)
+    elif what == "dressed":
+        dressed()
+    elif what == "frames":
+        from nit_addon.lab.synth import sample_identity
+
+        pairs = Pairs()
+        rng = np.random.default_rng(23)
+        labels = pairs.template.lc_labels
+        ident, src = (sample_identity(rng, labels, extreme_rate=0.0) for _ in range(2))
+        frame_cost(pairs, pairs.foreign.faces, src, pairs.template.generate([ident], [{}])[0])
     elif what == "picture":
         picture(sys.argv[2] if len(sys.argv) > 2 else "docs/foreign_topology.png")
     else:
-        raise SystemExit(f"unknown benchmark {what!r}: correspondence or transfer")
+        raise SystemExit(
+            f"unknown benchmark {what!r}: correspondence, transfer, frames, dressed, picture"
+        )
 
 
 if __name__ == "__main__":

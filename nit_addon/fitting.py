@@ -417,13 +417,15 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     # every labelling goes on (they look alike until the near steps); of the plain starts, two
     best = None
     kept = candidates if marks else candidates[:2]
+    surface = Surface(verts, faces)
     for rank, (_, _, p, lm, obj) in enumerate(kept):
         w1, w2 = LANDMARK_WEIGHT[1:]
         _optimise(p, rig, obj, coarse, STEPS[1], SIGMAS[1], "all", marks=lm and (lm, w1))
         _optimise(p, rig, obj, coarse, STEPS[2], SIGMAS[2], "all", marks=lm and (lm, w2))
-        with torch.no_grad():  # judged alike: the plain distance, and the rings' where there are
-            loss = float(objective(p.pose(rig, coarse), SIGMAS[2], None, coarse.numpy()))
-            loss += 0.0 if lm is None else LANDMARK_WEIGHT[0] * float(lm(p, rig))
+        # judged alike by the whole body's two-way distance: the robust distance on a subset
+        # with the rings let a dressed body's arms cross (its hands told left for right) win
+        with torch.no_grad():
+            loss = _two_way_mm(p.pose(rig).numpy().astype(np.float64)[body], samples, surface)
         if best is None or loss < best[0]:
             best = (loss, p, obj)
         tell(0.3 + 0.55 * (rank + 1) / len(kept))
@@ -437,7 +439,6 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     tell(0.85)
     with torch.no_grad():
         x = p.pose(rig).numpy().astype(np.float64)
-    surface = Surface(verts, faces)
     rig_residual = _two_way_mm(x[body], samples, surface)
     rig_x = x
     x = refine_onto(x, surface)
