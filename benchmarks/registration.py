@@ -327,12 +327,8 @@ def main() -> None:
     elif what == "dressed":
         dressed()
     elif what == "frames":
-        from nit_addon.lab.synth import sample_identity
-
         pairs = Pairs()
-        rng = np.random.default_rng(23)
-        labels = pairs.template.lc_labels
-        ident, src = (sample_identity(rng, labels, extreme_rate=0.0) for _ in range(2))
+        ident, src = identities(pairs, 2, 23)
         frame_cost(pairs, pairs.foreign.faces, src, pairs.template.generate([ident], [{}])[0])
     elif what == "picture":
         picture(sys.argv[2] if len(sys.argv) > 2 else "docs/foreign_topology.png")

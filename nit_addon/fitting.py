@@ -427,13 +427,13 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
         with torch.no_grad():
             loss = _two_way_mm(p.pose(rig).numpy().astype(np.float64)[body], samples, surface)
         if best is None or loss < best[0]:
-            best = (loss, p, obj)
+            best = (loss, p)
         tell(0.3 + 0.55 * (rank + 1) / len(kept))
     # the fine steps by closest points alone: the extremities' distances served to find the pose
     # and would now pull the limbs along themselves (a mesh's foot tip without toes is 30 mm from
     # the template's); many steps on a subset first (70 on the whole body stopped the thighs 19 mm
     # low on a standing body)
-    _, p, _ = best
+    _, p = best
     _optimise(p, rig, objective, fine, STEPS[3], SIGMAS[3], "all", lr=0.01)
     _optimise(p, rig, objective, None, STEPS[4], SIGMAS[3], "all", lr=0.01)
     tell(0.85)
