@@ -30,7 +30,7 @@ from .defaults import (
     TRANSFER_FINETUNE_STEPS,
 )
 from .events import Frames, Progress
-from .placement import from_canonical, to_canonical
+from .placement import Stance, from_canonical, to_canonical
 from .prior import RotationPrior
 from .sameness import SameBody
 from .validate import Body, body, checked_result
@@ -44,6 +44,7 @@ _PRIORS: LRUCache[RotationPrior] = LRUCache(4)
 _FOLLOWERS = LRUCache(2)  # MakeHuman helper maps, per identity
 _REGISTRATIONS = LRUCache(8)  # registrations of other topologies seen in this process, per topology
 _BINDINGS = LRUCache(2)  # foreign identities' vertices bound to their template bodies
+_STANCES: LRUCache[Stance] = LRUCache(4)  # per identity
 
 
 def _prior(ident: Body, canonical: np.ndarray | None = None) -> RotationPrior:
@@ -75,6 +76,17 @@ def _steps(finetune_steps: int | None) -> int:
             f"finetune_steps must be a whole number, 0 or more, got {finetune_steps!r}"
         )
     return int(finetune_steps)
+
+
+def _stance(ident: Body) -> Stance:
+    return _STANCES.get(ident.key, lambda: Stance(ident.vertices))
+
+
+def _stood(out: np.ndarray, src: Body, ground: str, stance: Stance) -> np.ndarray:
+    """A (V, 3) result in the pose source's own frame (``src.vertices``) stood where the source
+    stands (``Stance.place``: pelvis on its pelvis, turned as it is), in the world, then
+    ``_grounded``."""
+    return _grounded(stance.place(out, src.vertices) + src.origin, src, ground)
 
 
 def _grounded(out: np.ndarray, src: Body, ground: str) -> np.ndarray:
@@ -113,7 +125,7 @@ def prior_transfer(pose, identity, *, ground: str = DEFAULT_GROUND) -> np.ndarra
     _check_choice("ground", ground, GROUNDS)
     src = body(pose, "pose source")
     ident = body(identity, "identity target")
-    out = _grounded(_prior(ident).pose_like(src.vertices) + src.origin, src, ground)
+    out = _stood(_prior(ident).pose_like(src.vertices), src, ground, _stance(ident))
     out = SameBody(ident.vertices).blend(out, src)
     return checked_result(_to_identity_labels(out, ident).astype(np.float32), "the prior's result")
 
@@ -273,10 +285,10 @@ def _template_events(
     frames, ident, method, finetune, steps, refine, reference, ground, model, chunk
 ):
     if method == "prior":
-        prior, same = _prior(ident), SameBody(ident.vertices)
+        prior, same, stance = _prior(ident), SameBody(ident.vertices), _stance(ident)
         for k in range(len(frames)):
             f = frames[k]
-            out = _grounded(prior.pose_like(f.vertices) + f.origin, f, ground)
+            out = _stood(prior.pose_like(f.vertices), f, ground, stance)
             out = _to_identity_labels(same.blend(out, f), ident)
             yield Frames(k, checked_result(out.astype(np.float32)[None], f"the prior's frame {k}"))
         return
@@ -433,6 +445,7 @@ def _network_frames(frames, ident, mode, steps, refine, reference, ground, model
         cfg = FinetuneConfig(steps=steps, reference=reference)
     ident_c, _, _ = to_canonical(ident.vertices.astype(np.float64))
     same = SameBody(ident.vertices)  # a source that is the identity's own body comes back itself
+    stance = _stance(ident)
     placed = {}  # frame -> (rotation back, pelvis, origin), until its result is placed
 
     def canonical(idx) -> np.ndarray:
@@ -462,7 +475,7 @@ def _network_frames(frames, ident, mode, steps, refine, reference, ground, model
         out = np.empty(out_c.shape, dtype=np.float64)
         for j, o in enumerate(out_c.astype(np.float64)):
             back, pelvis, f = placed.pop(start + j)
-            out[j] = same.blend(_grounded(from_canonical(o, back, pelvis) + f.origin, f, ground), f)
+            out[j] = same.blend(_stood(from_canonical(o, back, pelvis), f, ground, stance), f)
         out = _to_identity_labels(out, ident).astype(np.float32)
         yield Frames(
             start, checked_result(out, f"the result of frames {start}-{start + len(out) - 1}")
@@ -501,8 +514,10 @@ def morph(
     ids_c = [to_canonical(x.vertices.astype(np.float64))[0] for x in ids]
     priors = tuple((lambda b=b, c=c: _prior(b, c)) for b, c in zip(ids, ids_c, strict=True))
     out = morph_codes(net, src_c, tuple(ids_c), priors, w)
-    out = from_canonical(out.astype(np.float64), back, pelvis) + src.origin
-    out = np.stack([_grounded(o, src, ground) for o in out])
+    out = from_canonical(out.astype(np.float64), back, pelvis)
+    # each body stood as one between A and B at rest would be
+    mixed = [(1.0 - x) * ids[0].vertices + x * ids[1].vertices for x in w]
+    out = np.stack([_stood(o, src, ground, Stance(m)) for o, m in zip(out, mixed, strict=True)])
     return checked_result(_to_identity_labels(out, ids[0]).astype(np.float32), "the morph")
 
 

@@ -79,3 +79,72 @@ def to_canonical(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 def from_canonical(verts: np.ndarray, back: np.ndarray, pelvis: np.ndarray) -> np.ndarray:
     """(..., V, 3) canonical bodies placed back with ``to_canonical``'s rotation and pelvis."""
     return verts @ back.T + pelvis
+
+
+# body triangles sampled to measure how a result is turned against its pose source (the mean of
+# 2,000 moves by under 0.05 degrees against all 27,000), and how far from its rest a triangle of
+# the identity may be turned to take part
+STANCE_TRIANGLES = 2000
+STANCE_REST_DEG = 20.0
+# an identity with fewer of its body triangles than this near their rest is taken as posed: its
+# rest is unknown, so a result on it is moved to the source's pelvis but not turned
+STANCE_REST_SHARE = 0.8
+
+
+class Stance:
+    """Stands a result on one identity where the pose source stands, as posing a body does: its
+    pelvis joint on the source's, and turned as the source is turned.
+
+    The network's answer is right in shape but only roughly placed (it was trained against truths
+    aligned onto the prior, and the prior's own placement drifts with the source's build): its
+    pelvis sat 11 mm off the truth's on pose-test, and its turn 0.8 degrees off, which the
+    unaligned error shows. Two measures that a posed body keeps:
+    - the turn: each body triangle of the result against the identity at rest, and of the source
+      against the neutral body, turn alike once the body is placed right; the mean of the
+      difference over sampled triangles (those near their rest on the identity) is the correction;
+    - the pelvis joint: the identity's, carried by the rigid fit of its hip vertices onto the
+      result's (the affine pelvis regressor reads a noisy result's hips 11 mm off; it is exact on
+      the source, an anny body or a body read through its registration).
+    """
+
+    def __init__(self, identity: np.ndarray):
+        t = load_template()
+        ident = np.asarray(identity, dtype=np.float64)
+        body = np.flatnonzero(t.components[t.faces[:, 0]] == 0)
+        pick = np.random.default_rng(0).choice(body, STANCE_TRIANGLES, replace=False)
+        self._faces = t.faces[np.sort(pick)]
+        self._neutral_inv = neutral_frames_inv(t)[np.sort(pick)]
+        frames = triangle_frames(ident, self._faces)
+        turned = polar_rotation(frames @ self._neutral_inv)
+        cos = (np.trace(turned, axis1=-2, axis2=-1) - 1.0) / 2.0
+        self._near_rest = cos > np.cos(np.radians(STANCE_REST_DEG))
+        self._rest = self._near_rest.mean() >= STANCE_REST_SHARE
+        self._ident_inv = np.linalg.inv(frames)
+        self._hips = np.flatnonzero(t.part_labels == t.part_names.index("hips"))
+        self._ident_hips = ident[self._hips]
+        self._ident_pelvis = t.pelvis(ident)
+
+    def turn(self, result: np.ndarray, source: np.ndarray) -> np.ndarray:
+        """(3, 3) the rotation (column vectors) that turns ``result`` as ``source`` is turned; the
+        identity for an identity given posed."""
+        if not self._rest:
+            return np.eye(3)
+        mine = polar_rotation(triangle_frames(result, self._faces) @ self._ident_inv)
+        theirs = polar_rotation(triangle_frames(source, self._faces) @ self._neutral_inv)
+        diff = theirs[self._near_rest] @ np.swapaxes(mine[self._near_rest], -1, -2)
+        return polar_rotation(diff.mean(0, keepdims=True))[0]
+
+    def place(self, result: np.ndarray, source: np.ndarray) -> np.ndarray:
+        """(V, 3) float64: the (V, 3) result on this identity turned and moved so that it stands
+        where the (V, 3) pose source stands (both in one frame)."""
+        out = np.asarray(result, dtype=np.float64) @ self.turn(result, source).T
+        pelvis = _rigid_carry(self._ident_hips, out[self._hips], self._ident_pelvis)
+        return out + (load_template().pelvis(source) - pelvis)
+
+
+def _rigid_carry(a: np.ndarray, b: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """``point`` carried by the least-squares rigid motion of the points ``a`` onto ``b``."""
+    ca, cb = a.mean(0), b.mean(0)
+    u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+    fix = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    return (point - ca) @ (u @ fix @ vt) + cb

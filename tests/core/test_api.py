@@ -83,9 +83,9 @@ def test_result_follows_a_moved_and_turned_source(samples, shipped_model, refine
 def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model):
     """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
     answers (the source's body in the identity's pose) to the source, the last weighted by the
-    gate."""
+    gate; then stood where the source stands (``placement.Stance``)."""
     from nit_addon.geometry import mean_vertex_error_mm
-    from nit_addon.placement import to_canonical
+    from nit_addon.placement import Stance, to_canonical
     from nit_addon.prior import deformation_transfer
     from nit_addon.refine import GATE_MM, GATE_POWER
     from nit_addon.template import load_template
@@ -106,7 +106,7 @@ def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model)
     answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
     # the cycle's share
     w = 0.5 * min(1.0, (GATE_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
-    by_hand = (1 - w) * answer + w * cycle
+    by_hand = Stance(ident).place((1 - w) * answer + w * cycle, src)
     refined = transfer(
         src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True, ground="pelvis"
     )

@@ -164,3 +164,30 @@ def test_feet_on_the_floor_by_default_or_pelvis_on_pelvis(samples):
     assert np.abs(clip[:, :, 2].min(axis=1) - walk[:6, :, 2].min(axis=1)).max() < 1e-5
     with pytest.raises(ValueError, match="ground must be one of"):
         nit.transfer(walk[0], ident, ground="hips")
+
+
+def test_a_result_stands_where_the_source_stands_turned_as_it_is(samples):
+    """``Stance`` puts a roughly placed result where posing puts a body: Ada's walk frame moved 25
+    mm and tipped 2 degrees comes back to the frame within 3 mm (the rest is her build against
+    the neutral body's), wherever the source stands and however it is turned about Z; an identity
+    given posed is moved, never turned."""
+    from nit_addon.placement import Stance, rot_z
+
+    ada, walk = samples["rest"]["Ada"], samples["walk"].astype(np.float64)
+    stance = Stance(ada)
+    a = np.radians(2.0)
+    tip = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    rng = np.random.default_rng(0)
+    for k in (0, 7, 15):
+        src = walk[k]
+        off = (src - src.mean(0)) @ tip.T + src.mean(0) + [0.004, -0.012, 0.02]
+        assert np.linalg.norm(off - src, axis=1).mean() > 0.025
+        back = stance.place(off, src)
+        assert np.linalg.norm(back - src, axis=1).mean() < 0.003
+        turn, shift = rot_z(rng.uniform(-np.pi, np.pi)), rng.normal(size=3)
+        moved = stance.place(off @ turn.T + shift, src @ turn.T + shift)
+        assert np.abs(moved - (back @ turn.T + shift)).max() < 1e-6
+    posed = Stance(walk[4])
+    assert np.array_equal(posed.turn(off, walk[15]), np.eye(3))
+    moved = posed.place(off, walk[15])
+    assert np.ptp(moved - off, axis=0).max() < 1e-9  # a translation alone
