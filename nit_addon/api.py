@@ -30,7 +30,7 @@ from .defaults import (
     TRANSFER_FINETUNE_STEPS,
 )
 from .events import Frames, Progress
-from .placement import Stance, from_canonical, to_canonical
+from .placement import Planting, Stance, from_canonical, to_canonical
 from .prior import RotationPrior
 from .sameness import SameBody
 from .validate import Body, body, checked_result
@@ -83,10 +83,27 @@ def _stance(ident: Body) -> Stance:
 
 
 def _stood(out: np.ndarray, src: Body, ground: str, stance: Stance) -> np.ndarray:
-    """A (V, 3) result in the pose source's own frame (``src.vertices``) stood where the source
-    stands (``Stance.place``: pelvis on its pelvis, turned as it is), in the world, then
-    ``_grounded``."""
-    return _grounded(stance.place(out, src.vertices) + src.origin, src, ground)
+    """One result placed by ``_Placing`` (its own: no clip before it)."""
+    return _Placing(stance, ground)(out, src)
+
+
+class _Placing:
+    """Where each result of a clip stands, frame after frame: where its pose source stands
+    (``Stance``: the pelvis on its pelvis, turned as it is), in the world; then for "contact"
+    with the feet that the source holds on its floor held on the result's (``Planting``) and
+    the lowest point on the source's (``_grounded``; ``floor=False`` leaves that to the caller,
+    who knows the source's own mesh)."""
+
+    def __init__(self, stance: Stance, ground: str, floor: bool = True):
+        self.stance, self.ground, self.floor = stance, ground, floor
+        self.planting = Planting() if ground == "contact" else None
+
+    def __call__(self, out: np.ndarray, src: Body) -> np.ndarray:
+        """(V, 3) float64 world-space: a result in the source's own frame (``src.vertices``)."""
+        out = self.stance.place(out, src.vertices) + src.origin
+        if self.planting is not None:
+            out = self.planting.place(out, src.vertices + src.origin)
+        return _grounded(out, src, self.ground if self.floor else "pelvis")
 
 
 def _grounded(out: np.ndarray, src: Body, ground: str) -> np.ndarray:
@@ -282,18 +299,20 @@ def iter_transfer_sequence(
 
 
 def _template_events(
-    frames, ident, method, finetune, steps, refine, reference, ground, model, chunk
+    frames, ident, method, finetune, steps, refine, reference, ground, model, chunk, floor=True
 ):
+    """Frames and progress for template bodies, placed by ``_Placing(..., ground, floor)``."""
     if method == "prior":
-        prior, same, stance = _prior(ident), SameBody(ident.vertices), _stance(ident)
+        prior, same = _prior(ident), SameBody(ident.vertices)
+        placing = _Placing(_stance(ident), ground, floor)
         for k in range(len(frames)):
             f = frames[k]
-            out = _stood(prior.pose_like(f.vertices), f, ground, stance)
+            out = placing(prior.pose_like(f.vertices), f)
             out = _to_identity_labels(same.blend(out, f), ident)
             yield Frames(k, checked_result(out.astype(np.float32)[None], f"the prior's frame {k}"))
         return
     yield from _network_frames(
-        frames, ident, finetune, steps, refine, reference, ground, model, chunk
+        frames, ident, finetune, steps, refine, reference, (ground, floor), model, chunk
     )
 
 
@@ -418,8 +437,9 @@ def _foreign_events(poses, identity, pose_faces, identity_faces, options):
         given = check_mesh_vertices(identity, "identity target")
         ident = body(id_reg.read(given), "identity target")
         binding = _BINDINGS.get(ident.key + id_reg.key.encode(), lambda: id_reg.bind(given))
+    # placed and planted on the frames as read; the floor is the source's own mesh's, below
     events = _template_events(
-        frames, ident, method, finetune, steps, refine, reference, "pelvis", model, chunk
+        frames, ident, method, finetune, steps, refine, reference, ground, model, chunk, False
     )
     for event in events:
         if isinstance(event, Progress):
@@ -435,7 +455,7 @@ def _foreign_events(poses, identity, pose_faces, identity_faces, options):
         yield Frames(event.start, checked_result(out.astype(np.float32), "the result"))
 
 
-def _network_frames(frames, ident, mode, steps, refine, reference, ground, model, chunk):
+def _network_frames(frames, ident, mode, steps, refine, reference, placed_by, model, chunk):
     from .finetune import FinetuneConfig
     from .inference import run_chunks
 
@@ -445,7 +465,7 @@ def _network_frames(frames, ident, mode, steps, refine, reference, ground, model
         cfg = FinetuneConfig(steps=steps, reference=reference)
     ident_c, _, _ = to_canonical(ident.vertices.astype(np.float64))
     same = SameBody(ident.vertices)  # a source that is the identity's own body comes back itself
-    stance = _stance(ident)
+    placing = _Placing(_stance(ident), *placed_by)  # (ground, floor)
     placed = {}  # frame -> (rotation back, pelvis, origin), until its result is placed
 
     def canonical(idx) -> np.ndarray:
@@ -475,7 +495,7 @@ def _network_frames(frames, ident, mode, steps, refine, reference, ground, model
         out = np.empty(out_c.shape, dtype=np.float64)
         for j, o in enumerate(out_c.astype(np.float64)):
             back, pelvis, f = placed.pop(start + j)
-            out[j] = same.blend(_stood(from_canonical(o, back, pelvis), f, ground, stance), f)
+            out[j] = same.blend(placing(from_canonical(o, back, pelvis), f), f)
         out = _to_identity_labels(out, ident).astype(np.float32)
         yield Frames(
             start, checked_result(out, f"the result of frames {start}-{start + len(out) - 1}")

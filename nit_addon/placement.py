@@ -148,3 +148,63 @@ def _rigid_carry(a: np.ndarray, b: np.ndarray, point: np.ndarray) -> np.ndarray:
     u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
     fix = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
     return (point - ca) @ (u @ fix @ vt) + cb
+
+
+# a source's foot is held still between two frames when its centroid moves less than PLANTED_MM
+# over the floor and its lowest point is within NEAR_FLOOR_MM of the floor (the source's lowest
+# point) at the second (a foot that lands and stays is held from its landing); the hold fades out
+# linearly to the second bound of each (a foot rolling off or landing is held in part)
+PLANTED_MM = (2.0, 8.0)
+NEAR_FLOOR_MM = (20.0, 40.0)
+
+
+def _fade(x: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
+    """1 up to bounds[0], 0 from bounds[1], linear between."""
+    lo, hi = bounds
+    return np.clip((hi - x) / (hi - lo), 0.0, 1.0)
+
+
+class Planting:
+    """Over a clip, a foot that the pose source holds on its floor stays where it is on the result:
+    each frame's result is moved over the floor so that such a foot moves as the source's does.
+
+    A result stands at its source's pelvis, so an identity with longer or shorter legs than the
+    source's would slide its planted foot by the difference of their steps (6-77 mm a frame on a
+    planted walk, ``benchmarks/footskate.py``). The move carries over to the next frames, so the
+    result covers its own ground. One per clip, fed the frames in order (``place``)."""
+
+    def __init__(self):
+        t = load_template()
+        self._feet = [
+            np.flatnonzero(t.part_labels == t.part_names.index(n)) for n in ("foot.L", "foot.R")
+        ]
+        self._shift = np.zeros(2)
+        self._last = None  # the previous frame's (source feet, result feet as placed)
+
+    def _feet_of(self, verts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(2, 2) each foot's centroid over the floor, (2,) its lowest height."""
+        return (
+            np.stack([verts[i, :2].mean(0) for i in self._feet]),
+            np.array([verts[i, 2].min() for i in self._feet]),
+        )
+
+    def place(self, result: np.ndarray, source: np.ndarray) -> np.ndarray:
+        """(V, 3) float64: this frame's result moved over the floor; ``source`` is the frame's
+        pose source, in the same frame and units (metres)."""
+        src_xy, src_low = self._feet_of(np.asarray(source, dtype=np.float64))
+        out_xy, _ = self._feet_of(np.asarray(result, dtype=np.float64))
+        near = _fade(1000.0 * (src_low - float(np.min(source[:, 2]))), NEAR_FLOOR_MM)
+        if self._last is not None:
+            last_src, last_out = self._last
+            step = src_xy - last_src
+            held = _fade(1000.0 * np.linalg.norm(step, axis=1), PLANTED_MM) * near
+            # the foot held firmer where it was, moved as the source's moved (both alike: between
+            # them), and as far as it is held
+            firm = held >= held.max()
+            if held.max() > 0.0:
+                want = (last_out + step - out_xy - self._shift)[firm].mean(0)
+                self._shift = self._shift + held.max() * want
+        self._last = (src_xy, out_xy + self._shift)
+        out = np.array(result, dtype=np.float64)
+        out[:, :2] += self._shift
+        return out

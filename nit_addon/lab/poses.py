@@ -303,3 +303,29 @@ def family_pose(
         raise ValueError(f"unknown pose family {family!r}; known: {', '.join(FAMILIES)}")
     jitter = {k: rng.normal(0.0, 3.0) for k in DOFS}
     return clip_to_limits({k: p.get(k, 0.0) + jitter[k] for k in DOFS})
+
+
+def feet(clip: np.ndarray):
+    """(T, 2, 2) each foot's centroid over the floor, and (T, 2) its lowest height, metres, of
+    (T, 13718, 3) template bodies (left, right)."""
+    from ..template import load_template
+
+    t = load_template()
+    idx = [np.flatnonzero(t.part_labels == t.part_names.index(n)) for n in ("foot.L", "foot.R")]
+    xy = np.stack([clip[:, i, :2].mean(1) for i in idx], 1)
+    low = np.stack([clip[:, i, 2].min(1) for i in idx], 1)
+    return xy, low
+
+
+def planted_walk(cycle: np.ndarray, repeats: int = 3) -> np.ndarray:
+    """A gait cycle posed in place (pelvis at the origin, as anny poses) made a walk that plants
+    its feet: (T, 13718, 3) repeated ``repeats`` times and moved over the floor, frame by frame, so
+    that the foot lower at each frame stays where it was at the frame before. float64."""
+    clip = np.concatenate([cycle] * repeats).astype(np.float64)
+    xy, low = feet(clip)
+    shift = np.zeros((len(clip), 2))
+    for k in range(1, len(clip)):
+        s = int(np.argmin(low[k]))
+        shift[k] = shift[k - 1] - (xy[k, s] - xy[k - 1, s])
+    clip[:, :, :2] += shift[:, None, :]
+    return clip

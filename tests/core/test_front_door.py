@@ -191,3 +191,34 @@ def test_a_result_stands_where_the_source_stands_turned_as_it_is(samples):
     assert np.array_equal(posed.turn(off, walk[15]), np.eye(3))
     moved = posed.place(off, walk[15])
     assert np.ptp(moved - off, axis=0).max() < 1e-9  # a translation alone
+
+
+def test_a_foot_that_the_source_holds_on_its_floor_stays_held(samples):
+    """Ada's walk made one that plants its feet, retargeted onto Chloe (shorter legs): with the
+    feet on the floor (the default) each foot that Ada holds still is still on Chloe too, where
+    the pelvis placement slides it by the difference of their steps; moving and turning the clip
+    moves and turns the result alike."""
+    from nit_addon.lab.poses import feet, planted_walk
+    from nit_addon.placement import rot_z
+    from nit_addon.template import load_template
+
+    walk = samples["walk"].astype(np.float64)
+    in_place = walk.copy()
+    in_place[:, :, :2] -= load_template().pelvis(walk)[:, None, :2]
+    clip = planted_walk(in_place[:12], repeats=2)
+    xy, low = feet(clip)
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=-1)
+    held = (step < 1e-9) & (low[1:] - clip[1:, :, 2].min(1)[:, None] < 0.005)
+    assert held.sum() >= 12
+    ident = samples["rest"]["Chloe"]
+
+    def slide(ground):
+        out = nit.transfer_sequence(clip, ident, method="prior", ground=ground).astype(np.float64)
+        return np.linalg.norm(np.diff(feet(out)[0], axis=0), axis=-1)[held], out
+
+    planted, out = slide("contact")
+    assert planted.max() < 1e-4
+    assert slide("pelvis")[0].mean() > 0.003
+    turn, shift = rot_z(2.0), np.array([3.0, -1.0, 0.5])
+    moved = nit.transfer_sequence(clip @ turn.T + shift, ident, method="prior")
+    assert np.abs(moved - (out @ turn.T + shift)).max() < 1e-4
