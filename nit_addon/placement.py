@@ -81,10 +81,11 @@ def from_canonical(verts: np.ndarray, back: np.ndarray, pelvis: np.ndarray) -> n
     return verts @ back.T + pelvis
 
 
-# body triangles sampled to measure how a result is turned against its pose source (the mean of
-# 2,000 moves by under 0.05 degrees against all 27,000), and how far from its rest a triangle of
-# the identity may be turned to take part
-STANCE_TRIANGLES = 2000
+# body triangles sampled to measure how a result is turned against its pose source (their turn
+# differs from all 26,692's by 0.2 degrees, the unaligned error on pose-test and extreme by 0.3 mm
+# or less, at 2.7 against 40 ms), and how far from its rest a triangle of the identity may be
+# turned to take part
+STANCE_TRIANGLES = 1000
 STANCE_REST_DEG = 20.0
 # an identity with fewer of its body triangles than this near their rest is taken as posed: its
 # rest is unknown, so a result on it is moved to the source's pelvis but not turned
