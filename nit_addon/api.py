@@ -172,7 +172,8 @@ def transfer(
     the network's single feed-forward answer. finetune_reference: what the fine-tune's losses
     compare with (``FinetuneConfig.reference``; None: its default, the consensus). ground:
     "contact" (default: the result's lowest point at the source's, so that feet on the source's
-    floor are on it) or "pelvis" (the pelvis on the source's).
+    floor are on it) or "pelvis" (the pelvis on the source's). Either way the result is turned
+    as the source is turned and its pelvis joint put on the source's (``Stance``).
 
     pose_faces, identity_faces: the faces ((F, 3) triangles, (F, 4) quads or polygons) of a pose
     source or identity on another mesh topology (any humanoid mesh, in metres), or a
@@ -273,7 +274,8 @@ def iter_transfer_sequence(
     frame (the paper); "none" is feed-forward only. finetune_steps: None is the default 50.
     refine: each frame by consensus (``nit_addon.refine``), about 0.2 s a frame more; off by
     default for sequences, which then stay within 30 ms a frame. ground: each frame's lowest point
-    at its source's ("contact", the default) or its pelvis on the source's ("pelvis"). method
+    at its source's and each foot that the source holds on its floor held on the result
+    (``Planting``; "contact", the default), or its pelvis on the source's ("pelvis"). method
     "prior" yields one frame at a time from the identity's factorised prior, and ignores the rest.
     pose_faces, identity_faces: as for ``transfer``; a clip on another topology is registered
     once and every frame read through it.
