@@ -27,7 +27,7 @@ PLANTED_MM, NEAR_FLOOR_MM = 2.0, 20.0
 def skate_mm(src, out, planted_mm=PLANTED_MM, near_mm=NEAR_FLOOR_MM) -> tuple[float, float, int]:
     """(the source's, the result's) mean horizontal foot move over the source's planted foot-frames
     (moving under ``planted_mm``, within ``near_mm`` of the floor), mm a frame, and how many."""
-    from nit_addon.lab.poses import feet
+    from nit_addon.placement import feet
 
     sxy, slow = feet(src)
     oxy, _ = feet(out)

@@ -103,7 +103,7 @@ class _Placing:
         out = self.stance.place(out, src.vertices) + src.origin
         if self.planting is not None:
             out = self.planting.place(out, src.vertices + src.origin)
-        return _grounded(out, src, self.ground if self.floor else "pelvis")
+        return _grounded(out, src, self.ground) if self.floor else out
 
 
 def _grounded(out: np.ndarray, src: Body, ground: str) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from .surface import face_normals
+from .surface import face_normals, unique_edges
 
 # extremity order: head, left hand, right hand, left foot, right foot
 HEAD, HAND_L, HAND_R, FOOT_L, FOOT_R = range(5)
@@ -72,9 +72,7 @@ def edge_graph(verts: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
     """The mesh's edges weighted by their lengths (shortest paths on them zigzag a little longer
     than the surface's; adding the lines across pairs of triangles measured worse: 12.4 against
     11.3 mm read-back on five hard poses)."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    e = e[e[:, 0] != e[:, 1]]
+    e = unique_edges(faces)
     w = np.linalg.norm(verts[e[:, 0]] - verts[e[:, 1]], axis=1) + 1e-9
     n = len(verts)
     g = sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n))

@@ -112,9 +112,9 @@ class Stance:
         t = load_template()
         ident = np.asarray(identity, dtype=np.float64)
         body = np.flatnonzero(t.components[t.faces[:, 0]] == 0)
-        pick = np.random.default_rng(0).choice(body, STANCE_TRIANGLES, replace=False)
-        self._faces = t.faces[np.sort(pick)]
-        self._neutral_inv = neutral_frames_inv(t)[np.sort(pick)]
+        pick = np.sort(np.random.default_rng(0).choice(body, STANCE_TRIANGLES, replace=False))
+        self._faces = t.faces[pick]
+        self._neutral_inv = neutral_frames_inv(t)[pick]
         frames = triangle_frames(ident, self._faces)
         turned = polar_rotation(frames @ self._neutral_inv)
         cos = (np.trace(turned, axis1=-2, axis2=-1) - 1.0) / 2.0
@@ -144,11 +144,11 @@ class Stance:
 
 
 def _rigid_carry(a: np.ndarray, b: np.ndarray, point: np.ndarray) -> np.ndarray:
-    """``point`` carried by the least-squares rigid motion of the points ``a`` onto ``b``."""
+    """``point`` carried by the least-squares rigid motion of the points ``a`` onto ``b`` (its
+    rotation: the polar rotation of their cross-covariance, Kabsch's)."""
     ca, cb = a.mean(0), b.mean(0)
-    u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
-    fix = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
-    return (point - ca) @ (u @ fix @ vt) + cb
+    r = polar_rotation(((b - cb).T @ (a - ca))[None])[0]
+    return r @ (point - ca) + cb
 
 
 # a source's foot is held still between two frames when its centroid moves less than PLANTED_MM
@@ -159,10 +159,19 @@ PLANTED_MM = (2.0, 8.0)
 NEAR_FLOOR_MM = (20.0, 40.0)
 
 
-def _fade(x: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
-    """1 up to bounds[0], 0 from bounds[1], linear between."""
+def fade(x, bounds: tuple[float, float]):
+    """1 up to bounds[0], 0 from bounds[1], linear between (elementwise)."""
     lo, hi = bounds
     return np.clip((hi - x) / (hi - lo), 0.0, 1.0)
+
+
+def feet(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Of (..., 13718, 3) bodies: (..., 2, 2) each foot's centroid over the floor and (..., 2) its
+    lowest height (left, right)."""
+    t = load_template()
+    idx = [np.flatnonzero(t.part_labels == t.part_names.index(n)) for n in ("foot.L", "foot.R")]
+    xy = np.stack([verts[..., i, :2].mean(-2) for i in idx], -2)
+    return xy, np.stack([verts[..., i, 2].min(-1) for i in idx], -1)
 
 
 class Planting:
@@ -175,30 +184,19 @@ class Planting:
     result covers its own ground. One per clip, fed the frames in order (``place``)."""
 
     def __init__(self):
-        t = load_template()
-        self._feet = [
-            np.flatnonzero(t.part_labels == t.part_names.index(n)) for n in ("foot.L", "foot.R")
-        ]
         self._shift = np.zeros(2)
         self._last = None  # the previous frame's (source feet, result feet as placed)
-
-    def _feet_of(self, verts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(2, 2) each foot's centroid over the floor, (2,) its lowest height."""
-        return (
-            np.stack([verts[i, :2].mean(0) for i in self._feet]),
-            np.array([verts[i, 2].min() for i in self._feet]),
-        )
 
     def place(self, result: np.ndarray, source: np.ndarray) -> np.ndarray:
         """(V, 3) float64: this frame's result moved over the floor; ``source`` is the frame's
         pose source, in the same frame and units (metres)."""
-        src_xy, src_low = self._feet_of(np.asarray(source, dtype=np.float64))
-        out_xy, _ = self._feet_of(np.asarray(result, dtype=np.float64))
-        near = _fade(1000.0 * (src_low - float(np.min(source[:, 2]))), NEAR_FLOOR_MM)
+        src_xy, src_low = feet(np.asarray(source, dtype=np.float64))
+        out_xy, _ = feet(np.asarray(result, dtype=np.float64))
+        near = fade(1000.0 * (src_low - float(np.min(source[:, 2]))), NEAR_FLOOR_MM)
         if self._last is not None:
             last_src, last_out = self._last
             step = src_xy - last_src
-            held = _fade(1000.0 * np.linalg.norm(step, axis=1), PLANTED_MM) * near
+            held = fade(1000.0 * np.linalg.norm(step, axis=1), PLANTED_MM) * near
             # the foot held firmer where it was, moved as the source's moved (both alike: between
             # them), and as far as it is held
             firm = held >= held.max()

@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .placement import fade
+from .surface import unique_edges
 from .template import load_template
 
 if TYPE_CHECKING:
@@ -32,8 +34,7 @@ SAME, OTHER = 0.003, 0.01
 def _edges() -> np.ndarray:
     t = load_template()
     faces = t.faces[np.all(t.components[t.faces] == 0, axis=1)]
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
+    e = unique_edges(faces)
     keep = np.random.default_rng(0).choice(len(e), size=min(N_EDGES, len(e)), replace=False)
     return e[np.sort(keep)]
 
@@ -56,7 +57,7 @@ class SameBody:
         return float(np.median(np.abs(_lengths(source) / self.lengths - 1.0)))
 
     def weight(self, source: np.ndarray) -> float:
-        return float(np.clip((OTHER - self.difference(source)) / (OTHER - SAME), 0.0, 1.0))
+        return float(fade(self.difference(source), (SAME, OTHER)))
 
     def blend(self, result: np.ndarray, source: Body) -> np.ndarray:
         """The result (V, 3) world space, or the source itself (its vertices where it stands)

@@ -23,6 +23,14 @@ def vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
+def unique_edges(faces: np.ndarray) -> np.ndarray:
+    """(E, 2) the edges of (F, 3) triangles, each once, lower index first; none from a vertex to
+    itself (a degenerate triangle's)."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    return e[e[:, 0] != e[:, 1]]
+
+
 def lowest_neighbour(faces: np.ndarray, n: int) -> np.ndarray:
     """(n,) each vertex's lowest-index 1-ring neighbour (``geometry.reference_neighbors``, numpy
     only); n for a vertex in no triangle."""

@@ -305,22 +305,12 @@ def family_pose(
     return clip_to_limits({k: p.get(k, 0.0) + jitter[k] for k in DOFS})
 
 
-def feet(clip: np.ndarray):
-    """(T, 2, 2) each foot's centroid over the floor, and (T, 2) its lowest height, metres, of
-    (T, 13718, 3) template bodies (left, right)."""
-    from ..template import load_template
-
-    t = load_template()
-    idx = [np.flatnonzero(t.part_labels == t.part_names.index(n)) for n in ("foot.L", "foot.R")]
-    xy = np.stack([clip[:, i, :2].mean(1) for i in idx], 1)
-    low = np.stack([clip[:, i, 2].min(1) for i in idx], 1)
-    return xy, low
-
-
 def planted_walk(cycle: np.ndarray, repeats: int = 3) -> np.ndarray:
     """A gait cycle posed in place (pelvis at the origin, as anny poses) made a walk that plants
     its feet: (T, 13718, 3) repeated ``repeats`` times and moved over the floor, frame by frame, so
     that the foot lower at each frame stays where it was at the frame before. float64."""
+    from ..placement import feet
+
     clip = np.concatenate([cycle] * repeats).astype(np.float64)
     xy, low = feet(clip)
     shift = np.zeros((len(clip), 2))

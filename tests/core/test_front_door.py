@@ -198,8 +198,8 @@ def test_a_foot_that_the_source_holds_on_its_floor_stays_held(samples):
     feet on the floor (the default) each foot that Ada holds still is still on Chloe too, where
     the pelvis placement slides it by the difference of their steps; moving and turning the clip
     moves and turns the result alike."""
-    from nit_addon.lab.poses import feet, planted_walk
-    from nit_addon.placement import rot_z
+    from nit_addon.lab.poses import planted_walk
+    from nit_addon.placement import feet, rot_z
     from nit_addon.template import load_template
 
     walk = samples["walk"].astype(np.float64)
