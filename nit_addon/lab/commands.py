@@ -25,6 +25,8 @@ def _make_dataset(a: argparse.Namespace) -> None:
         extreme_identities=a.extreme_identities,
         dressed_identities=a.dressed_identities,
         motion_frames=a.motion_frames,
+        pose_set=a.pose_set,
+        wide_identities=a.wide_identities,
         overwrite=a.overwrite,
         progress=not a.quiet,
     )
@@ -259,6 +261,18 @@ def add_commands(sub) -> None:
     p.add_argument("--dressed-identities", type=int, default=4)
     p.add_argument(
         "--motion-frames", type=int, default=16, help="frames per gait cycle of the motion set"
+    )
+    p.add_argument(
+        "--pose-set",
+        choices=("families", "hard", "mixed"),
+        default="families",
+        help="labelled poses: the families, the hard families at the joint limits, or both",
+    )
+    p.add_argument(
+        "--wide-identities",
+        type=float,
+        default=0.0,
+        help="share of labelled identities drawn towards the corners of the identity space",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overwrite", action="store_true")

@@ -72,13 +72,21 @@ def _round_pose(p: dict[str, float]) -> dict[str, float]:
     return {k: round(float(v), 3) for k, v in p.items()}
 
 
-def _labelled_poses(rng: np.random.Generator, n: int) -> list[tuple[str, dict]]:
-    """Pose 0 is the reference A-pose; the rest cycle through the families, every third one
-    random."""
+POSE_SETS = ("families", "hard", "mixed")
+
+
+def _labelled_poses(rng: np.random.Generator, n: int, pose_set: str = "families") -> list:
+    """Pose 0 is the reference A-pose. "families": the rest cycle through the families, every
+    third one random; "hard": through the hard families (``poses.HARD_FAMILIES``); "mixed": every
+    third one random, every third one hard, the others families."""
     out = [("rest", dict(REST_POSE))]
-    fam_i = 0
+    fam_i = hard_i = 0
     for k in range(1, n):
-        if k % 3 == 0:
+        if pose_set == "hard" or (pose_set == "mixed" and k % 3 == 2):
+            fam = P.HARD_FAMILIES[hard_i % len(P.HARD_FAMILIES)]
+            hard_i += 1
+            out.append((fam, _round_pose(P.hard_pose(fam, rng))))
+        elif k % 3 == 0:
             out.append(("random", _round_pose(P.random_pose(rng))))
         else:
             fam = P.FAMILIES[fam_i % len(P.FAMILIES)]
@@ -90,6 +98,8 @@ def _labelled_poses(rng: np.random.Generator, n: int) -> list[tuple[str, dict]]:
 def _resample(rng: np.random.Generator, family: str, attempt: int) -> tuple[str, dict]:
     if family == "random" or attempt >= MAX_TRIES // 2:
         return "random", _round_pose(P.random_pose(rng))
+    if family in P.HARD_FAMILIES:
+        return family, _round_pose(P.hard_pose(family, rng))
     return family, _round_pose(P.family_pose(family, rng))
 
 
@@ -182,10 +192,16 @@ def make_dataset(
     motion_frames: int = 16,
     overwrite: bool = False,
     progress: bool = True,
+    pose_set: str = "families",
+    wide_identities: float = 0.0,
 ) -> Path:
     """Generate ExtAnny into the folder ``out``, atomically: it is built beside ``out`` under a
     hidden temporary name and renamed into place only once complete, so a failure or Ctrl-C leaves
     nothing.
+
+    pose_set: the labelled poses (see ``_labelled_poses``). wide_identities: the share of the
+    labelled identities drawn by ``synth.sample_wide_identity`` (the first ones; which are held out
+    is drawn later, as for the others).
 
     The same arguments give byte-identical files. Returns ``out``.
     """
@@ -207,6 +223,10 @@ def make_dataset(
         < 0
     ):
         raise ValueError("counts must not be negative")
+    if pose_set not in POSE_SETS:
+        raise ValueError(f"unknown pose set {pose_set!r}; known: {', '.join(POSE_SETS)}")
+    if not 0.0 <= wide_identities <= 1.0:
+        raise ValueError(f"wide_identities is a share, in [0, 1]: got {wide_identities}")
     if out.exists() and not overwrite:
         raise FileExistsError(
             f"{out} already exists; pass overwrite=True (--overwrite) to replace it"
@@ -232,8 +252,14 @@ def make_dataset(
     shutil.rmtree(tmp, ignore_errors=True)
     bar = _Progress(total, progress, "ExtAnny")
     try:
-        lab_ids = [synth.sample_identity(rng, labels) for _ in range(identities)]
-        lab_poses = _labelled_poses(rng, poses)
+        n_wide = int(round(wide_identities * identities))
+        lab_ids = [
+            synth.sample_wide_identity(rng, labels)
+            if k < n_wide
+            else synth.sample_identity(rng, labels)
+            for k in range(identities)
+        ]
+        lab_poses = _labelled_poses(rng, poses, pose_set)
         lab_verts, lab_poses = _grid(body, check, lab_ids, lab_poses, rng, bar, stats)
         lab_identity = np.repeat(np.arange(identities), poses)
         lab_pose = np.tile(np.arange(poses), identities)
@@ -290,6 +316,8 @@ def make_dataset(
                 "extreme_identities": extreme_identities,
                 "dressed_identities": dressed_identities,
                 "motion_frames": motion_frames,
+                "pose_set": pose_set,
+                "wide_identities": wide_identities,
             },
             "units": "metres; Z up, facing -Y, pelvis (root bone head) at the origin",
             "pose_dofs": "anatomical joint angles in degrees, see nit_addon/poses.py",

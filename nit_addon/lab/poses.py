@@ -319,3 +319,159 @@ def planted_walk(cycle: np.ndarray, repeats: int = 3) -> np.ndarray:
         shift[k] = shift[k - 1] - (xy[k, s] - xy[k - 1, s])
     clip[:, :, :2] += shift[:, None, :]
     return clip
+
+
+# Poses at the edges of the joint ranges, harder than the families at full strength: the hard
+# validation set (issue 15) and a share of the training poses. Each is near its limits on purpose.
+HARD_FAMILIES = (
+    "overhead",
+    "overhead_forward",
+    "deep_squat",
+    "kneel_upright",
+    "seiza",
+    "cross_legged",
+    "kick_high",
+    "twist_bend",
+    "arms_folded",
+    "stride",
+    "sprint",
+    "lean_back",
+)
+
+
+def hard_pose(family: str, rng: np.random.Generator) -> dict[str, float]:
+    """A pose of a hard family (``HARD_FAMILIES``) at a random strength in [0.8, 1], with 4 degrees
+    of jitter on every joint."""
+    s = rng.uniform(0.8, 1.0)
+    side, other = ("L", "R") if rng.random() < 0.5 else ("R", "L")
+    d = 1.0 if rng.random() < 0.5 else -1.0
+    p: dict[str, float] = {}
+    if family == "overhead":  # arms straight up by abduction, the head back
+        p = {"neck.flex": -25 * s, "spine.flex": -10 * s}
+        p |= {f"shoulder.{x}.abd": 115 + 20 * s for x in SIDES}
+        p |= {f"shoulder.{x}.flex": rng.uniform(0, 30) for x in SIDES}
+        p |= {f"elbow.{x}.flex": rng.uniform(0, 25) for x in SIDES}
+    elif family == "overhead_forward":  # arms straight up by flexion, hands together
+        p = {"spine.flex": -15 * s}
+        p |= {f"shoulder.{x}.flex": 140 + 20 * s for x in SIDES}
+        p |= {f"shoulder.{x}.abd": rng.uniform(-10, 20) for x in SIDES}
+        p |= {f"shoulder.{x}.twist": rng.uniform(-40, 40) for x in SIDES}
+    elif family == "deep_squat":  # heels down, hips below the knees, arms forward for balance
+        p = {"spine.flex": 30 + 25 * s, "neck.flex": -20 * s, "pelvis.tilt": 10 * s}
+        for x in SIDES:
+            p |= {
+                f"hip.{x}.flex": 105 + 20 * s,
+                f"knee.{x}.flex": 125 + 20 * s,
+                f"ankle.{x}.flex": -25 - 5 * s,
+                f"hip.{x}.abd": 20 + 20 * s,
+                f"hip.{x}.twist": 15 * s * (1 if x == "L" else -1),
+                f"shoulder.{x}.flex": 60 + 30 * s,
+                f"shoulder.{x}.abd": -20,
+                f"elbow.{x}.flex": rng.uniform(0, 60),
+            }
+    elif family == "kneel_upright":  # on both knees, thighs upright, feet pointed back
+        p = {"spine.flex": rng.uniform(-10, 15)}
+        for x in SIDES:
+            p |= {
+                f"hip.{x}.flex": rng.uniform(-5, 25),
+                f"knee.{x}.flex": 85 + 15 * s,
+                f"ankle.{x}.flex": 35 + 10 * s,
+                f"shoulder.{x}.abd": rng.uniform(-40, 60),
+                f"elbow.{x}.flex": rng.uniform(0, 100),
+            }
+    elif family == "seiza":  # sitting on the heels
+        p = {"spine.flex": 10 * s}
+        for x in SIDES:
+            p |= {
+                f"hip.{x}.flex": 70 + 20 * s,
+                f"knee.{x}.flex": 135 + 10 * s,
+                f"ankle.{x}.flex": 40 + 5 * s,
+                f"shoulder.{x}.abd": -40,
+                f"shoulder.{x}.flex": 30 + 10 * s,
+                f"elbow.{x}.flex": 50 + 30 * s,
+            }
+    elif family == "cross_legged":  # sitting, the thighs spread and turned out, the shins crossed
+        p = {"spine.flex": 15 + 15 * s}
+        for x in SIDES:
+            p |= {
+                f"hip.{x}.flex": 75 + 20 * s,
+                f"hip.{x}.abd": 35 + 10 * s,
+                f"hip.{x}.twist": -(25 + 10 * s),
+                f"knee.{x}.flex": 120 + 20 * s,
+                f"shoulder.{x}.abd": -35,
+                f"shoulder.{x}.flex": 20 + 20 * s,
+                f"elbow.{x}.flex": 40 + 30 * s,
+            }
+    elif family == "kick_high":
+        p = {
+            f"hip.{side}.flex": 105 + 20 * s,
+            f"knee.{side}.flex": rng.uniform(0, 15),
+            f"ankle.{side}.flex": 30 * s,
+            f"knee.{other}.flex": 10 + 15 * s,
+            f"hip.{other}.flex": 10 * s,
+            "spine.flex": -15 * s,
+            "pelvis.tilt": -10 * s,
+        }
+        p |= {f"shoulder.{x}.abd": 30 + 40 * s for x in SIDES}
+        p |= {f"elbow.{x}.flex": 30 + 40 * s for x in SIDES}
+    elif family == "twist_bend":  # the trunk turned and bent to the side at once
+        p = {
+            "spine.twist": d * (35 + 10 * s),
+            "spine.side": (1 if rng.random() < 0.5 else -1) * (25 + 10 * s),
+            "spine.flex": rng.uniform(-15, 30),
+            "neck.twist": d * (30 + 30 * s),
+            "neck.side": rng.uniform(-30, 30),
+        }
+        p |= {f"shoulder.{x}.abd": rng.uniform(-40, 90) for x in SIDES}
+        p |= {f"shoulder.{x}.flex": rng.uniform(-30, 90) for x in SIDES}
+        p |= {f"elbow.{x}.flex": rng.uniform(0, 120) for x in SIDES}
+    elif family == "arms_folded":  # forearms crossed in front of the chest, elbows up
+        # (hands any nearer the opposite shoulders go through the chest: 20-48 mm on anny bodies)
+        for x in SIDES:
+            front = 15.0 if x == side else 0.0
+            p |= {
+                f"shoulder.{x}.abd": -25,
+                f"shoulder.{x}.flex": 70 + 10 * s + front,
+                f"shoulder.{x}.horiz": 15 + 10 * s,
+                f"elbow.{x}.flex": 95 + 10 * s - front / 2,
+            }
+    elif family == "stride":  # the longest walking step, both feet on the ground
+        p = {f"shoulder.{x}.abd": -35.0 for x in SIDES}
+        p |= {
+            f"hip.{side}.flex": 35 + 10 * s,
+            f"knee.{side}.flex": 5 + 10 * s,
+            f"ankle.{side}.flex": -15 * s,
+            f"hip.{other}.flex": -(15 + 10 * s),
+            f"knee.{other}.flex": 10 + 15 * s,
+            f"ankle.{other}.flex": 20 * s,
+            f"shoulder.{side}.flex": -30 * s,
+            f"shoulder.{other}.flex": 35 * s,
+            "spine.twist": (1 if side == "L" else -1) * 8 * s,
+        }
+        p |= {f"elbow.{x}.flex": 15 + 15 * s for x in SIDES}
+    elif family == "sprint":  # the run's flight phase at full stretch
+        p = {"spine.flex": 20 * s, "spine.twist": (1 if side == "L" else -1) * 15 * s}
+        p |= {
+            f"hip.{side}.flex": 80 + 25 * s,
+            f"knee.{side}.flex": 100 + 30 * s,
+            f"hip.{other}.flex": -(15 + 10 * s),
+            f"knee.{other}.flex": 30 + 30 * s,
+            f"ankle.{other}.flex": 35 * s,
+            f"shoulder.{side}.flex": -(40 + 20 * s),
+            f"shoulder.{other}.flex": 60 + 30 * s,
+        }
+        p |= {f"shoulder.{x}.abd": -30.0 for x in SIDES}
+        p |= {f"elbow.{x}.flex": 90 + 20 * s for x in SIDES}
+    elif family == "lean_back":  # a back bend, the arms thrown back
+        p = {"spine.flex": -(20 + 5 * s), "neck.flex": -(30 + 10 * s), "pelvis.tilt": -15 * s}
+        for x in SIDES:
+            p |= {
+                f"hip.{x}.flex": -(10 + 10 * s),
+                f"knee.{x}.flex": 15 + 20 * s,
+                f"shoulder.{x}.flex": -(25 + 15 * s),
+                f"shoulder.{x}.abd": rng.uniform(-20, 60),
+            }
+    else:
+        raise ValueError(f"unknown hard pose family {family!r}; known: {', '.join(HARD_FAMILIES)}")
+    jitter = {k: rng.normal(0.0, 4.0) for k in DOFS}
+    return clip_to_limits({k: p.get(k, 0.0) + jitter[k] for k in DOFS})

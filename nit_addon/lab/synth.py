@@ -72,6 +72,21 @@ def sample_extreme_identity(rng: np.random.Generator, labels: list[str]) -> Iden
     return Identity(ph, lc, "extreme")
 
 
+def sample_wide_identity(rng: np.random.Generator, labels: list[str]) -> Identity:
+    """Beyond sample_identity's plausible bodies, towards the extreme set: each phenotype at one of
+    its bounds with probability 0.4, else anywhere in its range (age from 0.15: no babies), and 15
+    to 35 local changes anywhere in [-1, 1]. For training: the encoder sees the corners of the
+    identity space without the extreme test identities' own draws."""
+    ph = {
+        k: float(rng.integers(2)) if rng.random() < 0.4 else float(rng.uniform(0, 1))
+        for k in PHENOTYPES
+    }
+    ph["age"] = float(np.clip(ph["age"], 0.15, 1.0))
+    chosen = rng.choice(len(labels), size=rng.integers(15, 36), replace=False)
+    lc = {labels[i]: _r(rng.uniform(-1, 1)) for i in sorted(chosen)}
+    return Identity({k: _r(v) for k, v in ph.items()}, lc, "wide")
+
+
 def sample_pose(rng: np.random.Generator, family_rate: float = 0.7) -> tuple[str, dict[str, float]]:
     """(family name or 'random', anatomical pose)."""
     if rng.random() < family_rate:

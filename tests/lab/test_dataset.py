@@ -196,3 +196,31 @@ def test_meta_records_every_parameter(tiny_dataset):
         len(p["dofs"]) == len(meta["poses"][0]["dofs"]) for p in meta["poses"] + meta["weak_poses"]
     )
     assert meta["generator"].startswith("nit-extanny")
+
+
+def test_hard_poses_and_wide_identities_are_asked_for_and_recorded(tmp_path):
+    """pose_set="mixed" puts hard families among the labelled poses, "hard" only them; a share of
+    the identities comes from the wide sampler; meta.json says so."""
+    pytest.importorskip("anny")
+    from nit_addon.lab import poses as P
+
+    kw = dict(weak_identities=0, extreme_identities=0, dressed_identities=0, motion_frames=0)
+    kw |= dict(test_identities=1, test_poses=1, seed=3, progress=False)
+    ds = load_dataset(
+        make_dataset(tmp_path / "mixed", identities=4, poses=7, pose_set="mixed", **kw)
+    )
+    fams = [p["family"] for p in ds.meta["poses"]]
+    assert any(f in P.HARD_FAMILIES for f in fams) and any(f in P.FAMILIES for f in fams)
+    hard = load_dataset(
+        make_dataset(
+            tmp_path / "hard", identities=4, poses=5, pose_set="hard", wide_identities=0.5, **kw
+        )
+    )
+    assert all(p["family"] in (*P.HARD_FAMILIES, "random") for p in hard.meta["poses"][1:])
+    kinds = [i["kind"] for i in hard.meta["identities"]]
+    assert kinds[:2] == ["wide", "wide"] and "wide" not in kinds[2:]
+    assert hard.meta["arguments"]["pose_set"] == "hard"
+    assert hard.meta["arguments"]["wide_identities"] == 0.5
+    with pytest.raises(ValueError, match="unknown pose set 'yoga'"):
+        make_dataset(tmp_path / "x", identities=4, poses=5, pose_set="yoga", **kw)
+    assert not (tmp_path / "x").exists()

@@ -58,3 +58,25 @@ def test_joint_angles_bend_the_anny_skeleton_the_anatomical_way():
     shoulder = joint(rest, "upperarm01.L")
     assert np.linalg.norm(bent - shoulder) < np.linalg.norm(joint(rest, "wrist.L") - shoulder) - 0.1
     assert bent[1] < joint(rest, "wrist.L")[1]  # the hand comes forward, not backward
+
+
+@pytest.mark.parametrize("family", P.HARD_FAMILIES)
+def test_hard_poses_reach_the_joint_limits_and_stay_within_them(family):
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        pose = P.hard_pose(family, rng)
+        assert set(pose) == set(P.DOFS)
+        for k, v in pose.items():
+            lo, hi = P.LIMITS[k]
+            assert lo <= v <= hi, (k, v)
+        # some joint within a fifth of its range from a limit: at an edge, not a mild pose
+        near = [
+            min(v - P.LIMITS[k][0], P.LIMITS[k][1] - v) / np.ptp(P.LIMITS[k])
+            for k, v in pose.items()
+        ]
+        assert min(n for n, k in zip(near, pose, strict=True) if abs(pose[k]) > 15) < 0.2
+
+
+def test_unknown_hard_family_is_named():
+    with pytest.raises(ValueError, match="unknown hard pose family 'moonwalk'"):
+        P.hard_pose("moonwalk", np.random.default_rng(0))
