@@ -30,7 +30,11 @@ def run_demo(out_png: str | Path, weights=None, n_show: int = 6) -> Path:
     rows = [(f"{s['meta']['walker']} (pose source)", walk)] + [
         (f"{n} (identity) in the walk", results[n]) for n in targets
     ]
-    ext = fit_extent(np.concatenate([walk[show], *[r[show] for _, r in rows[1:]]]), "side")
+    # one box per frame, all of one size: the walk moves forward, so each column follows it
+    boxes = np.array([fit_extent(np.stack([v[f] for _, v in rows]), "side") for f in show])
+    half = np.max(boxes[:, [1, 3]] - boxes[:, [0, 2]], axis=0) / 2
+    mid = (boxes[:, [0, 2]] + boxes[:, [1, 3]]) / 2
+    exts = [(m[0] - half[0], m[0] + half[0], m[1] - half[1], m[1] + half[1]) for m in mid]
     fig, axes = plt.subplots(
         len(rows), n_show + 1, figsize=(1.6 * (n_show + 1), 2.6 * len(rows)), dpi=100
     )
@@ -40,7 +44,7 @@ def run_demo(out_png: str | Path, weights=None, n_show: int = 6) -> Path:
         axes[r, 0].imshow(render(rest, faces, view="front"))
         axes[r, 0].set_title(f"{name}, rest", fontsize=7)
         for c, f in enumerate(show):
-            axes[r, c + 1].imshow(render(verts[f], faces, view="side", extent=ext))
+            axes[r, c + 1].imshow(render(verts[f], faces, view="side", extent=exts[c]))
             axes[r, c + 1].set_title(f"frame {f}" if r == 0 else "", fontsize=7)
         axes[r, 1].text(
             -0.1, 1.12, label, transform=axes[r, 1].transAxes, fontsize=8, weight="bold"

@@ -165,10 +165,15 @@ def _gait(phase: float, hip_amp: float, knee_amp: float, knee_base: float, arm_a
 
 
 def family_pose(
-    family: str, rng: np.random.Generator, strength: float | None = None, phase: float | None = None
+    family: str,
+    rng: np.random.Generator,
+    strength: float | None = None,
+    phase: float | None = None,
+    jitter: float = 3.0,
 ) -> dict[str, float]:
-    """A pose of a named family at a strength in [0.4, 1] (random if None), with a few degrees of
-    jitter on every joint. Walk and run take a gait phase in radians (random if None)."""
+    """A pose of a named family at a strength in [0.4, 1] (random if None), with ``jitter``
+    degrees (standard deviation) of noise on every joint. Walk and run take a gait phase in
+    radians (random if None); a smooth cycle needs jitter=0."""
     s = rng.uniform(0.4, 1.0) if strength is None else strength
     ph = rng.uniform(0, 2 * np.pi) if phase is None else phase
     side, other = ("L", "R") if rng.random() < 0.5 else ("R", "L")
@@ -301,8 +306,8 @@ def family_pose(
         p |= {f"elbow.{x}.flex": 30 + 30 * s for x in SIDES}
     else:
         raise ValueError(f"unknown pose family {family!r}; known: {', '.join(FAMILIES)}")
-    jitter = {k: rng.normal(0.0, 3.0) for k in DOFS}
-    return clip_to_limits({k: p.get(k, 0.0) + jitter[k] for k in DOFS})
+    noise = {k: rng.normal(0.0, jitter) for k in DOFS}
+    return clip_to_limits({k: p.get(k, 0.0) + noise[k] for k in DOFS})
 
 
 def planted_walk(cycle: np.ndarray, repeats: int = 3) -> np.ndarray:

@@ -36,16 +36,20 @@ def build(out: Path = SAMPLES_PATH) -> dict:
     rest_verts = body.generate([characters[n] for n in names], [rest] * len(names))
     rng = np.random.default_rng(0)
     walk = [
-        P.family_pose("walk", rng, strength=0.9, phase=2 * np.pi * k / N_FRAMES)
+        P.family_pose("walk", rng, strength=0.9, phase=2 * np.pi * k / N_FRAMES, jitter=0.0)
         for k in range(N_FRAMES)
     ]
     walker = characters["Ada"]
-    frames = body.generate([walker] * N_FRAMES, walk)
+    # one smooth gait cycle (no per-frame jitter) walked forward, the feet planted as a walk plants
+    # them (in place, as anny poses it, the feet slid 27-259 mm a frame: the demo never showed
+    # Planting at work)
+    frames = P.planted_walk(body.generate([walker] * N_FRAMES, walk), repeats=1)
     meta = {
         "characters": {n: characters[n].to_json() for n in names},
         "walker": "Ada",
         "frames": N_FRAMES,
         "walk_dofs": walk,
+        "walk_note": "feet planted: each frame moved so that the lower foot stays",
     }
     arrays = {f"rest_{n}": v for n, v in zip(names, rest_verts, strict=True)} | {"walk": frames}
     arrays = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}

@@ -136,7 +136,13 @@ def test_the_prior_method_behind_transfer_is_prior_transfer():
     a = nit.transfer(s["walk"][2], s["rest"]["Bruno"], method="prior")
     assert np.array_equal(a, nit.prior_transfer(s["walk"][2], s["rest"]["Bruno"]))
     seq = nit.transfer_sequence(s["walk"][:3], s["rest"]["Bruno"], method="prior")
-    assert np.array_equal(seq[2], a)
+    first = nit.transfer(s["walk"][0], s["rest"]["Bruno"], method="prior")
+    assert np.array_equal(seq[0], first)
+    # later frames of the (planted) walk are moved over the floor to hold a planted foot: the
+    # same body, shifted horizontally as a whole
+    d = seq[2].astype(np.float64) - a
+    assert np.abs(d[:, 2]).max() < 1e-6
+    assert np.abs(d[:, :2] - d[0, :2]).max() < 1e-5 and np.abs(d[0, :2]).max() > 1e-3
 
 
 def test_a_body_is_checked_once_and_passes_through():
