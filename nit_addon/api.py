@@ -512,6 +512,9 @@ def morph(
     *,
     ground: str = DEFAULT_GROUND,
     model: NIT | None = None,
+    pose_faces=None,
+    identity_a_faces=None,
+    identity_b_faces=None,
 ) -> np.ndarray:
     """Bodies between two identities in one pose (the paper's Fig. 8): the identity codes of A and
     B are interpolated, z = (1 - w) z_A + w z_B, and decoded on the pose source. For a network
@@ -519,9 +522,10 @@ def morph(
     of B.
 
     pose, identity_a, identity_b: (13718, 3) metres on the template, or Bodies; weights: a sequence
-    of w (0 is A, 1 is B; values outside [0, 1] extrapolate). Returns (len(weights), 13718, 3)
+    of w (0 is A, 1 is B; values outside [0, 1] extrapolate). Returns (len(weights), V, 3)
     float32, placed where the pose source is (``ground`` as for ``transfer``). Feed-forward: no
-    fine-tuning.
+    fine-tuning. pose_faces, identity_a_faces, identity_b_faces: as ``transfer``'s, for a side on
+    another mesh topology; with identity A on one, the bodies are on A's own mesh (V its vertices).
     """
     _check_choice("ground", ground, GROUNDS)
     from .inference import morph_codes
@@ -529,8 +533,12 @@ def morph(
     w = np.asarray(weights, dtype=np.float64).reshape(-1)
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("weights: expected one or more finite interpolation weights")
-    src = body(pose, "pose source")
-    ids = [body(x, f"identity {n}") for x, n in ((identity_a, "A"), (identity_b, "B"))]
+    src, floor, _ = _read_foreign(pose, pose_faces, "pose source")
+    ids, bindings = [], []
+    for x, f, n in ((identity_a, identity_a_faces, "A"), (identity_b, identity_b_faces, "B")):
+        b, _, binding = _read_foreign(x, f, f"identity {n}")
+        ids.append(b)
+        bindings.append(binding)
     net = _network(model)
     src_c, back, pelvis = to_canonical(src.vertices.astype(np.float64))
     ids_c = [to_canonical(x.vertices.astype(np.float64))[0] for x in ids]
@@ -540,7 +548,28 @@ def morph(
     # each body stood as one between A and B at rest would be
     mixed = [(1.0 - x) * ids[0].vertices + x * ids[1].vertices for x in w]
     out = np.stack([_stood(o, src, ground, Stance(m)) for o, m in zip(out, mixed, strict=True)])
-    return checked_result(_to_identity_labels(out, ids[0]).astype(np.float32), "the morph")
+    if bindings[0] is None:
+        return checked_result(_to_identity_labels(out, ids[0]).astype(np.float32), "the morph")
+    out = np.stack([bindings[0].apply(o) for o in out])
+    if ground == "contact":  # on the source's own mesh's floor, as a foreign transfer stands
+        out = np.stack([_on_floor(o, floor) for o in out])
+    return checked_result(out.astype(np.float32), "the morph")
+
+
+def _read_foreign(verts, faces, what: str):
+    """(the template Body, the floor: its lowest point as given, the binding that carries a result
+    back onto its own mesh or None) of a body on the template, the base mesh or, with ``faces``,
+    another topology (registered once per topology, as ``registration_for``)."""
+    reg = registration_for(verts, faces, what)
+    if reg is None:
+        b = body(verts, what)
+        return b, float(b.vertices[:, 2].min()) + float(b.origin[2]), None
+    from .registration import check_mesh_vertices
+
+    given = check_mesh_vertices(verts, what)
+    b = body(reg.read(given), what)
+    binding = _BINDINGS.get(b.key + reg.key.encode(), lambda: reg.bind(given))
+    return b, float(given[:, 2].min()), binding
 
 
 def to_identity_mesh(result: np.ndarray, identity) -> np.ndarray:

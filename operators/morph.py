@@ -49,11 +49,23 @@ class NIT_OT_morph_identity(NitOperator):
         roles = ("pose source", "identity A", "identity B")
         with inputs.unmasked(*objs):
             dg = context.evaluated_depsgraph_get()
-            bodies = [inputs.read_body(o, dg, r) for o, r in zip(objs, roles, strict=True)]
+            read = [inputs.read_input(o, dg, r) for o, r in zip(objs, roles, strict=True)]
+        (pose_b, pose_f), (a_b, a_f), (b_b, b_f) = read
         weights = np.linspace(0.0, 1.0, self.samples)
         model = dependencies.load_network(context)
-        morphs = core.morph(*bodies, weights, ground=self.ground.lower(), model=model)
-        morphs = core.to_identity_mesh(morphs, bodies[1])
+        morphs = core.morph(
+            pose_b,
+            a_b,
+            b_b,
+            weights,
+            ground=self.ground.lower(),
+            model=model,
+            pose_faces=pose_f,
+            identity_a_faces=a_f,
+            identity_b_faces=b_f,
+        )
+        if a_f is None:
+            morphs = core.to_identity_mesh(morphs, a_b)
         name = f"{ida.name} to {idb.name} in {pose.name}"
         made = outputs.new_result_object(context, ida, name, pose, morphs.shape[1])
         obj = made.obj

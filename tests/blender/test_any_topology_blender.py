@@ -43,6 +43,16 @@ def test_foreign_identity_through_the_operators(scene, addon, core):
     d, _ = cKDTree(want).query(got)
     assert np.median(d) < 0.02, np.median(d)
     assert abs(got[:, 2].min() - s["walk"][5][:, 2].min()) < 1e-3
+    # morphed from the foreign character to a template one: its slider's bodies on its own mesh
+    body(addon, "Bruno", s["rest"]["Bruno"], t.faces)
+    r = bpy.ops.nit.morph_identity(
+        identity_a="Lowpoly", identity_b="Bruno", pose_object="Walker", samples=3
+    )
+    assert r == {"FINISHED"}
+    morph = bpy.data.objects["Lowpoly to Bruno in Walker"]
+    assert len(morph.data.vertices) == n and "UVMap" in morph.data.uv_layers
+    keys = [k for k in morph.data.shape_keys.key_blocks if k.name.startswith("NIT morph")]
+    assert len(keys) == 3
     # retargeted: a shape key per frame on the foreign mesh
     del walk
     r = bpy.ops.nit.retarget_animation(

@@ -92,6 +92,28 @@ def test_foreign_sequence_and_prior(registration, samples, mesh, chloe_foreign):
     assert centred_error_mm(prior, seq[1]) < 25.0
 
 
+def test_morph_with_identity_a_and_the_pose_on_another_mesh(registration, samples, mesh):
+    """The morph's bodies are on identity A's own mesh; at w=0 as the transfer onto A, at w=1 the
+    template identity B on A's mesh; the pose source may be on another mesh too."""
+    walk = placed(samples["walk"][4])
+    bruno_foreign = placed(mesh.apply(samples["rest"]["Bruno"]))
+    chloe = samples["rest"]["Chloe"]
+    out = nit.morph(
+        mesh.apply(walk),
+        bruno_foreign,
+        chloe,
+        [0.0, 1.0],
+        pose_faces=mesh.faces,
+        identity_a_faces=registration,
+    )
+    assert out.shape == (2, mesh.n_vertices, 3) and out.dtype == np.float32
+    on_template = nit.morph(walk, samples["rest"]["Bruno"], chloe, [0.0, 1.0])
+    for k in range(2):
+        assert centred_error_mm(out[k], mesh.apply(on_template[k])) < 15.0
+    assert centred_error_mm(out[0], out[1]) > 10.0  # two bodies, not one
+    assert np.abs(out[:, :, 2].min(1) - mesh.apply(walk)[:, 2].min()).max() < 1e-4
+
+
 def test_identity_comes_back_as_itself(registration, chloe_foreign, mesh):
     # the identity as its own pose source: its own vertices back, within the network's error
     out = nit.transfer(
