@@ -196,6 +196,26 @@ def test_one_call_with_both_on_one_mesh_registers_the_standing_one(samples):
     assert np.array_equal(cached.read(ident), alone.read(ident))  # the fit is exactly repeatable
 
 
+def test_a_dressed_character_registers_with_its_hands_on_their_sides(samples):
+    """A garment layer (a jacket and a backpack, ExtAnny's displacement, on the body at rest) on a
+    mesh of another topology: the fit of each left/right labelling is judged on the whole body, so
+    the arms are not crossed over with the hands told left for right (305 mm read-back on an
+    ExtAnny dressed body before that judge)."""
+    from nit_addon.lab.synth import garment_displacement
+    from nit_addon.template import load_template
+
+    t = load_template()
+    rest = np.asarray(samples["rest"]["Chloe"], np.float64)
+    dressed = rest + garment_displacement(rest, ("backpack", "jacket"), t)
+    mesh = coarse(seed=21)  # a topology no other test registers
+    foreign = placed(mesh.apply(dressed))
+    reg = nit.register(foreign, mesh.faces)
+    err = 1000 * np.linalg.norm(reg.read(foreign) - placed(dressed), axis=1)
+    assert np.median(err) < 10.0, np.median(err)
+    for hand in ("hand.L", "hand.R"):
+        assert err[t.part_labels == t.part_names.index(hand)].mean() < 40.0, hand
+
+
 def test_a_box_is_refused():
     import trimesh
 
