@@ -28,8 +28,9 @@ test: $(STAMP)
 assets: $(STAMP)
 	$(BIN)/python -m nit_addon.lab.build_assets
 
-# The datasets (the default ExtAnny, whose test sets the README reports, the larger labelled set the
-# last run trains on, and a small one whose extreme identities validate the refinement's gate), and
+# The datasets (the default ExtAnny, whose test sets the README reports, the larger labelled set
+# nit-v4 and nit-v5 train on, a small one whose extreme identities validate the refinement's gate,
+# the set with wide identities and hard poses nit-v6 trains on, and the hard validation set), and
 # the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1 from
 # scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4 (see the README).
 data: $(STAMP)
@@ -38,6 +39,12 @@ data: $(STAMP)
 		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --seed 1 --overwrite
 	$(BIN)/nit make-dataset data/extanny-val --identities 8 --poses 10 --weak-identities 0 --test-identities 3 \
 		--test-poses 4 --extreme-identities 6 --dressed-identities 0 --motion-frames 0 --seed 11 --overwrite
+	$(BIN)/nit make-dataset data/extanny-wide --identities 64 --poses 80 --weak-identities 0 --test-identities 2 \
+		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
+		--wide-identities 0.4 --seed 2 --overwrite
+	$(BIN)/nit make-dataset data/extanny-hard --identities 8 --poses 14 --weak-identities 0 --test-identities 6 \
+		--test-poses 12 --extreme-identities 4 --dressed-identities 0 --motion-frames 0 --pose-set hard \
+		--seed 13 --overwrite
 
 V4_STEPS ?= 6678
 V5_STEPS ?= 9652

@@ -57,7 +57,11 @@ def main() -> None:
     p.add_argument("--weights", help="NIT safetensors (default: the shipped weights)")
     p.add_argument("--run", help="a training run folder: its latest checkpoint")
     p.add_argument("--max-triplets", type=int, default=60)
-    p.add_argument("--methods", default="prior,ff,refined", help="of prior, ff, refined, finetuned")
+    p.add_argument(
+        "--methods",
+        default="prior,ff,refined",
+        help="of prior, ff, refined, finetuned, finetuned+refined",
+    )
     p.add_argument("--sheet", help="PNG: the worst families' cases coloured by error")
     p.add_argument("--json", help="write the figures here")
     a = p.parse_args()
@@ -75,7 +79,8 @@ def main() -> None:
         "prior": baseline_methods()["rotation prior"],
         "ff": net["NIT feed-forward"],
         "refined": net["NIT refined"],
-        "finetuned": net["NIT fine-tuned (50 steps) + refined"],
+        "finetuned": net["NIT fine-tuned (50 steps)"],  # a clip's default: once per identity
+        "finetuned+refined": net["NIT fine-tuned (50 steps) + refined"],
     }
     methods = {m: every[m] for m in a.methods.split(",")}
     ds = load_dataset(a.dataset)

@@ -4,15 +4,21 @@ import pytest
 from nit_addon.lab import poses as P
 
 
-@pytest.mark.parametrize("family", P.FAMILIES)
-def test_family_poses_stay_within_joint_limits(family):
-    rng = np.random.default_rng(0)
+def _poses(sampler, family, seed=0):
+    """Five poses of a family, each checked to hold every DOF within its limits."""
+    rng = np.random.default_rng(seed)
     for _ in range(5):
-        pose = P.family_pose(family, rng)
+        pose = sampler(family, rng)
         assert set(pose) == set(P.DOFS)
         for k, v in pose.items():
             lo, hi = P.LIMITS[k]
             assert lo <= v <= hi, (k, v)
+        yield pose
+
+
+@pytest.mark.parametrize("family", P.FAMILIES)
+def test_family_poses_stay_within_joint_limits(family):
+    for pose in _poses(P.family_pose, family):
         assert max(abs(v) for v in pose.values()) > 15  # a family is a real pose, not jitter
 
 
@@ -62,13 +68,7 @@ def test_joint_angles_bend_the_anny_skeleton_the_anatomical_way():
 
 @pytest.mark.parametrize("family", P.HARD_FAMILIES)
 def test_hard_poses_reach_the_joint_limits_and_stay_within_them(family):
-    rng = np.random.default_rng(1)
-    for _ in range(5):
-        pose = P.hard_pose(family, rng)
-        assert set(pose) == set(P.DOFS)
-        for k, v in pose.items():
-            lo, hi = P.LIMITS[k]
-            assert lo <= v <= hi, (k, v)
+    for pose in _poses(P.hard_pose, family, seed=1):
         # some joint within a fifth of its range from a limit: at an edge, not a mild pose
         near = [
             min(v - P.LIMITS[k][0], P.LIMITS[k][1] - v) / np.ptp(P.LIMITS[k])
