@@ -68,7 +68,7 @@ def main() -> None:
 
     import torch
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(int(os.environ.get("NIT_THREADS", "2")))
     from nit_addon.geometry import per_vertex_error_mm
     from nit_addon.lab.dataset import load_dataset
     from nit_addon.lab.evaluate import baseline_methods, network_methods, result_sheet, triplets
