@@ -429,16 +429,7 @@ def _foreign_events(poses, identity, pose_faces, identity_faces, options):
     standing = _standing_frame(poses, pose_faces, identity, identity_faces)
     pose_reg = registration_for(standing, pose_faces, "pose source")
     frames = _Read(poses, pose_reg)
-    id_reg = registration_for(identity, identity_faces, "identity target")
-    binding = None
-    if id_reg is None:
-        ident = body(identity, "identity target")
-    else:
-        from .registration import check_mesh_vertices
-
-        given = check_mesh_vertices(identity, "identity target")
-        ident = body(id_reg.read(given), "identity target")
-        binding = _BINDINGS.get(ident.key + id_reg.key.encode(), lambda: id_reg.bind(given))
+    ident, _, binding = _read_foreign(identity, identity_faces, "identity target")
     # placed and planted on the frames as read; the floor is the source's own mesh's, below
     events = _template_events(
         frames, ident, method, finetune, steps, refine, reference, ground, model, chunk, False
