@@ -213,7 +213,31 @@ def _export(a: argparse.Namespace) -> None:
     motion = Path(a.metrics).with_name(Path(a.metrics).stem + "_motion.json") if a.metrics else None
     if motion is not None and motion.is_file():
         card["metrics"]["motion"] = json.loads(motion.read_text())
+    if a.average_with:
+        average_into(model, card, a.average_with, a.average_weight)
     print(f"wrote {save_model(model, a.output, card)}")
+
+
+def average_into(model, card: dict, other: Path, weight: float) -> None:
+    """The run's weights averaged with another NIT weights file of the same architecture (a
+    "model soup": runs of one lineage average well), ``weight`` being the other file's share; the
+    card records it and the other file's own card."""
+    from ..weights import load_model, model_card
+
+    if not 0.0 < weight < 1.0:
+        raise ValueError(f"--average-weight is the other file's share, in (0, 1): got {weight}")
+    theirs = load_model(other).state_dict()
+    mine = model.state_dict()
+    if set(theirs) != set(mine) or any(theirs[k].shape != mine[k].shape for k in mine):
+        raise ValueError(f"{other}: not the same network as the run's; cannot average them")
+    model.load_state_dict({k: (1 - weight) * mine[k] + weight * theirs[k] for k in mine})
+    before = model_card(other)
+    card["averaged"] = {
+        "with": str(other),
+        "their_share": weight,
+        "their_training": before.get("training"),
+        "their_data": before.get("data"),
+    }
 
 
 def _demo(a: argparse.Namespace) -> None:
@@ -325,6 +349,12 @@ def add_commands(sub) -> None:
         "--metrics", type=Path, help="JSON from `nit evaluate --json` for the model card"
     )
     p.add_argument("--machine", help="where it trained, for the card")
+    p.add_argument(
+        "--average-with", type=Path, help="average the weights with this NIT weights file"
+    )
+    p.add_argument(
+        "--average-weight", type=float, default=0.5, help="the other file's share (default 0.5)"
+    )
     p.set_defaults(func=_export)
 
     p = sub.add_parser(

@@ -362,7 +362,7 @@ def motion_evaluation(
                     finetune="none" if refined else m,
                     model=model,
                     refine=refined,
-                    _steps=finetune_steps,
+                    finetune_steps=finetune_steps,
                 )
             out[m]["seconds"] += time.time() - t0
             pred = pred.astype(np.float64)

@@ -78,6 +78,16 @@ def test_motion_evaluation_reports_error_and_jitter(tiny_dataset):
     assert 0 < res["prior"]["error_mm"] < 60 and res["prior"]["jitter_mm"] > 0
 
 
+def test_motion_evaluation_runs_every_network_mode(tiny_dataset, tiny_model):
+    """Every mode reaches transfer_sequence with options it takes (a renamed keyword once broke
+    `nit evaluate --set motion` for every network mode while the prior-only test passed)."""
+    from nit_addon.lab.evaluate import motion_evaluation
+
+    res = motion_evaluation(tiny_dataset, model=tiny_model[0], max_cases=1, finetune_steps=2)
+    assert set(res) == {"prior", "none", "identity", "frame", "refined"}
+    assert all(np.isfinite(r["error_mm"]) and r["error_mm"] > 0 for r in res.values())
+
+
 def test_the_self_set_asks_a_body_to_come_back_as_itself(tiny_dataset):
     from nit_addon.lab.evaluate import triplets
 

@@ -152,3 +152,31 @@ def test_mirrored_triplets_change_the_training(tiny_dataset, tmp_path):
     mirrored_cfg = TrainConfig(**{**cfg.__dict__, "max_steps": 2, "mirror": True})
     mirrored = train(mirrored_cfg, tmp_path / "mirror", progress=False)
     assert plain["checksums"] != mirrored["checksums"]
+
+
+def test_exported_weights_can_be_averaged_with_another_file(tiny_dataset, tmp_path):
+    """export-weights --average-with: the run's weights and another file's mixed by the share
+    given, recorded in the card; another network's file is refused."""
+    from nit_addon import WEIGHTS_PATH, load_model, model_card, new_model, save_model
+    from nit_addon.lab.commands import average_into
+    from nit_addon.model import ModelConfig
+
+    run = tmp_path / "run"
+    train(
+        TrainConfig(dataset=str(tiny_dataset.path), batch_size=4, max_steps=2), run, progress=False
+    )
+    model = new_model()
+    model.load_state_dict(torch.load(run / "checkpoint.pt", weights_only=True)["model"])
+    mine = {k: v.clone() for k, v in model.state_dict().items()}
+    card = {}
+    average_into(model, card, WEIGHTS_PATH, 0.7)
+    theirs = load_model(WEIGHTS_PATH).state_dict()
+    for k, v in model.state_dict().items():
+        assert torch.allclose(v, 0.3 * mine[k] + 0.7 * theirs[k], atol=1e-7)
+    assert card["averaged"]["their_share"] == 0.7
+    assert card["averaged"]["their_training"] == model_card()["training"]
+    other = save_model(new_model(ModelConfig(latent=16)), tmp_path / "other.safetensors")
+    with pytest.raises(ValueError, match="not the same network"):
+        average_into(model, {}, other, 0.5)
+    with pytest.raises(ValueError, match="share"):
+        average_into(model, {}, WEIGHTS_PATH, 1.5)
