@@ -50,6 +50,11 @@ def cannot_write_in(folder: str | os.PathLike) -> str | None:
         return e.strerror or str(e)
     finally:
         for path in made:  # innermost first
-            if path.is_dir() and not any(path.iterdir()):
-                path.rmdir()
+            # another process may ask at once about the same new folder: it may have removed it
+            # already, or written in it since; either way it is not ours to remove
+            try:
+                if path.is_dir() and not any(path.iterdir()):
+                    path.rmdir()
+            except OSError:
+                break
     return None

@@ -147,13 +147,20 @@ def test_sequence_modes(samples, shipped_model):
     ident = np.asarray(samples["rest"]["Bruno"])
     none = transfer_sequence(poses, ident, finetune="none", model=model)
     assert none.shape == poses.shape
+
+    def same_up_to_planting(a, b):
+        """The same body, moved over the floor as a whole (the walk plants its feet, so a clip's
+        later frames are moved to hold the planted foot)."""
+        d = np.asarray(a, np.float64) - b
+        return np.abs(d[:, 2]).max() < 1e-5 and np.abs(d[:, :2] - d[0, :2]).max() < 1e-5
+
+    one = transfer(poses[1], ident, finetune_steps=0, model=model, refine=False)
+    assert same_up_to_planting(none[1], one)
     assert np.allclose(
-        none[1], transfer(poses[1], ident, finetune_steps=0, model=model, refine=False), atol=1e-5
+        none[0], transfer(poses[0], ident, finetune_steps=0, model=model, refine=False), atol=1e-5
     )
     refined = transfer_sequence(poses[:2], ident, finetune="none", model=model, refine=True)
-    assert np.allclose(
-        refined[1], transfer(poses[1], ident, finetune_steps=0, model=model), atol=1e-5
-    )
+    assert same_up_to_planting(refined[1], transfer(poses[1], ident, finetune_steps=0, model=model))
     assert (
         transfer_sequence(poses, ident, finetune="identity", model=model, finetune_steps=3).shape
         == poses.shape
