@@ -539,11 +539,14 @@ def morph(
     # each body stood as one between A and B at rest would be
     mixed = [(1.0 - x) * ids[0].vertices + x * ids[1].vertices for x in w]
     out = np.stack([_stood(o, src, ground, Stance(m)) for o, m in zip(out, mixed, strict=True)])
+    if bindings[0] is not None:
+        out = np.stack([bindings[0].apply(o) for o in out])
+    if ground == "contact" and (pose_faces is not None or bindings[0] is not None):
+        # on the source's own mesh's floor, as a foreign transfer stands (a source read through
+        # its registration has its lowest point a few mm off its mesh's)
+        out = np.stack([_on_floor(o, floor) for o in out])
     if bindings[0] is None:
         return checked_result(_to_identity_labels(out, ids[0]).astype(np.float32), "the morph")
-    out = np.stack([bindings[0].apply(o) for o in out])
-    if ground == "contact":  # on the source's own mesh's floor, as a foreign transfer stands
-        out = np.stack([_on_floor(o, floor) for o in out])
     return checked_result(out.astype(np.float32), "the morph")
 
 

@@ -5,9 +5,12 @@ Two steps:
    shape space of anny's rest bodies, the bone heads as a function of it, anny's skinning weights
    and bone tree) is posed by linear blend skinning and fitted to the mesh by robust two-way
    closest points (Geman-McClure): from starts placed by geodesic landmarks (``landmarks``), or
-   several turns about Z with the arms down (A-pose) or out (T-pose), keeping the best; the last
-   steps by closest points alone. Shape and pose make the template's vertices land where they
-   belong on the body (a bare closest-point fit slides along the surface: TOPOLOGY.md).
+   several turns about Z with the arms down (A-pose) or out (T-pose), keeping the best, then that
+   best with its pelvis tipped forward and back; the last steps by closest points alone. Each
+   joint's turn costs what the body allows (``_joint_stiffness``: the pelvis one bone, twist
+   bones turning about their length, the knee a hinge). Shape and pose make the template's
+   vertices land where they belong on the body (a bare closest-point fit slides along the
+   surface: TOPOLOGY.md).
 2. **Non-rigid refinement.** Each template vertex is pulled to its closest point on the mesh,
    with a Laplacian stiffness on the displacement from the rig's fit that falls over a few steps.
 
@@ -16,6 +19,7 @@ torch and scipy; no anny.
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 from functools import cache
@@ -40,6 +44,13 @@ YAWS = 8  # turns about Z tried at the start
 STEPS = (30, 80, 60, 300, 70)  # coarse per start; all parameters, far then near; fine; last
 SIGMAS = (0.12, 0.15, 0.05, 0.015)  # Geman-McClure scale of each step, metres (fine and last)
 STIFFNESS = (3.0, 1.0, 0.3, 0.1)  # the refinement's Laplacian weights, step by step
+FREE_TURN = 3e-6  # the fit's cost of a joint's turn, per rad^2: most joints
+STIFF_TURN = 1e-3  # the pelvis halves, and a twist bone across its length
+GIRDLE_TURN = 1e-4  # the clavicle and the shoulder blade
+HINGE_TURN = 3e-4  # the knee about any axis but its hinge
+# the pelvis tipped forward and back, tried last (axis, degrees; twisted 12 degrees either way as
+# well: the same mean on the 12 triplets of benchmarks/registration.py, for 3 s more)
+PELVIS_TILTS = (("x", -30.0), ("x", 30.0))
 MAX_PULL_M = 0.04  # a template vertex farther than this from the mesh is not pulled
 T_POSE_DEG = 45.0  # the arms raised from the rig's A-pose to horizontal
 LANDMARK_PULL = (80, 0.05)  # steps and rate of a landmark start's pull to the rings alone
@@ -81,6 +92,7 @@ class Rig:
 
         self.bones = json.loads(a["meta_json"].tobytes().decode())["bone_labels"]
         self.n_components = len(self.basis)
+        self.stiffness = torch.from_numpy(_joint_stiffness(self).astype(np.float32))
 
     def bone(self, name: str) -> int:
         return self.bones.index(name)
@@ -126,6 +138,41 @@ class Rig:
             )
             self.levels.append((torch.from_numpy(bones), parents))
         self.unorder = torch.from_numpy(position)
+
+
+def _joint_stiffness(rig: Rig) -> np.ndarray:
+    """(bones, 3, 3): each bone's turn r costs r^T K r in the fit. A human's joints are not 104
+    free ball joints: the two halves of the pelvis are one bone, a twist bone (upper arm, forearm,
+    thigh, shin) turns about its own length only, the knee bends about one axis, and the clavicle
+    and shoulder blade move a little. Without this the fit spread a hip's bend over the pelvis
+    halves and a shoulder's over the clavicle and twist bones, and the skin slid along the limbs
+    (a deep squat read back 45 mm off on the thighs, 43 on the upper arms)."""
+    heads = rig.heads_mean.numpy().astype(np.float64)
+    eye = np.eye(3)
+    k = np.tile(FREE_TURN * eye, (len(rig.bones), 1, 1))
+
+    def along(bone: str, child: str) -> np.ndarray:
+        a = heads[rig.bone(child)] - heads[rig.bone(bone)]
+        return a / np.linalg.norm(a)
+
+    for s in ("L", "R"):
+        k[rig.bone(f"pelvis.{s}")] = STIFF_TURN * eye
+        for b in (f"clavicle.{s}", f"shoulder01.{s}"):
+            k[rig.bone(b)] = GIRDLE_TURN * eye
+        twists = (
+            (f"upperarm02.{s}", f"lowerarm01.{s}"),
+            (f"lowerarm02.{s}", f"wrist.{s}"),
+            (f"upperleg02.{s}", f"lowerleg01.{s}"),
+            (f"lowerleg02.{s}", f"foot.{s}"),
+        )
+        for bone, child in twists:  # free about the bone's length, stiff across it
+            a = along(bone, child)
+            k[rig.bone(bone)] = STIFF_TURN * (eye - np.outer(a, a)) + FREE_TURN * np.outer(a, a)
+        hinge = eye[0]  # the knee bends about X (lab.poses: knee flexion +X)
+        k[rig.bone(f"lowerleg01.{s}")] = HINGE_TURN * (eye - np.outer(hinge, hinge)) + (
+            FREE_TURN * np.outer(hinge, hinge)
+        )
+    return k
 
 
 @cache
@@ -239,11 +286,45 @@ class _Params:
         self.trans = torch.as_tensor(trans, dtype=torch.float32).clone().requires_grad_(True)
         self.log_scale = torch.tensor(float(log_scale), requires_grad=True)
 
+    def tilted(self, rig: Rig, axis: str, degrees: float) -> _Params:
+        """A copy with the root turned about one of its own axes ("x": left-right, tipping the
+        pelvis; "z": up, twisting it), the thighs and the spine turned back so that the legs and
+        the trunk stay about where they were (the hip joints, off the root's axis, move a
+        little)."""
+        from scipy.spatial.transform import Rotation
+
+        q = copy.copy(self)
+        rot = self.rot.detach().numpy().astype(np.float64).copy()
+        root = Rotation.from_rotvec(rot[0])
+        tip = Rotation.from_euler(axis, degrees, degrees=True)
+        back = (root * tip).inv() * root  # the root's change, seen from its children
+        rot[0] = (root * tip).as_rotvec()
+        b = rig.bone("spine05")
+        rot[b] = (back * Rotation.from_rotvec(rot[b])).as_rotvec()
+        for s in ("L", "R"):  # a thigh's turn, seen through its pelvis half
+            half, b = (
+                Rotation.from_rotvec(rot[rig.bone(f"pelvis.{s}")]),
+                rig.bone(f"upperleg01.{s}"),
+            )
+            rot[b] = (half.inv() * back * half * Rotation.from_rotvec(rot[b])).as_rotvec()
+        q.rot = torch.from_numpy(rot.astype(np.float32)).requires_grad_(True)
+        q.beta = self.beta.detach().clone().requires_grad_(True)
+        q.trans = self.trans.detach().clone().requires_grad_(True)
+        q.log_scale = self.log_scale.detach().clone().requires_grad_(True)
+        return q
+
     def pose(self, rig: Rig, subset=None):
         return rig.pose(self.beta, self.rot, self.trans, self.log_scale, subset)
 
-    def regulariser(self) -> torch.Tensor:
-        return 2e-7 * (self.beta**2).sum() + 3e-6 * (self.rot[1:] ** 2).sum()
+    def regulariser(self, rig: Rig, free: bool = False) -> torch.Tensor:
+        """Small shapes and turns; free: every joint alike (the pull to the landmarks, where a
+        limb swings far and a stiff twist bone held a lunge's hand 200 mm off)."""
+        r = self.rot[1:]
+        if free:
+            turn = FREE_TURN * (r**2).sum()
+        else:
+            turn = torch.einsum("bi,bij,bj->", r, rig.stiffness[1:], r)
+        return 2e-7 * (self.beta**2).sum() + turn
 
 
 @cache
@@ -285,7 +366,7 @@ class _Landmarks:
         opt = torch.optim.Adam([params.rot, params.trans, params.log_scale], lr=lr)
         for _ in range(steps):
             opt.zero_grad()
-            (self(params, rig, far=True) + params.regulariser()).backward()
+            (self(params, rig, far=True) + params.regulariser(rig, free=True)).backward()
             params.trans.grad *= 0.25
             params.log_scale.grad *= 0.25
             opt.step()
@@ -342,7 +423,7 @@ def _optimise(params: _Params, rig, objective, subset, steps, sigma, which, lr=0
             normals = vertex_normals(x.detach().numpy().astype(np.float64), faces)[objective.body]
             x = x[objective.body]
         loss = objective(x, sigma, normals, objective.body if full else subset.numpy())
-        total = loss + params.regulariser()
+        total = loss + params.regulariser(rig)
         if marks is not None:
             total = total + marks[1] * marks[0](params, rig)
         total.backward()
@@ -427,13 +508,26 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
         with torch.no_grad():
             loss = _two_way_mm(p.pose(rig).numpy().astype(np.float64)[body], samples, surface)
         if best is None or loss < best[0]:
-            best = (loss, p)
-        tell(0.3 + 0.55 * (rank + 1) / len(kept))
+            best = (loss, p, lm, obj)
+        tell(0.3 + 0.5 * (rank + 1) / len(kept))
+    # the pelvis tipped forward and back with the thighs and the trunk held: a deep squat's or a
+    # kneeling body's hips fit about as well with the pelvis tipped 30 degrees and the bend
+    # shared out between it and the spine (the skin then slides 40 mm over the hips)
+    _, p0, lm, obj = best
+    for axis, tilt in PELVIS_TILTS:
+        q = p0.tilted(rig, axis, tilt)
+        marks = lm and (lm, LANDMARK_WEIGHT[2])
+        _optimise(q, rig, obj, coarse, STEPS[2], SIGMAS[2], "all", marks=marks)
+        with torch.no_grad():
+            loss = _two_way_mm(q.pose(rig).numpy().astype(np.float64)[body], samples, surface)
+        if loss < best[0]:
+            best = (loss, q, lm, obj)
+        tell(0.8 + 0.05 * (PELVIS_TILTS.index((axis, tilt)) + 1) / len(PELVIS_TILTS))
     # the fine steps by closest points alone: the extremities' distances served to find the pose
     # and would now pull the limbs along themselves (a mesh's foot tip without toes is 30 mm from
     # the template's); many steps on a subset first (70 on the whole body stopped the thighs 19 mm
     # low on a standing body)
-    _, p = best
+    _, p, _, _ = best
     _optimise(p, rig, objective, fine, STEPS[3], SIGMAS[3], "all", lr=0.01)
     _optimise(p, rig, objective, None, STEPS[4], SIGMAS[3], "all", lr=0.01)
     tell(0.85)

@@ -114,6 +114,20 @@ def test_morph_with_identity_a_and_the_pose_on_another_mesh(registration, sample
     assert np.abs(out[:, :, 2].min(1) - mesh.apply(walk)[:, 2].min()).max() < 1e-4
 
 
+def test_morph_of_template_identities_stands_on_a_foreign_sources_floor(
+    registration, samples, mesh
+):
+    """Bodies on the template, the pose source on another mesh: on that mesh's own floor, not on
+    the floor of the template body read from it (a few mm apart), as transfer stands them."""
+    walk = mesh.apply(placed(samples["walk"][4]))
+    rest = samples["rest"]
+    out = nit.morph(walk, rest["Bruno"], rest["Chloe"], [0.0, 0.5], pose_faces=registration)
+    assert out.shape == (2, 13718, 3)
+    assert np.abs(out[:, :, 2].min(1) - walk[:, 2].min()).max() < 1e-4
+    one = nit.transfer(walk, rest["Bruno"], pose_faces=registration, refine=False)
+    assert abs(one[:, 2].min() - walk[:, 2].min()) < 1e-4
+
+
 def test_identity_comes_back_as_itself(registration, chloe_foreign, mesh):
     # the identity as its own pose source: its own vertices back, within the network's error
     out = nit.transfer(
@@ -167,6 +181,31 @@ def test_a_crouching_mesh_registers(mesh):
     reg = nit.register(foreign, mesh.faces)
     err = 1000 * np.linalg.norm(reg.read(foreign) - placed(body), axis=1)
     assert np.median(err) < 10.0 and err.mean() < 20.0, (np.median(err), err.mean())
+
+
+def test_the_fits_pelvis_tilt_keeps_the_limbs_and_trunk_in_place():
+    """The fit's last tries tip and twist the pelvis with the thighs and the back turned back:
+    the head and the feet stay about where they were while the hips turn."""
+    import torch
+
+    from nit_addon.fitting import _Params, load_rig
+
+    rig = load_rig()
+    t = nit.load_template()
+    p = _Params(rig, 0.7, 0.0, np.zeros(3), 0.0)
+    with torch.no_grad():  # a crouch, as crouching_body
+        for side in ("L", "R"):
+            p.rot[rig.bone(f"upperleg01.{side}")] = torch.tensor([-1.7, 0.0, 0.0])
+            p.rot[rig.bone(f"lowerleg01.{side}")] = torch.tensor([2.0, 0.0, 0.0])
+    with torch.no_grad():
+        before = p.pose(rig).numpy()
+        for axis, deg in (("x", 30.0), ("x", -30.0), ("z", 12.0)):
+            after = p.tilted(rig, axis, deg).pose(rig).numpy()
+            moved = 1000 * np.linalg.norm(after - before, axis=1)
+            part = {name: t.part_labels == k for k, name in enumerate(t.part_names)}
+            for name in ("head", "foot.L", "foot.R", "shin.L", "shin.R"):
+                assert moved[part[name]].mean() < 25.0, (axis, deg, name, moved[part[name]].mean())
+            assert moved[part["hips"]].mean() > 8.0  # the hips themselves turned
 
 
 def test_a_sequence_registers_on_its_most_standing_frame(samples):
