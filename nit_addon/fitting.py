@@ -316,14 +316,10 @@ class _Params:
     def pose(self, rig: Rig, subset=None):
         return rig.pose(self.beta, self.rot, self.trans, self.log_scale, subset)
 
-    def regulariser(self, rig: Rig, free: bool = False) -> torch.Tensor:
-        """Small shapes and turns; free: every joint alike (the pull to the landmarks, where a
-        limb swings far and a stiff twist bone held a lunge's hand 200 mm off)."""
+    def regulariser(self, rig: Rig) -> torch.Tensor:
+        """Small shapes, and turns costed joint by joint (``_joint_stiffness``)."""
         r = self.rot[1:]
-        if free:
-            turn = FREE_TURN * (r**2).sum()
-        else:
-            turn = torch.einsum("bi,bij,bj->", r, rig.stiffness[1:], r)
+        turn = torch.einsum("bi,bij,bj->", r, rig.stiffness[1:], r)
         return 2e-7 * (self.beta**2).sum() + turn
 
 
@@ -366,7 +362,7 @@ class _Landmarks:
         opt = torch.optim.Adam([params.rot, params.trans, params.log_scale], lr=lr)
         for _ in range(steps):
             opt.zero_grad()
-            (self(params, rig, far=True) + params.regulariser(rig, free=True)).backward()
+            (self(params, rig, far=True) + params.regulariser(rig)).backward()
             params.trans.grad *= 0.25
             params.log_scale.grad *= 0.25
             opt.step()
