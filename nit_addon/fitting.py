@@ -51,6 +51,7 @@ HINGE_TURN = 3e-4  # the knee about any axis but its hinge
 # the pelvis tipped forward and back, tried last (axis, degrees; twisted 12 degrees either way as
 # well: the same mean on the 12 triplets of benchmarks/registration.py, for 3 s more)
 PELVIS_TILTS = (("x", -30.0), ("x", 30.0))
+RETRY_MARGIN_MM = 0.5  # how much nearer the geodesic pairs' second try must come to be kept
 MAX_PULL_M = 0.04  # a template vertex farther than this from the mesh is not pulled
 T_POSE_DEG = 45.0  # the arms raised from the rig's A-pose to horizontal
 LANDMARK_PULL = (80, 0.05)  # steps and rate of a landmark start's pull to the rings alone
@@ -523,18 +524,31 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     # and would now pull the limbs along themselves (a mesh's foot tip without toes is 30 mm from
     # the template's); many steps on a subset first (70 on the whole body stopped the thighs 19 mm
     # low on a standing body)
-    _, p, _, _ = best
-    _optimise(p, rig, objective, fine, STEPS[3], SIGMAS[3], "all", lr=0.01)
-    _optimise(p, rig, objective, None, STEPS[4], SIGMAS[3], "all", lr=0.01)
+    found, p, _, obj = best
+    q = p.tilted(rig, "x", 0.0)  # a copy, for a second try
+    rig_residual, x = _settle(p, rig, objective, fine, samples, surface, body)
+    if rig_residual > found and obj is not objective:
+        # closest points alone threw a limb off where they should only have settled it (a lunge's
+        # hand on its knee went 13 -> 180 mm onto the thigh): again with the pairs found by
+        # geodesic distance too, kept where clearly nearer (two settled fits differ by tenths)
+        again = _settle(q, rig, obj, fine, samples, surface, body)
+        if again[0] < rig_residual - RETRY_MARGIN_MM:
+            rig_residual, x = again
     tell(0.85)
-    with torch.no_grad():
-        x = p.pose(rig).numpy().astype(np.float64)
-    rig_residual = _two_way_mm(x[body], samples, surface)
     rig_x = x
     x = refine_onto(x, surface)
     _, _, _, dist = surface.closest(x[body])
     tell(1.0)
     return Fit(x, rig_residual, float(1000 * dist.mean()), time.perf_counter() - t0, rig_x)
+
+
+def _settle(p: _Params, rig: Rig, objective, fine, samples, surface, body):
+    """The fine steps (a subset, then all vertices) on p: (the two-way distance, the vertices)."""
+    _optimise(p, rig, objective, fine, STEPS[3], SIGMAS[3], "all", lr=0.01)
+    _optimise(p, rig, objective, None, STEPS[4], SIGMAS[3], "all", lr=0.01)
+    with torch.no_grad():
+        x = p.pose(rig).numpy().astype(np.float64)
+    return _two_way_mm(x[body], samples, surface), x
 
 
 def _mesh_landmarks(verts, faces) -> list[_Landmarks]:
