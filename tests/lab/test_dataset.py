@@ -152,25 +152,24 @@ def test_ctrl_c_leaves_nothing_behind(tmp_path):
         "--weak-identities",
         "0",
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Ctrl-C as a terminal sends it, whatever this run inherited: a run started in the background
+    # of a shell without job control ignores SIGINT, Python then keeps it ignored, and the build
+    # ran to its end (two CI runs started with "sh -c '...' &")
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.time() + 120
     while time.time() < deadline and not any(
         p.name.startswith(".big.tmp") for p in tmp_path.iterdir()
     ):
         time.sleep(0.2)
     time.sleep(1.0)
-    # as a user presses Ctrl-C again where the first press is not answered (a CI run saw one
-    # build finish after it; a library's bare except may swallow one), up to a minute
-    for _ in range(12):
-        proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=5)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    else:
-        proc.kill()
-        _, err = proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "nothing was written" in err
     assert list(tmp_path.iterdir()) == []
