@@ -154,22 +154,30 @@ def test_save_load_and_damaged_files(registration, chloe_foreign, tmp_path):
         registration.read(np.zeros((100, 3)))
 
 
-def crouching_body() -> np.ndarray:
-    """The rig's mean body crouched (hips and knees bent far, arms reaching forward), posed by
-    the rig's own skinning: a template body far from any start of the fit."""
+def crouch(rig):
+    """The rig's bones' turns of a crouch: hips and knees bent far, arms reaching forward."""
     import torch
 
-    from nit_addon.fitting import load_rig
-
-    rig = load_rig()
     rot = torch.zeros(len(rig.bones), 3)
     for side, out in (("L", 1.0), ("R", -1.0)):
         rot[rig.bone(f"upperleg01.{side}")] = torch.tensor([-1.7, 0.0, 0.0])
         rot[rig.bone(f"lowerleg01.{side}")] = torch.tensor([2.0, 0.0, 0.0])
         rot[rig.bone(f"upperarm01.{side}")] = torch.tensor([-1.3, -out * 0.7, 0.0])
+    return rot
+
+
+def crouching_body() -> np.ndarray:
+    """The rig's mean body crouched, posed by the rig's own skinning: a template body far from
+    any start of the fit."""
+    import torch
+
+    from nit_addon.fitting import load_rig
+
+    rig = load_rig()
     zero = torch.zeros(rig.n_components)
     with torch.no_grad():
-        return rig.pose(zero, rot, torch.zeros(3), torch.tensor(0.0)).numpy().astype(np.float64)
+        x = rig.pose(zero, crouch(rig), torch.zeros(3), torch.tensor(0.0))
+    return x.numpy().astype(np.float64)
 
 
 def test_a_crouching_mesh_registers(mesh):
@@ -184,7 +192,7 @@ def test_a_crouching_mesh_registers(mesh):
 
 
 def test_the_fits_pelvis_tilt_keeps_the_limbs_and_trunk_in_place():
-    """The fit's last tries tip and twist the pelvis with the thighs and the back turned back:
+    """The fit's last tries tip the pelvis (or twist it) with the thighs and the back turned back:
     the head and the feet stay about where they were while the hips turn."""
     import torch
 
@@ -192,17 +200,14 @@ def test_the_fits_pelvis_tilt_keeps_the_limbs_and_trunk_in_place():
 
     rig = load_rig()
     t = nit.load_template()
+    part = {name: t.part_labels == k for k, name in enumerate(t.part_names)}
     p = _Params(rig, 0.7, 0.0, np.zeros(3), 0.0)
-    with torch.no_grad():  # a crouch, as crouching_body
-        for side in ("L", "R"):
-            p.rot[rig.bone(f"upperleg01.{side}")] = torch.tensor([-1.7, 0.0, 0.0])
-            p.rot[rig.bone(f"lowerleg01.{side}")] = torch.tensor([2.0, 0.0, 0.0])
     with torch.no_grad():
+        p.rot[1:] = crouch(rig)[1:]
         before = p.pose(rig).numpy()
         for axis, deg in (("x", 30.0), ("x", -30.0), ("z", 12.0)):
             after = p.tilted(rig, axis, deg).pose(rig).numpy()
             moved = 1000 * np.linalg.norm(after - before, axis=1)
-            part = {name: t.part_labels == k for k, name in enumerate(t.part_names)}
             for name in ("head", "foot.L", "foot.R", "shin.L", "shin.R"):
                 assert moved[part[name]].mean() < 25.0, (axis, deg, name, moved[part[name]].mean())
             assert moved[part["hips"]].mean() > 8.0  # the hips themselves turned
