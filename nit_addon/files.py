@@ -3,6 +3,7 @@ once it is complete, and removed when anything fails."""
 
 from __future__ import annotations
 
+import errno
 import os
 import uuid
 from collections.abc import Iterator
@@ -33,28 +34,29 @@ def temporary_beside(path: Path, suffix: str | None = None) -> Path:
 
 def cannot_write_in(folder: str | os.PathLike) -> str | None:
     """Why ``folder`` cannot be made or written in (the system's reason), or None when it can;
-    asked before any work. Leaves nothing behind: the folders it makes to try are removed."""
+    asked before any work. Leaves nothing behind and touches nothing at ``folder`` itself: where
+    it is not there yet, the folders it would need are made and written in under a private
+    temporary folder beside the nearest one that is, and removed with it (another process may be
+    asking about, or making, the same new folder at the same moment)."""
     import tempfile
 
     folder = Path(folder)
-    made = []
-    probe = folder
-    while not probe.exists() and probe != probe.parent:
-        made.append(probe)
-        probe = probe.parent
+    there = folder
+    while not there.exists() and there != there.parent:
+        there = there.parent
+    missing = folder.relative_to(there)
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
+        if not there.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(there))
+        if not missing.parts:
+            with tempfile.TemporaryFile(dir=there):
+                pass
+            return None
+        with tempfile.TemporaryDirectory(dir=there, prefix=".nit-probe-") as private:
+            trial = Path(private, missing)
+            trial.mkdir(parents=True)
+            with tempfile.TemporaryFile(dir=trial):
+                pass
     except OSError as e:
         return e.strerror or str(e)
-    finally:
-        for path in made:  # innermost first
-            # another process may ask at once about the same new folder: it may have removed it
-            # already, or written in it since; either way it is not ours to remove
-            try:
-                if path.is_dir() and not any(path.iterdir()):
-                    path.rmdir()
-            except OSError:
-                break
     return None

@@ -72,3 +72,40 @@ def test_a_retarget_that_fails_while_writing_leaves_no_frame(samples, tmp_path):
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr and "is a folder" in r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["f1.obj"]  # nothing else written
+
+
+def test_the_write_probe_leaves_nothing_and_never_takes_a_folder_from_another_process(tmp_path):
+    from nit_addon import cannot_write_in
+
+    new = tmp_path / "a" / "b" / "c"
+    assert cannot_write_in(new) is None
+    assert list(tmp_path.iterdir()) == []  # nothing made, nothing left (no probe folder either)
+    (tmp_path / "file").write_text("x")
+    assert cannot_write_in(tmp_path / "file" / "out") == "Not a directory"
+    assert cannot_write_in(tmp_path / "file") == "Not a directory"
+    # another process makes the same new folder while this one probes it: the probe must never
+    # remove it (a bake then failed with "No such file or directory" in its own cache folder)
+    import threading
+    import time
+
+    names = [tmp_path / f"shot_nit{k}" for k in range(300)]
+    current, stop, lost = [names[0]], threading.Event(), []
+
+    def probe():
+        while not stop.is_set():
+            cannot_write_in(current[0])
+
+    prober = threading.Thread(target=probe)
+    prober.start()
+    try:
+        for name in names:
+            current[0] = name
+            time.sleep(0.001)  # the other asks about it while it is not there yet
+            name.mkdir(exist_ok=True)
+            time.sleep(0.001)
+            if not name.is_dir():
+                lost.append(name.name)
+    finally:
+        stop.set()
+        prober.join()
+    assert not lost
