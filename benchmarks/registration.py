@@ -9,6 +9,9 @@ template, so the template's true place on the foreign mesh is known.
         the same triplets (identity at rest, a pose) with the identity, the pose source or both on
         the foreign mesh against both on the template (centred error against the truth, mm), and
         the per-frame cost of a foreign pose sequence beyond the template path
+    python benchmarks/registration.py through [N_TRIPLETS=12]
+        those pose sources read through a registration made on a posed body (a deep squat,
+        sitting) against through one at rest, as a session whose first mesh was posed
     python benchmarks/registration.py frames
         that per-frame cost alone
     python benchmarks/registration.py dressed
@@ -110,16 +113,43 @@ def centred_mm(a, b) -> float:
     return float(1000 * np.linalg.norm(a - a.mean(0) - b + b.mean(0), axis=1).mean())
 
 
+class Triplet:
+    """One case of ``triplets``: an identity at rest (template and foreign), its truth in the pose,
+    and a pose source of another identity, moved and turned."""
+
+    def __init__(self, pairs: Pairs, n: int, rng):
+        from nit_addon.lab import poses as P
+        from nit_addon.lab.synth import sample_identity
+
+        labels = pairs.template.lc_labels
+        self.n = n
+        self.ident = sample_identity(rng, labels, extreme_rate=0.25)
+        self.family = P.FAMILIES[n % len(P.FAMILIES)]
+        pose = P.family_pose(self.family, rng)
+        self.src_id = sample_identity(rng, labels, extreme_rate=0.0)
+        t_pose = {"shoulder.L.abd": 45.0, "shoulder.R.abd": 45.0}
+        tm, self.fg = pairs.make(
+            [self.ident] * 2 + [self.src_id, self.ident], [{}, pose, pose, t_pose]
+        )
+        turn, shift = 60.0 * n, (0.5 * n, -0.3 * n, 0.0)
+        self.id_t, self.id_f = tm[0], self.fg[0]
+        self.truth_t, self.truth_f = placed(tm[1], turn, shift), placed(self.fg[1], turn, shift)
+        self.src_t, self.src_f = placed(tm[2], turn, shift), placed(self.fg[2], turn, shift)
+
+
+def triplets(pairs: Pairs, n: int):
+    """The same n triplets for every benchmark that reads them (one random stream)."""
+    rng = np.random.default_rng(23)
+    for k in range(n):
+        yield Triplet(pairs, k, rng)
+
+
 def transfer(n_triplets: int) -> None:
     """Each triplet: an identity at rest, a pose; every case scored against its own exact truth
     (on the template or on the foreign mesh), with transfer()'s defaults."""
     import nit_addon as nit
-    from nit_addon.lab import poses as P
-    from nit_addon.lab.synth import sample_identity
 
     pairs = Pairs()
-    rng = np.random.default_rng(23)
-    labels = pairs.template.lc_labels
     faces = pairs.foreign.faces
     cases = ("template", "identity", "pose", "pose*", "both", "T-posed identity")
     print(
@@ -130,17 +160,10 @@ def transfer(n_triplets: int) -> None:
     )
     print("triplet  family          " + "  ".join(f"{c:>9s}" for c in cases))
     rows = []
-    for n in range(n_triplets):
-        ident = sample_identity(rng, labels, extreme_rate=0.25)
-        family = P.FAMILIES[n % len(P.FAMILIES)]
-        pose = P.family_pose(family, rng)
-        src_id = sample_identity(rng, labels, extreme_rate=0.0)
-        t_pose = {"shoulder.L.abd": 45.0, "shoulder.R.abd": 45.0}
-        tm, fg = pairs.make([ident, ident, src_id, ident], [{}, pose, pose, t_pose])
-        turn, shift = 60.0 * n, (0.5 * n, -0.3 * n, 0.0)
-        id_t, id_f, truth_t, truth_f = tm[0], fg[0], tm[1], fg[1]
-        src_t, src_f = placed(tm[2], turn, shift), placed(fg[2], turn, shift)
-        truth_t, truth_f = placed(truth_t, turn, shift), placed(truth_f, turn, shift)
+    for c in triplets(pairs, n_triplets):
+        n, family, ident, src_id, fg = c.n, c.family, c.ident, c.src_id, c.fg
+        id_t, id_f, truth_t, truth_f = c.id_t, c.id_f, c.truth_t, c.truth_f
+        src_t, src_f = c.src_t, c.src_f
         # the first character registered at rest serves every later one on its mesh (the
         # correspondence is the topology's), as in a session
         reg_rest = nit.registration_for(id_f, faces)
@@ -171,6 +194,30 @@ def transfer(n_triplets: int) -> None:
         )
     )
     frame_cost(pairs, faces, src_id, id_t)
+
+
+def through(n_triplets: int, posed=(2, 3)) -> None:
+    """A session whose first mesh of a topology is posed: every triplet's pose source read
+    through the registration made on triplet k's posed source (a deep squat, sitting) against
+    through the first identity's at rest (``api.registration_for`` now registers the topology
+    again on the first standing body it sees). Centred error against the truth, mm."""
+    import nit_addon as nit
+
+    pairs = Pairs()
+    faces = pairs.foreign.faces
+    cases = list(triplets(pairs, max(n_triplets, max(posed) + 1)))
+    regs = {f"{cases[k].family} (posed)": nit.register(cases[k].src_f, faces) for k in posed}
+    regs["rest"] = nit.register(cases[0].id_f, faces)
+    print("registration made on:  " + "  ".join(f"{k:>16s}" for k in regs))
+    rows = []
+    for c in cases[:n_triplets]:
+        row = [
+            centred_mm(nit.transfer(c.src_f, c.id_t, pose_faces=r), c.truth_t)
+            for r in regs.values()
+        ]
+        rows.append(row)
+        print(f"{c.n:3d} {c.family:18s} " + "  ".join(f"{x:16.1f}" for x in row), flush=True)
+    print("mean                   " + "  ".join(f"{x:16.1f}" for x in np.mean(rows, 0)))
 
 
 def frame_cost(pairs, faces, src_id, id_t, n_frames: int = 32, repeats: int = 5) -> None:
@@ -324,6 +371,8 @@ def main() -> None:
         correspondence(n or 2, *(sys.argv[3].split(","),) if len(sys.argv) > 3 else ())
     elif what == "transfer":
         transfer(n or 12)
+    elif what == "through":
+        through(n or 12)
     elif what == "dressed":
         dressed()
     elif what == "frames":
@@ -334,7 +383,8 @@ def main() -> None:
         picture(sys.argv[2] if len(sys.argv) > 2 else "docs/foreign_topology.png")
     else:
         raise SystemExit(
-            f"unknown benchmark {what!r}: correspondence, transfer, frames, dressed, picture"
+            f"unknown benchmark {what!r}: correspondence, transfer, through, frames, dressed, "
+            "picture"
         )
 
 

@@ -42,7 +42,14 @@ if TYPE_CHECKING:
 # factorises once. Keyed by (the identity's key, "given" or "canonical").
 _PRIORS: LRUCache[RotationPrior] = LRUCache(4)
 _FOLLOWERS = LRUCache(2)  # MakeHuman helper maps, per identity
-_REGISTRATIONS = LRUCache(8)  # registrations of other topologies seen in this process, per topology
+# registrations of other topologies seen in this process, per topology: (the Registration, how
+# near a rest pose the mesh it was made on stands, ``fitting.standing``)
+_REGISTRATIONS: LRUCache[tuple] = LRUCache(8)
+# a topology registered on a mesh standing less than POSED_BELOW is registered again, once, on
+# the first mesh of it that stands STANDING_FROM or more (rest 0.63, T-pose 0.72, a walk 0.58,
+# sitting 0.47, a deep squat -0.55 on anny bodies): read through a deep squat's registration, 12
+# pose sources transferred at 24.9 mm against 11.4 through a registration at rest
+POSED_BELOW, STANDING_FROM = 0.5, 0.55
 _BINDINGS = LRUCache(2)  # foreign identities' vertices bound to their template bodies
 _STANCES: LRUCache[Stance] = LRUCache(4)  # per identity
 
@@ -321,7 +328,10 @@ def _template_events(
 def registration_for(verts, faces, what: str = "mesh"):
     """The Registration of a mesh of another topology, made once a process per topology; None for
     the template and the MakeHuman base mesh (``faces`` may be theirs, or None). ``faces`` may be a
-    Registration, which is checked against the mesh and returned."""
+    Registration, which is checked against the mesh and returned. One exception to "once": a
+    topology first seen on a posed body (a crouch, arms overhead) is registered again on the first
+    body of it that stands (``POSED_BELOW``, ``STANDING_FROM``), since the correspondence made on
+    a posed body reads every later pose worse; never more than that."""
     from .registration import (
         Registration,
         check_mesh_vertices,
@@ -344,7 +354,27 @@ def registration_for(verts, faces, what: str = "mesh"):
 
         if np.array_equal(f, load_template().faces):
             return None
-    return _REGISTRATIONS.get(topology_key(f, len(v)), lambda: register(v, f))
+    from .fitting import standing
+
+    key = topology_key(f, len(v))
+    if key not in _REGISTRATIONS:
+        return _REGISTRATIONS.get(key, lambda: (register(v, f), standing(v, f)))[0]
+    reg, stood = _REGISTRATIONS.get(key, _never)
+    if stood < POSED_BELOW and (now := standing(v, f)) >= STANDING_FROM:
+        # the topology was registered on a posed body (the first mesh of it seen was, say, a
+        # squat): the first standing one is registered, once, and serves from then on
+        reg = register(v, f)
+        _REGISTRATIONS.put(key, (reg, now))
+    return reg
+
+
+def _never():
+    raise AssertionError("looked up only where present")
+
+
+def _registered_standing(key) -> bool:
+    """Whether the topology is registered in this process on a standing body (never again)."""
+    return key in _REGISTRATIONS and _REGISTRATIONS.get(key, _never)[1] >= POSED_BELOW
 
 
 class _Read(Sequence):
@@ -400,7 +430,7 @@ def _standing_frame(poses, faces, identity=None, identity_faces=None):
     first = np.asarray(poses[0])
     f = triangles(faces, len(first))
     key = topology_key(f, len(first))
-    if key in _REGISTRATIONS or len(first) in (N_TEMPLATE_VERTICES, N_BASE_MESH_VERTICES):
+    if _registered_standing(key) or len(first) in (N_TEMPLATE_VERTICES, N_BASE_MESH_VERTICES):
         return poses[0]
     probes = np.unique(np.linspace(0, len(poses) - 1, STANDING_PROBES).round().astype(int))
     meshes = [poses[int(k)] for k in probes]

@@ -24,10 +24,15 @@ class LRUCache(Generic[T]):
             self._items.move_to_end(key)
             return self._items[key]
         value = make()
+        self.put(key, value)
+        return value
+
+    def put(self, key: Hashable, value: T) -> None:
+        """Store ``value`` under ``key`` (replacing what was there), as the newest entry."""
         self._items[key] = value
+        self._items.move_to_end(key)
         while len(self._items) > self.size:
             self._items.popitem(last=False)
-        return value
 
     def clear(self) -> None:
         self._items.clear()

@@ -240,6 +240,31 @@ def test_one_call_with_both_on_one_mesh_registers_the_standing_one(samples):
     assert np.array_equal(cached.read(ident), alone.read(ident))  # the fit is exactly repeatable
 
 
+def test_a_topology_first_seen_posed_is_registered_again_once_on_a_standing_body(samples):
+    """A session whose first mesh of a topology is a crouch: the next standing body of it is
+    registered (a squat's correspondence read every later pose 2.2 times worse on anny's meshes),
+    and from then on the topology is registered once and for all, posed or not."""
+    from nit_addon.fitting import standing
+
+    mesh = coarse(seed=13)  # a topology no other test registers
+    crouch = placed(mesh.apply(crouching_body()))
+    rest = placed(mesh.apply(samples["rest"]["Bruno"]))
+    assert standing(crouch, mesh.faces) < nit.api.POSED_BELOW
+    assert standing(rest, mesh.faces) >= nit.api.STANDING_FROM
+    posed = nit.registration_for(crouch, mesh.faces)
+    assert nit.registration_for(crouch, mesh.faces) is posed  # posed again: no new fit
+    standing_reg = nit.registration_for(rest, mesh.faces)
+    assert standing_reg is not posed
+    truth = placed(samples["rest"]["Bruno"])
+    err = [
+        1000 * np.linalg.norm(r.read(rest) - truth, axis=1).mean() for r in (posed, standing_reg)
+    ]
+    assert err[1] < err[0], err
+    walk = placed(mesh.apply(samples["walk"][3]))
+    for later in (crouch, walk, rest):
+        assert nit.registration_for(later, mesh.faces) is standing_reg
+
+
 def test_a_dressed_character_registers_with_its_hands_on_their_sides(samples):
     """A garment layer (a jacket and a backpack, ExtAnny's displacement, on the body at rest) on a
     mesh of another topology: the fit of each left/right labelling is judged on the whole body, so
