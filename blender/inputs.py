@@ -240,11 +240,10 @@ def registration_status(obj) -> str | None:
     return f"Registered, {residual:.1f} mm residual"
 
 
-def registration_input(obj, depsgraph, role: str, rest: bool = False):
+def registration_input(obj, depsgraph, role: str):
     """(its evaluated world vertices, their triangles, the stored Registration where the mesh's
-    topology is unchanged, else None); rest: read with its armatures at rest (``at_rest``)."""
-    with at_rest(obj, depsgraph, rest):
-        world, tris = world_vertices(obj, depsgraph, role, faces=True)
+    topology is unchanged, else None)."""
+    world, tris = world_vertices(obj, depsgraph, role, faces=True)
     reg = stored_registration(obj)
     if reg is not None and reg.key != nit.topology_key(tris.astype("int64"), len(world)):
         reg = None
@@ -252,13 +251,13 @@ def registration_input(obj, depsgraph, role: str, rest: bool = False):
 
 
 @contextmanager
-def at_rest(obj, depsgraph, rest: bool = True):
+def at_rest(obj, depsgraph):
     """The armatures that deform the object switched to their rest position while it is read for
     its registration (a body registers best standing, and the correspondence then serves every
-    pose), each put back after; yields whether any was (rest False: none is)."""
+    pose), each put back after; yields whether any was."""
     switched = []
     try:
-        for mod in obj.modifiers if rest else ():
+        for mod in obj.modifiers:
             arm = mod.object if mod.type == "ARMATURE" and mod.show_viewport else None
             if arm is not None and arm.type == "ARMATURE" and arm.data.pose_position == "POSE":
                 arm.data.pose_position = "REST"
@@ -271,6 +270,47 @@ def at_rest(obj, depsgraph, rest: bool = True):
             data.pose_position = "POSE"
         if switched:
             depsgraph.update()
+
+
+STANDING_PROBES = 8  # frames of the scene looked at for the one to register an unrigged mesh on
+
+
+def standing_read(obj, depsgraph, role: str, world, tris, scene=None):
+    """(world vertices, triangles) of the object to register it on: read again with its
+    armatures at rest where any deforms it, else (given the scene) at its most standing frame
+    (``most_standing_read``), else ``world`` and ``tris`` as read."""
+    with at_rest(obj, depsgraph) as switched:
+        if switched:
+            return world_vertices(obj, depsgraph, role, faces=True)
+    if scene is not None:
+        return most_standing_read(obj, scene, role, world, tris), tris
+    return world, tris
+
+
+def most_standing_read(obj, scene, role: str, world, tris):
+    """The object's world vertices at whichever of up to ``STANDING_PROBES`` frames spread over
+    the scene's range (and the frame it is read at now, ``world``) it stands nearest a rest pose:
+    a mesh cache, a shape-key animation or a simulation has no armature to stand it at rest, and
+    a body registers best standing (a deep squat's correspondence read 12 other poses at 24.9 mm
+    through the network, against 11.4 through one at rest). Frames whose mesh has other faces are
+    skipped; the scene is put back on its frame. ``world`` where nothing moves."""
+    import numpy as np
+
+    here = scene.frame_current
+    frames = np.unique(np.linspace(scene.frame_start, scene.frame_end, STANDING_PROBES).round())
+    meshes = [world]
+    try:
+        for f in frames.astype(int):
+            if f == here:
+                continue
+            scene.frame_set(int(f))
+            v, t = world_vertices(obj, bpy.context.evaluated_depsgraph_get(), role, faces=True)
+            if v.shape == world.shape and np.array_equal(t, tris) and not np.array_equal(v, world):
+                meshes.append(v)
+    finally:
+        if scene.frame_current != here:
+            scene.frame_set(here)
+    return meshes[nit.most_standing(meshes, tris.astype(np.int64))]
 
 
 def fit_registration(name: str, world, tris, role: str, progress=None):
@@ -291,29 +331,27 @@ def store_registration(obj, reg) -> None:
     obj.data[REGISTRATION_PROPERTY + "_vertices"] = reg.n_vertices
 
 
-def register_object(obj, depsgraph, role: str, progress=None):
+def register_object(obj, depsgraph, role: str, progress=None, scene=None):
     """(the object's Registration, its evaluated world vertices as read for it): the stored
     registration where its mesh's topology is unchanged, else a new fit of the evaluated mesh
-    with its armatures at rest, stored in the .blend with the mesh data."""
+    with its armatures at rest (without one, and given the scene: at its most standing frame,
+    ``most_standing_read``), stored in the .blend with the mesh data."""
     world, tris, reg = registration_input(obj, depsgraph, role)
     if reg is None:
-        rest, rest_tris = world, tris
-        with at_rest(obj, depsgraph) as switched:
-            if switched:  # read again standing; without an armature the mesh just read serves
-                rest, rest_tris = world_vertices(obj, depsgraph, role, faces=True)
+        rest, rest_tris = standing_read(obj, depsgraph, role, world, tris, scene)
         reg = fit_registration(obj.name, rest, rest_tris, role, progress)
         store_registration(obj, reg)
     return reg, world
 
 
-def read_input(obj, depsgraph, role: str):
+def read_input(obj, depsgraph, role: str, scene=None):
     """(what the core takes as the body, its ``*_faces``): a checked Body and None on the template
     or the MakeHuman base mesh; the world vertices and the object's Registration on any other
-    mesh."""
+    mesh (registered where it is not yet; ``scene``: see ``register_object``)."""
     n = len(obj.data.vertices)
     if is_body_count(n):
         return read_body(obj, depsgraph, role), None
-    reg, world = register_object(obj, depsgraph, role)
+    reg, world = register_object(obj, depsgraph, role, scene=scene)
     return world, reg
 
 

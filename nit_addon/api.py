@@ -442,12 +442,21 @@ def _standing_frame(poses, faces, identity=None, identity_faces=None):
             and topology_key(triangles(identity_faces, len(given)), len(given)) == key
         ):
             meshes.append(given)
-    if len(meshes) == 1:
-        return meshes[0]
-    from .fitting import standing
+    return meshes[most_standing(meshes, f)]
 
-    scores = [standing(np.asarray(m, np.float64), f) for m in meshes]
-    return meshes[int(np.argmax(scores))]
+
+def most_standing(meshes, faces) -> int:
+    """The index of the mesh, of several (V, 3) with one set of faces (triangles, quads or
+    polygons), that stands nearest a rest pose (``fitting.standing``: about 0.1 s a 12k mesh): the
+    one to register a topology on, since a body registers best standing and its correspondence
+    then serves every pose. The first where they tie (or none has landmarks)."""
+    if len(meshes) == 1:
+        return 0
+    from .fitting import standing
+    from .registration import triangles
+
+    f = triangles(faces, len(meshes[0]))
+    return int(np.argmax([standing(np.asarray(m, np.float64), f) for m in meshes]))
 
 
 def _foreign_events(poses, identity, pose_faces, identity_faces, options):

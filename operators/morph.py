@@ -49,7 +49,9 @@ class NIT_OT_morph_identity(NitOperator):
         roles = ("pose source", "identity A", "identity B")
         with inputs.unmasked(*objs):
             dg = context.evaluated_depsgraph_get()
-            read = [inputs.read_input(o, dg, r) for o, r in zip(objs, roles, strict=True)]
+            read = [
+                inputs.read_input(o, dg, r, context.scene) for o, r in zip(objs, roles, strict=True)
+            ]
         (pose_b, pose_f), (a_b, a_f), (b_b, b_f) = read
         weights = np.linspace(0.0, 1.0, self.samples)
         model = dependencies.load_network(context)

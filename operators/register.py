@@ -16,9 +16,10 @@ ROLE = "mesh to register"
 
 
 class NIT_OT_register_mesh(NitOperator):
-    """Fit NIT's template onto a mesh of another topology (about 20 s, any pose; a rigged mesh
-    is read with its armature at rest) and store the registration with the mesh, so that NIT can
-    use it as a pose source or an identity. Redone only when the mesh's topology changes"""
+    """Fit NIT's template onto a mesh of another topology (about 40 s, any pose; a rigged mesh
+    is read with its armature at rest, an animated one at its most standing frame) and store the
+    registration with the mesh, so that NIT can use it as a pose source or an identity. Redone
+    only when the mesh's topology changes"""
 
     bl_idname = "nit.register_mesh"
     bl_label = "Register Mesh"
@@ -38,12 +39,14 @@ class NIT_OT_register_mesh(NitOperator):
         obj = inputs.find_object(name, ROLE)
         if inputs.is_body_count(len(obj.data.vertices)):
             return f"NIT: {obj.name!r} is on NIT's own topology; it needs no registration"
+        dg = context.evaluated_depsgraph_get()
         with inputs.unmasked(obj):
-            world, tris, reg = inputs.registration_input(
-                obj, context.evaluated_depsgraph_get(), ROLE, rest=True
-            )
-        if reg is not None:
-            return f"NIT: {obj.name!r} is registered already ({reg.residual_mm:.1f} mm residual)"
+            world, tris, reg = inputs.registration_input(obj, dg, ROLE)
+            if reg is not None:
+                return (
+                    f"NIT: {obj.name!r} is registered already ({reg.residual_mm:.1f} mm residual)"
+                )
+            world, tris = inputs.standing_read(obj, dg, ROLE, world, tris, context.scene)
         return obj, world, tris
 
     @staticmethod

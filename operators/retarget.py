@@ -124,8 +124,8 @@ class NIT_OT_retarget_animation(NitOperator):
                 t0 = time.perf_counter()
                 scene.frame_set(frames[0])
                 dg = context.evaluated_depsgraph_get()
-                ident_b, identity_faces = inputs.read_input(ident, dg, "identity target")
-                pose_faces = inputs.read_input(pose, dg, "pose source")[1]
+                ident_b, identity_faces = inputs.read_input(ident, dg, "identity target", scene)
+                pose_faces = inputs.read_input(pose, dg, "pose source", scene)[1]
                 given = ident_b.given if identity_faces is None else ident_b
                 outputs.check_result_count(ident, len(given))
                 t["evaluate"] += time.perf_counter() - t0

@@ -42,8 +42,8 @@ class NIT_OT_transfer_identity(NitOperator):
         network = self.method == "NETWORK"
         with inputs.unmasked(pose, ident):
             dg = context.evaluated_depsgraph_get()
-            pose_b, pose_faces = inputs.read_input(pose, dg, "pose source")
-            ident_b, identity_faces = inputs.read_input(ident, dg, "identity target")
+            pose_b, pose_faces = inputs.read_input(pose, dg, "pose source", context.scene)
+            ident_b, identity_faces = inputs.read_input(ident, dg, "identity target", context.scene)
         steps = dependencies.finetune_steps(context, self.finetune_steps, one=True)
         model = dependencies.load_network(context) if network else None
         result = core.transfer(

@@ -166,3 +166,42 @@ def test_batch_script_takes_a_foreign_identity(scene, addon, core, tmp_path):
     for k, f in enumerate((1, 2)):
         bpy.context.scene.frame_set(f)
         assert np.abs(evaluated_world(res) - want[k]).max() < 1e-4, f
+
+
+def test_an_animated_foreign_mesh_registers_on_its_most_standing_frame(scene, addon, core):
+    """A foreign mesh animated by shape keys (as a mesh cache plays), crouched on the frame the
+    scene is on and standing later: the Register button fits the standing frame (a crouch's
+    correspondence reads every later pose worse), and the scene stays on its frame."""
+    import sys
+
+    from kit import ROOT
+
+    sys.path.insert(0, str(ROOT / "tests" / "core"))
+    from core_kit import crouching_body
+
+    from nit_addon.lab.remesh import coarse
+
+    nit, s, t = core
+    mesh = coarse(seed=21)
+    crouched, standing = mesh.apply(crouching_body()), mesh.apply(s["rest"]["Ada"])
+    obj = body(addon, "Cached", crouched, mesh.faces)
+    obj.shape_key_add(name="Basis", from_mix=False)
+    kb = obj.shape_key_add(name="stand", from_mix=False)
+    kb.data.foreach_set("co", standing.astype(np.float32).ravel())
+    for f, v in ((1, 0.0), (19, 0.0), (20, 1.0)):  # a cut at 20, not a blend of the two bodies
+        kb.value = v
+        kb.keyframe_insert("value", frame=f)
+    scene.frame_start, scene.frame_end = 1, 20
+    scene.frame_set(1)
+    assert np.abs(evaluated_world(obj) - crouched).max() < 1e-5
+    assert nit.most_standing([crouched, standing], mesh.faces) == 1
+    assert bpy.ops.nit.register_mesh(object_name="Cached") == {"FINISHED"}
+    assert scene.frame_current == 1
+    inputs = __import__(addon.__name__ + ".blender.inputs", fromlist=["stored_registration"])
+    stored = nit.load_registration(inputs.stored_registration(obj).to_bytes())
+    scene.frame_set(20)
+    as_read = evaluated_world(obj)  # float32 in Blender: the fit's input exactly
+    scene.frame_set(1)
+    on_standing = nit.load_registration(nit.register(as_read, stored.faces).to_bytes())
+    # the fit is exactly repeatable: the same registration as fitting the standing frame alone
+    assert np.array_equal(stored.read(crouched), on_standing.read(crouched))
