@@ -359,7 +359,7 @@ def registration_for(verts, faces, what: str = "mesh"):
     key = topology_key(f, len(v))
     if key not in _REGISTRATIONS:
         return _REGISTRATIONS.get(key, lambda: (register(v, f), standing(v, f)))[0]
-    reg, stood = _REGISTRATIONS.get(key, _never)
+    reg, stood = _REGISTRATIONS[key]
     if stood < POSED_BELOW and (now := standing(v, f)) >= STANDING_FROM:
         # the topology was registered on a posed body (the first mesh of it seen was, say, a
         # squat): the first standing one is registered, once, and serves from then on
@@ -368,13 +368,9 @@ def registration_for(verts, faces, what: str = "mesh"):
     return reg
 
 
-def _never():
-    raise AssertionError("looked up only where present")
-
-
 def _registered_standing(key) -> bool:
     """Whether the topology is registered in this process on a standing body (never again)."""
-    return key in _REGISTRATIONS and _REGISTRATIONS.get(key, _never)[1] >= POSED_BELOW
+    return key in _REGISTRATIONS and _REGISTRATIONS[key][1] >= POSED_BELOW
 
 
 class _Read(Sequence):

@@ -21,11 +21,15 @@ class LRUCache(Generic[T]):
 
     def get(self, key: Hashable, make: Callable[[], T]) -> T:
         if key in self._items:
-            self._items.move_to_end(key)
-            return self._items[key]
+            return self[key]
         value = make()
         self.put(key, value)
         return value
+
+    def __getitem__(self, key: Hashable) -> T:
+        """The stored value (KeyError where there is none), counted as a use."""
+        self._items.move_to_end(key)
+        return self._items[key]
 
     def put(self, key: Hashable, value: T) -> None:
         """Store ``value`` under ``key`` (replacing what was there), as the newest entry."""

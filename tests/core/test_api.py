@@ -250,3 +250,20 @@ def test_a_character_given_as_its_own_identity_comes_back_itself(samples, shippe
     assert SameBody(bruno).weight(walk[5]) == 0.0
     other = transfer(src, bruno, finetune_steps=0, model=model)
     assert np.abs(other - src).max() > 0.05
+
+
+def test_the_cache_keeps_the_most_recently_used():
+    from nit_addon.caches import LRUCache
+
+    c = LRUCache(2)
+    made = []
+    assert c.get("a", lambda: made.append("a") or 1) == 1
+    assert c.get("a", lambda: made.append("a") or 9) == 1 and made == ["a"]  # made once
+    c.put("b", 2)
+    assert c["a"] == 1  # a use: "b" is now the oldest
+    c.put("c", 3)
+    assert "b" not in c and c["a"] == 1 and c["c"] == 3 and len(c) == 2
+    c.put("a", 4)  # replaced, newest
+    assert c["a"] == 4 and len(c) == 2
+    with pytest.raises(KeyError):
+        c["b"]
