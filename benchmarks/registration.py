@@ -114,8 +114,9 @@ def centred_mm(a, b) -> float:
 
 
 class Triplet:
-    """One case of ``triplets``: an identity at rest (template and foreign), its truth in the pose,
-    and a pose source of another identity, moved and turned."""
+    """One case of ``triplets``: an identity at rest (template and foreign, and in T-pose on the
+    foreign mesh), its truth in the pose, and a pose source of another identity, moved and
+    turned."""
 
     def __init__(self, pairs: Pairs, n: int, rng):
         from nit_addon.lab import poses as P
@@ -128,13 +129,11 @@ class Triplet:
         pose = P.family_pose(self.family, rng)
         self.src_id = sample_identity(rng, labels, extreme_rate=0.0)
         t_pose = {"shoulder.L.abd": 45.0, "shoulder.R.abd": 45.0}
-        tm, self.fg = pairs.make(
-            [self.ident] * 2 + [self.src_id, self.ident], [{}, pose, pose, t_pose]
-        )
+        tm, fg = pairs.make([self.ident] * 2 + [self.src_id, self.ident], [{}, pose, pose, t_pose])
         turn, shift = 60.0 * n, (0.5 * n, -0.3 * n, 0.0)
-        self.id_t, self.id_f = tm[0], self.fg[0]
-        self.truth_t, self.truth_f = placed(tm[1], turn, shift), placed(self.fg[1], turn, shift)
-        self.src_t, self.src_f = placed(tm[2], turn, shift), placed(self.fg[2], turn, shift)
+        self.id_t, self.id_f, self.t_posed_f = tm[0], fg[0], fg[3]
+        self.truth_t, self.truth_f = placed(tm[1], turn, shift), placed(fg[1], turn, shift)
+        self.src_t, self.src_f = placed(tm[2], turn, shift), placed(fg[2], turn, shift)
 
 
 def triplets(pairs: Pairs, n: int):
@@ -160,29 +159,29 @@ def transfer(n_triplets: int) -> None:
     )
     print("triplet  family          " + "  ".join(f"{c:>9s}" for c in cases))
     rows = []
-    for c in triplets(pairs, n_triplets):
-        n, family, ident, src_id, fg = c.n, c.family, c.ident, c.src_id, c.fg
-        id_t, id_f, truth_t, truth_f = c.id_t, c.id_f, c.truth_t, c.truth_f
-        src_t, src_f = c.src_t, c.src_f
+    for t in triplets(pairs, n_triplets):
         # the first character registered at rest serves every later one on its mesh (the
         # correspondence is the topology's), as in a session
-        reg_rest = nit.registration_for(id_f, faces)
-        reg_posed = nit.register(src_f, faces)
+        reg_rest = nit.registration_for(t.id_f, faces)
+        reg_posed = nit.register(t.src_f, faces)
         err = {
-            "template": centred_mm(nit.transfer(src_t, id_t), truth_t),
-            "identity": centred_mm(nit.transfer(src_t, id_f, identity_faces=reg_rest), truth_f),
-            "pose": centred_mm(nit.transfer(src_f, id_t, pose_faces=reg_rest), truth_t),
-            "pose*": centred_mm(nit.transfer(src_f, id_t, pose_faces=reg_posed), truth_t),
+            "template": centred_mm(nit.transfer(t.src_t, t.id_t), t.truth_t),
+            "identity": centred_mm(
+                nit.transfer(t.src_t, t.id_f, identity_faces=reg_rest), t.truth_f
+            ),
+            "pose": centred_mm(nit.transfer(t.src_f, t.id_t, pose_faces=reg_rest), t.truth_t),
+            "pose*": centred_mm(nit.transfer(t.src_f, t.id_t, pose_faces=reg_posed), t.truth_t),
             "both": centred_mm(
-                nit.transfer(src_f, id_f, pose_faces=reg_rest, identity_faces=reg_rest), truth_f
+                nit.transfer(t.src_f, t.id_f, pose_faces=reg_rest, identity_faces=reg_rest),
+                t.truth_f,
             ),
             "T-posed identity": centred_mm(
-                nit.transfer(src_t, fg[3], identity_faces=reg_rest), truth_f
+                nit.transfer(t.src_t, t.t_posed_f, identity_faces=reg_rest), t.truth_f
             ),
         }
         rows.append([err[c] for c in cases])
         line = "  ".join(f"{err[c]:9.1f}" for c in cases)
-        print(f"{n:7d}  {family:14s}  {line}   ({ident.kind})", flush=True)
+        print(f"{t.n:7d}  {t.family:14s}  {line}   ({t.ident.kind})", flush=True)
     m = np.asarray(rows).mean(0)
     print("mean                    " + "  ".join(f"{v:9.1f}" for v in m))
     base = m[0]
@@ -193,7 +192,7 @@ def transfer(n_triplets: int) -> None:
             f"{c} {'yes' if v <= bound else 'NO'}" for c, v in zip(cases[1:5], m[1:5], strict=True)
         )
     )
-    frame_cost(pairs, faces, src_id, id_t)
+    frame_cost(pairs, faces, t.src_id, t.id_t)  # the last triplet's
 
 
 def through(n_triplets: int, posed=(2, 3)) -> None:

@@ -196,9 +196,9 @@ def test_a_sequence_registers_on_its_most_standing_frame(samples):
 
     mesh = coarse(seed=11)  # a topology no other test registers
 
-    crouch, walk = placed(mesh.apply(crouching_body())), placed(mesh.apply(samples["walk"][3]))
-    assert standing(walk, mesh.faces) > standing(crouch, mesh.faces)
-    frames = np.stack([crouch, crouch, walk])
+    crouched, walk = placed(mesh.apply(crouching_body())), placed(mesh.apply(samples["walk"][3]))
+    assert standing(walk, mesh.faces) > standing(crouched, mesh.faces)
+    frames = np.stack([crouched, crouched, walk])
     assert np.array_equal(_standing_frame(frames, mesh.faces), walk)
 
 
@@ -206,11 +206,11 @@ def test_one_call_with_both_on_one_mesh_registers_the_standing_one(samples):
     """Pose source and identity on one new mesh, the source crouched: the mesh is registered on
     the identity, which stands (the same registration as registering it alone)."""
     mesh = coarse(seed=12)  # a topology no other test registers
-    crouch = placed(mesh.apply(crouching_body()))
+    crouched = placed(mesh.apply(crouching_body()))
     ident = mesh.apply(samples["rest"]["Bruno"])
     kw = {"finetune_steps": 0, "refine": False}
-    nit.transfer(crouch, ident, pose_faces=mesh.faces, identity_faces=mesh.faces, **kw)
-    cached = nit.registration_for(crouch, mesh.faces)
+    nit.transfer(crouched, ident, pose_faces=mesh.faces, identity_faces=mesh.faces, **kw)
+    cached = nit.registration_for(crouched, mesh.faces)
     alone = nit.register(ident, mesh.faces)
     assert np.array_equal(cached.read(ident), alone.read(ident))  # the fit is exactly repeatable
 
@@ -222,12 +222,12 @@ def test_a_topology_first_seen_posed_is_registered_again_once_on_a_standing_body
     from nit_addon.fitting import standing
 
     mesh = coarse(seed=13)  # a topology no other test registers
-    crouch = placed(mesh.apply(crouching_body()))
+    crouched = placed(mesh.apply(crouching_body()))
     rest = placed(mesh.apply(samples["rest"]["Bruno"]))
-    assert standing(crouch, mesh.faces) < nit.api.POSED_BELOW
+    assert standing(crouched, mesh.faces) < nit.api.POSED_BELOW
     assert standing(rest, mesh.faces) >= nit.api.STANDING_FROM
-    posed = nit.registration_for(crouch, mesh.faces)
-    assert nit.registration_for(crouch, mesh.faces) is posed  # posed again: no new fit
+    posed = nit.registration_for(crouched, mesh.faces)
+    assert nit.registration_for(crouched, mesh.faces) is posed  # posed again: no new fit
     standing_reg = nit.registration_for(rest, mesh.faces)
     assert standing_reg is not posed
     truth = placed(samples["rest"]["Bruno"])
@@ -236,7 +236,7 @@ def test_a_topology_first_seen_posed_is_registered_again_once_on_a_standing_body
     ]
     assert err[1] < err[0], err
     walk = placed(mesh.apply(samples["walk"][3]))
-    for later in (crouch, walk, rest):
+    for later in (crouched, walk, rest):
         assert nit.registration_for(later, mesh.faces) is standing_reg
 
 
