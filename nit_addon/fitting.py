@@ -47,6 +47,9 @@ STIFFNESS = (3.0, 1.0, 0.3, 0.1)  # the refinement's Laplacian weights, step by 
 FREE_TURN = 3e-6  # the fit's cost of a joint's turn, per rad^2: most joints
 STIFF_TURN = 1e-3  # the pelvis halves, and a twist bone across its length
 GIRDLE_TURN = 1e-4  # the clavicle and the shoulder blade
+SPINE_HELD = 3e-4  # each of the five spine bones, in the second fit that holds the spine
+HOLD_SPINE_BELOW = 0.5  # a mesh standing less than this is fitted with its spine held too
+SPINE_BONES = ("spine01", "spine02", "spine03", "spine04", "spine05")
 HINGE_TURN = 3e-4  # the knee about any axis but its hinge
 # the pelvis tipped forward and back, tried last (axis, degrees; twisted 12 degrees either way as
 # well: the same mean on the 12 triplets of benchmarks/registration.py, for 3 s more)
@@ -94,6 +97,9 @@ class Rig:
         self.bones = json.loads(a["meta_json"].tobytes().decode())["bone_labels"]
         self.n_components = len(self.basis)
         self.stiffness = torch.from_numpy(_joint_stiffness(self).astype(np.float32))
+        self.stiffness_spine_held = torch.from_numpy(
+            _joint_stiffness(self, SPINE_HELD).astype(np.float32)
+        )
 
     def bone(self, name: str) -> int:
         return self.bones.index(name)
@@ -141,13 +147,14 @@ class Rig:
         self.unorder = torch.from_numpy(position)
 
 
-def _joint_stiffness(rig: Rig) -> np.ndarray:
+def _joint_stiffness(rig: Rig, spine: float = FREE_TURN) -> np.ndarray:
     """(bones, 3, 3): each bone's turn r costs r^T K r in the fit. A human's joints are not 104
     free ball joints: the two halves of the pelvis are one bone, a twist bone (upper arm, forearm,
     thigh, shin) turns about its own length only, the knee bends about one axis, and the clavicle
     and shoulder blade move a little. Without this the fit spread a hip's bend over the pelvis
     halves and a shoulder's over the clavicle and twist bones, and the skin slid along the limbs
-    (a deep squat read back 45 mm off on the thighs, 43 on the upper arms)."""
+    (a deep squat read back 45 mm off on the thighs, 43 on the upper arms). spine: the cost of
+    each spine bone's turn (free by default; ``SPINE_HELD`` in the fit that holds it)."""
     heads = rig.heads_mean.numpy().astype(np.float64)
     eye = np.eye(3)
     k = np.tile(FREE_TURN * eye, (len(rig.bones), 1, 1))
@@ -156,6 +163,8 @@ def _joint_stiffness(rig: Rig) -> np.ndarray:
         a = heads[rig.bone(child)] - heads[rig.bone(bone)]
         return a / np.linalg.norm(a)
 
+    for b in SPINE_BONES:
+        k[rig.bone(b)] = spine * eye
     for s in ("L", "R"):
         k[rig.bone(f"pelvis.{s}")] = STIFF_TURN * eye
         for b in (f"clavicle.{s}", f"shoulder01.{s}"):
@@ -286,6 +295,7 @@ class _Params:
         self.rot = rot.requires_grad_(True)
         self.trans = torch.as_tensor(trans, dtype=torch.float32).clone().requires_grad_(True)
         self.log_scale = torch.tensor(float(log_scale), requires_grad=True)
+        self.spine_held = False  # its spine's turns cost SPINE_HELD (Rig.stiffness_spine_held)
 
     def tilted(self, rig: Rig, axis: str, degrees: float) -> _Params:
         """A copy with the root turned about one of its own axes ("x": left-right, tipping the
@@ -320,7 +330,8 @@ class _Params:
     def regulariser(self, rig: Rig) -> torch.Tensor:
         """Small shapes, and turns costed joint by joint (``_joint_stiffness``)."""
         r = self.rot[1:]
-        turn = torch.einsum("bi,bij,bj->", r, rig.stiffness[1:], r)
+        k = rig.stiffness_spine_held if self.spine_held else rig.stiffness
+        turn = torch.einsum("bi,bij,bj->", r, k[1:], r)
         return 2e-7 * (self.beta**2).sum() + turn
 
 
@@ -467,6 +478,7 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     rest_spread = np.sqrt(((rest - rest.mean(0)) ** 2).sum(1).mean())
     log_scale = float(np.log(spread / rest_spread))
     marks = _mesh_landmarks(verts, faces)
+    posed = _standing(verts, marks[0].rings) < HOLD_SPINE_BELOW if marks else True
     # with landmarks, one start per labelling of left and right, placed by the rings, its pairs
     # found by place and geodesic distance; without, turns about Z with the arms down and out
     starts = [None] * len(marks) if marks else list(range(2 * YAWS))
@@ -524,8 +536,9 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
     # and would now pull the limbs along themselves (a mesh's foot tip without toes is 30 mm from
     # the template's); many steps on a subset first (70 on the whole body stopped the thighs 19 mm
     # low on a standing body)
-    found, p, _, obj = best
+    found, p, lm, obj = best
     q = p.tilted(rig, "x", 0.0)  # a copy, for a second try
+    held = p.tilted(rig, "x", 0.0) if posed else None
     rig_residual, x = _settle(p, rig, objective, fine, samples, surface, body)
     if rig_residual > found and obj is not objective:
         # closest points alone threw a limb off where they should only have settled it (a lunge's
@@ -535,6 +548,18 @@ def _fit_template(verts: np.ndarray, faces: np.ndarray, progress=None) -> Fit:
         if again[0] < rig_residual - RETRY_MARGIN_MM:
             rig_residual, x = again
     tell(0.85)
+    if held is not None:
+        # a posed body once more with the spine held: with each spine bone free, a deep squat's
+        # fit tipped the pelvis 55 degrees forward and bent the spine as far back (its hips read
+        # back 34 mm off); held, the hip joints take the bend (15 mm). Kept where clearly nearer
+        # the mesh: a forward bend or a twist needs the spine free
+        held.spine_held = True
+        marks = lm and (lm, LANDMARK_WEIGHT[2])
+        _optimise(held, rig, obj, coarse, STEPS[2], SIGMAS[2], "all", marks=marks)
+        again = _settle(held, rig, objective, fine, samples, surface, body)
+        if again[0] < rig_residual - RETRY_MARGIN_MM:
+            rig_residual, x = again
+    tell(0.9)
     rig_x = x
     x = refine_onto(x, surface)
     _, _, _, dist = surface.closest(x[body])
@@ -570,6 +595,11 @@ def standing(verts: np.ndarray, faces: np.ndarray) -> float:
         (r,) = landmarks.mesh_rings(verts, faces, pattern, landmarks.LABELLINGS[:1])
     except landmarks.NoLandmarks:
         return -np.inf
+    return _standing(verts, r)
+
+
+def _standing(verts: np.ndarray, r: landmarks.Rings) -> float:
+    """``standing`` from the mesh's rings (under any labelling: it reads both hands alike)."""
     tips = verts[r.extremities]
     iu = np.triu_indices(5, 1)
     straight = np.linalg.norm(tips[:, None] - tips[None], axis=-1)[iu]

@@ -188,6 +188,31 @@ def test_the_fits_pelvis_tilt_keeps_the_limbs_and_trunk_in_place():
             assert moved[part["hips"]].mean() > 8.0  # the hips themselves turned
 
 
+def test_the_fit_that_holds_the_spine_costs_its_bends_alone_more():
+    """A posed body is fitted once more with the spine held (a squat's fit had tipped the pelvis
+    forward and bent the spine back): there a turn of a spine bone costs SPINE_HELD, and every
+    other joint's turn costs what it costs in the free fit."""
+    import torch
+
+    from nit_addon import fitting
+    from nit_addon.fitting import _Params, load_rig
+
+    rig = load_rig()
+    free, held = _Params(rig, 0.0, 0.0, np.zeros(3), 0.0), _Params(rig, 0.0, 0.0, np.zeros(3), 0.0)
+    held.spine_held = True
+    cost = {}
+    for bone in ("spine03", "upperleg01.L", "neck01", "lowerleg01.R"):
+        for name, p in (("free", free), ("held", held)):
+            with torch.no_grad():
+                p.rot.zero_()
+                p.rot[rig.bone(bone), 0] = 0.5
+                cost[bone, name] = float(p.regulariser(rig))
+    assert cost["spine03", "held"] == pytest.approx(0.25 * fitting.SPINE_HELD, rel=1e-5)
+    assert cost["spine03", "held"] > 50 * cost["spine03", "free"]
+    for bone in ("upperleg01.L", "neck01", "lowerleg01.R"):
+        assert cost[bone, "held"] == cost[bone, "free"]
+
+
 def test_a_sequence_registers_on_its_most_standing_frame(samples):
     """A foreign pose sequence not registered yet is registered on the frame nearest a rest
     pose, of a few spread over it: here the walk's frame, not the crouch before it."""
