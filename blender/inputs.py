@@ -314,7 +314,7 @@ def most_standing_read(obj, scene, role: str, world, tris):
 
 
 def fit_registration(name: str, world, tris, role: str, progress=None):
-    """A new fit of the mesh (30-45 s; no bpy, so that it may run in a thread); its refusal
+    """A new fit of the mesh (30-50 s; no bpy, so that it may run in a thread); its refusal
     as a NitError that names the object."""
     try:
         return nit.register(world, tris, progress=progress)

@@ -254,7 +254,7 @@ def register(vertices, faces, *, progress=None) -> Registration:
     triangles, (F, 4) quads or a list of polygons. 300 to 200,000 vertices; extra pieces (eyes,
     teeth, hair, clothes) are fine. ``progress(fraction)`` is called as it goes (it may raise to
     stop). Raises RegistrationError (a ValueError) for a mesh that no human body fits (a box, a
-    car), with the residual, and ValueError for bad input. 30-45 s on two CPU cores."""
+    car), with the residual, and ValueError for bad input. 30-50 s on two CPU cores."""
     v = check_mesh_vertices(vertices, "the mesh to register")
     if not MIN_VERTICES <= len(v) <= MAX_VERTICES:
         raise ValueError(
