@@ -6,7 +6,8 @@ Two steps:
    and bone tree) is posed by linear blend skinning and fitted to the mesh by robust two-way
    closest points (Geman-McClure): from starts placed by geodesic landmarks (``landmarks``), or
    several turns about Z with the arms down (A-pose) or out (T-pose), keeping the best, then that
-   best with its pelvis tipped forward and back; the last steps by closest points alone. Each
+   best with its pelvis tipped forward and back; the last steps by closest points alone (a posed
+   mesh's also from that fit with its spine held, kept where clearly nearer). Each
    joint's turn costs what the body allows (``_joint_stiffness``: the pelvis one bone, twist
    bones turning about their length, the knee a hinge). Shape and pose make the template's
    vertices land where they belong on the body (a bare closest-point fit slides along the

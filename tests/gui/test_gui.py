@@ -13,7 +13,6 @@ import signal
 import subprocess
 import sys
 import sysconfig
-import time
 import zipfile
 from pathlib import Path
 
@@ -40,11 +39,39 @@ def _blender_ext() -> Path | None:
     return None
 
 
-def _free_display() -> int:
-    for n in range(90, 140):
-        if not Path(f"/tmp/.X11-unix/X{n}").exists() and not Path(f"/tmp/.X{n}-lock").exists():
-            return n
-    raise RuntimeError("no free X display number in 90-139")
+def _start_xvfb() -> tuple[subprocess.Popen, int]:
+    """Xvfb on a display it picks itself (``-displayfd``: it skips displays in use and clears
+    the lock files of dead servers), and that display's number. Picking a number here had read a
+    stale lock as a display in use, and every killed server left one: 50 runs used up 90-139."""
+    read, write = os.pipe()
+    xvfb = subprocess.Popen(
+        ["Xvfb", "-displayfd", str(write), "-screen", "0", f"{WIDTH}x{HEIGHT}x24"]
+        + ["-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        pass_fds=(write,),
+        start_new_session=True,
+    )
+    os.close(write)
+    with os.fdopen(read) as f:
+        number = f.readline().strip()  # written once the server listens; empty if it died
+    if not number.isdigit():
+        _stop(xvfb)
+        raise RuntimeError(f"Xvfb did not start (exit status {xvfb.poll()})")
+    return xvfb, int(number)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """Stop a process group: politely first (Xvfb removes its lock file and socket on SIGTERM,
+    not on SIGKILL), then for sure."""
+    if proc.poll() is not None:
+        return
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
 
 
 def _install_addon(user: Path) -> None:
@@ -106,20 +133,10 @@ def _env(user: Path, **extra) -> dict:
 @pytest.fixture(scope="module")
 def gui_run(legacy_user):
     user = legacy_user
-    display = _free_display()
     report, shot = user / "report.json", user / "screenshot.png"
-    xvfb = subprocess.Popen(
-        ["Xvfb", f":{display}", "-screen", "0", f"{WIDTH}x{HEIGHT}x24", "-nolisten", "tcp"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
+    xvfb, display = _start_xvfb()
     blender = None
     try:
-        for _ in range(50):
-            if Path(f"/tmp/.X11-unix/X{display}").exists():
-                break
-            time.sleep(0.1)
         env = _env(user, DISPLAY=f":{display}")
         driver = ROOT / "tests" / "gui" / "blender_gui_driver.py"
         cmd = [
@@ -143,10 +160,10 @@ def gui_run(legacy_user):
         )
         log, _ = blender.communicate(timeout=600)
     finally:
-        for proc in (blender, xvfb):  # always stop Blender and Xvfb, whatever happened
-            if proc is not None and proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+        if blender is not None and blender.poll() is None:  # stopped whatever happened
+            os.killpg(blender.pid, signal.SIGKILL)
+            blender.wait()
+        _stop(xvfb)
     assert report.exists(), f"Blender wrote no report; its output:\n{log[-3000:]}"
     rep = json.loads(report.read_text())
     keep = os.environ.get("NIT_GUI_SCREENSHOT")
