@@ -49,7 +49,8 @@ FREE_TURN = 3e-6  # the fit's cost of a joint's turn, per rad^2: most joints
 STIFF_TURN = 1e-3  # the pelvis halves, and a twist bone across its length
 GIRDLE_TURN = 1e-4  # the clavicle and the shoulder blade
 SPINE_HELD = 3e-4  # each of the five spine bones, in the second fit that holds the spine
-HOLD_SPINE_BELOW = 0.5  # a mesh standing less than this is fitted with its spine held too
+# a mesh standing less than this (api.POSED_BELOW's mark) is fitted with its spine held too
+HOLD_SPINE_BELOW = 0.5
 SPINE_BONES = ("spine01", "spine02", "spine03", "spine04", "spine05")
 HINGE_TURN = 3e-4  # the knee about any axis but its hinge
 # the pelvis tipped forward and back, tried last (axis, degrees; twisted 12 degrees either way as
