@@ -10,6 +10,7 @@ runs where torch and scipy are not installed.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -51,7 +52,32 @@ _REGISTRATIONS: LRUCache[tuple] = LRUCache(8)
 # pose sources transferred at 24.9 mm against 11.4 through a registration at rest
 POSED_BELOW, STANDING_FROM = 0.5, 0.55
 _BINDINGS = LRUCache(2)  # foreign identities' vertices bound to their template bodies
-_STANCES: LRUCache[Stance] = LRUCache(4)  # per identity
+
+
+class _Derived:
+    """What every transfer onto one identity needs from it, made on first use and kept for the
+    next transfers onto it (``_DERIVED``)."""
+
+    def __init__(self, ident: Body):
+        self.ident = ident
+
+    @cached_property
+    def stance(self) -> Stance:
+        return Stance(self.ident.vertices)
+
+    @cached_property
+    def same(self) -> SameBody:
+        return SameBody(self.ident.vertices)
+
+    @cached_property
+    def canonical(self) -> np.ndarray:
+        """(13718, 3) float64: the identity in the network's frame (``to_canonical``)."""
+        c = to_canonical(self.ident.vertices.astype(np.float64))[0]
+        c.setflags(write=False)  # shared by every transfer onto this identity
+        return c
+
+
+_DERIVED: LRUCache[_Derived] = LRUCache(4)  # per identity
 
 
 def _prior(ident: Body, canonical: np.ndarray | None = None) -> RotationPrior:
@@ -85,8 +111,8 @@ def _steps(finetune_steps: int | None) -> int:
     return int(finetune_steps)
 
 
-def _stance(ident: Body) -> Stance:
-    return _STANCES.get(ident.key, lambda: Stance(ident.vertices))
+def _derived(ident: Body) -> _Derived:
+    return _DERIVED.get(ident.key, lambda: _Derived(ident))
 
 
 def _stood(out: np.ndarray, src: Body, ground: str, stance: Stance) -> np.ndarray:
@@ -148,9 +174,9 @@ def prior_transfer(pose, identity, *, ground: str = DEFAULT_GROUND) -> np.ndarra
     ValueError on bad input (``validate.as_body``)."""
     _check_choice("ground", ground, GROUNDS)
     src = body(pose, "pose source")
-    ident = body(identity, "identity target")
-    out = _stood(_prior(ident).pose_like(src.vertices), src, ground, _stance(ident))
-    out = SameBody(ident.vertices).blend(out, src)
+    ident = body(identity, "identity target", remember=True)
+    out = _stood(_prior(ident).pose_like(src.vertices), src, ground, _derived(ident).stance)
+    out = _derived(ident).same.blend(out, src)
     return checked_result(_to_identity_labels(out, ident).astype(np.float32), "the prior's result")
 
 
@@ -293,7 +319,7 @@ def iter_transfer_sequence(
     steps = _steps(finetune_steps)
     if pose_faces is None and identity_faces is None:
         frames = _pose_frames(poses)
-        ident = body(identity, "identity target")
+        ident = body(identity, "identity target", remember=True)
         yield from _template_events(
             frames, ident, method, finetune, steps, refine, finetune_reference, ground, model, chunk
         )
@@ -312,8 +338,8 @@ def _template_events(
 ):
     """Frames and progress for template bodies, placed by ``_Placing(..., ground, floor)``."""
     if method == "prior":
-        prior, same = _prior(ident), SameBody(ident.vertices)
-        placing = _Placing(_stance(ident), ground, floor)
+        prior, same = _prior(ident), _derived(ident).same
+        placing = _Placing(_derived(ident).stance, ground, floor)
         for k in range(len(frames)):
             f = frames[k]
             out = placing(prior.pose_like(f.vertices), f)
@@ -491,9 +517,10 @@ def _network_frames(frames, ident, mode, steps, refine, reference, placed_by, mo
     cfg = FinetuneConfig(steps=steps)
     if reference is not None:
         cfg = FinetuneConfig(steps=steps, reference=reference)
-    ident_c, _, _ = to_canonical(ident.vertices.astype(np.float64))
-    same = SameBody(ident.vertices)  # a source that is the identity's own body comes back itself
-    placing = _Placing(_stance(ident), *placed_by)  # (ground, floor)
+    derived = _derived(ident)
+    ident_c = derived.canonical
+    same = derived.same  # a source that is the identity's own body comes back itself
+    placing = _Placing(derived.stance, *placed_by)  # (ground, floor)
     placed = {}  # frame -> (rotation back, pelvis, origin), until its result is placed
 
     def canonical(idx) -> np.ndarray:
@@ -606,7 +633,7 @@ def to_identity_mesh(result: np.ndarray, identity) -> np.ndarray:
     a 19,158-vertex MakeHuman / MPFB base mesh, all its vertices, the helpers (clothes and hair
     proxies, joint cubes) following the surface under them. The helper map is built once per
     identity. float32."""
-    ident = body(identity, "identity target")
+    ident = body(identity, "identity target", remember=True)
     if not ident.is_base_mesh:
         return result
     from .makehuman import HelperFollower

@@ -61,12 +61,14 @@ def polar_rotation(f: np.ndarray, max_iters: int = 30, tol: float | None = None)
 
     Scaled Newton iteration (Higham 1986), R <- (g R + (g R)^-T) / 2 with g = |det R|^(-1/3): a few
     element-wise passes over the whole batch, where an SVD per matrix is the slow part. It stops
-    once no entry moves by more than tol; body deformations converge in 6 iterations. Matrices with
+    once no entry moves by more than tol, by default the square root of the dtype's precision: the
+    convergence is quadratic (a step of d leaves an error near d**2 / 5), so the last step lands
+    within the precision (body deformations: 5 iterations in float32, 6 in float64). Matrices with
     det <= 0 (degenerate or reflected triangles) fall back to an SVD with the determinant fix.
     """
     f = np.asarray(f)
     if tol is None:
-        tol = 1e-12 if f.dtype == np.float64 else 1e-6
+        tol = float(np.sqrt(np.finfo(f.dtype if f.dtype.kind == "f" else np.float64).eps))
     r = np.ascontiguousarray(np.moveaxis(f.reshape(-1, 3, 3), 0, -1))  # (3, 3, N)
     good = _cofactors(r)[1] > 1e-30
     r = np.where(good, r, np.eye(3, dtype=f.dtype)[:, :, None])

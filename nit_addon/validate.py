@@ -9,6 +9,7 @@ from functools import cached_property
 
 import numpy as np
 
+from .caches import LRUCache
 from .template import N_BASE_MESH_VERTICES, N_VERTICES, load_template
 
 MAX_BODY_EXTENT_M = 3.0  # the tallest anny body is about 2.1 m; anything over 3 m is not metres
@@ -205,22 +206,42 @@ class Body:
 
     @cached_property
     def key(self) -> bytes:
-        digest = hashlib.sha1(np.ascontiguousarray(self.given).tobytes()).digest()
-        return digest + str(self.given.dtype).encode()
+        return _digest(self.given)
 
     @property
     def is_base_mesh(self) -> bool:
         return len(self.given) == N_BASE_MESH_VERTICES
 
 
-def body(verts, name: str = "mesh") -> Body:
+def _digest(given: np.ndarray) -> bytes:
+    """Body.key of an array: its bytes' SHA-1 and its dtype."""
+    return hashlib.sha1(np.ascontiguousarray(given).tobytes()).digest() + str(given.dtype).encode()
+
+
+# the last few bodies checked with ``remember``, by their key, shape and name: an identity given
+# again (transfer() after transfer()) skips the 5 ms of checks
+_REMEMBERED: LRUCache[Body] = LRUCache(4)
+
+
+def body(verts, name: str = "mesh", remember: bool = False) -> Body:
     """``verts`` checked once (``as_body``'s checks) as a Body; a Body is returned as it is.
-    ``name`` is how error messages call it, for example "pose source 'Ada'"."""
+    ``name`` is how error messages call it, for example "pose source 'Ada'". ``remember``: keep
+    the Body (made from a copy of ``verts``) for the next call with equal values and name, which
+    returns it without checking again (for identities, given again and again)."""
     if isinstance(verts, Body):
         return verts
     if hasattr(verts, "detach"):
         verts = verts.detach().cpu().numpy()
     given = np.asarray(verts)
+    if remember and given.dtype.kind == "f":
+        digest = _digest(given)
+
+        def make() -> Body:
+            made = body(given.copy(), name)  # a copy: the caller may change its array later
+            made.__dict__["key"] = digest  # cached_property's slot: not hashed again
+            return made
+
+        return _REMEMBERED.get((digest, given.shape, name), make)
     v = _array(given, name)
     mirrored = _shape(v, name)
     if mirrored:

@@ -155,6 +155,26 @@ def test_a_body_is_checked_once_and_passes_through():
     )
 
 
+def test_an_identity_given_again_is_not_checked_again_but_a_changed_one_is(samples):
+    """An identity is remembered by its values: the same values give the same Body (its checks and
+    derived work are not done again), while an array changed in place after a transfer is read
+    anew, so a NaN put into it is still refused."""
+    from nit_addon.validate import body
+
+    ident = samples["rest"]["Chloe"].astype(np.float64)
+    first = body(ident, "identity target", remember=True)
+    assert body(ident.copy(), "identity target", remember=True) is first
+    assert body(ident, "identity target") is not first  # without remember: checked each time
+    assert body(ident, "another name", remember=True) is not first  # messages name the caller's
+    before = nit.transfer(samples["walk"][2], ident, refine=False)
+    ident[5000, 2] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        nit.transfer(samples["walk"][2], ident, refine=False)
+    ident[5000, 2] = samples["rest"]["Chloe"][5000, 2]
+    assert first.given is not ident  # it keeps its own copy, unchanged by the caller's edits
+    assert np.array_equal(nit.transfer(samples["walk"][2], ident, refine=False), before)
+
+
 def test_feet_on_the_floor_by_default_or_pelvis_on_pelvis(samples):
     """ground="contact" (the default) puts the result's lowest point at the source's, so a
     shorter or taller identity neither sinks nor floats; "pelvis" is the method's own placement;
