@@ -1,9 +1,12 @@
 """How the refinement's gate was chosen: the three routes of ``refine.answers`` on validation
-triplets, then the consensus error for a grid of gate thresholds and powers, ungated and without the
-cycle. The choice is the lowest mean over the two validation sets that share no body with any test
-set: the training identities of data/extanny in its held-out poses ("validation"), and the extreme
-identities of a separate small ExtAnny, seed 11 ("data/extanny-val:extreme", made by ``make data``).
-Test sets can be added as columns (to look after choosing, not to choose).
+triplets, then the consensus error for a grid of gate thresholds, powers and largest shares,
+ungated and without the cycle. The choice is the lowest mean over the validation sets, which share
+no body with any test set: the training identities of data/extanny in its held-out poses
+("validation"), the extreme identities of a separate small ExtAnny, seed 11
+("data/extanny-val:extreme"), and the hard set's held-out and extreme identities in its hard poses
+(data/extanny-hard, seed 13; all made by ``make data``). Their identities are at rest, so this
+chooses GATE_REST_MM (the cycle's reverse question reads the neutral body). Test sets can be added
+as columns (to look after choosing, not to choose).
 
     python benchmarks/refine_gate.py [--dataset data/extanny] [--max-triplets 200] [SET | PATH:SET
     ...]
@@ -17,9 +20,17 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-VALIDATION_SETS = ("validation", "data/extanny-val:extreme")  # the gate is chosen on these alone
-GATES_MM = (8.0, 10.0, 12.0, 15.0, 20.0)
-POWERS = (1.0, 2.0, 4.0)
+# the gate is chosen on these alone: the training identities in held-out poses, two sets of
+# extreme identities, and the hard poses
+VALIDATION_SETS = (
+    "validation",
+    "data/extanny-val:extreme",
+    "data/extanny-hard:pose-test",
+    "data/extanny-hard:extreme",
+)
+GATES_MM = (8.0, 12.0, 20.0)
+POWERS = (1.0, 2.0)
+MOSTS = (0.5, 0.7, 1.0)  # the cycle's largest share
 
 
 def main() -> None:
@@ -58,10 +69,14 @@ def main() -> None:
             w = np.broadcast_to(w, len(truth))[:, None, None]
             return float(mean_vertex_error_mm((1 - w) * answer + w * cycle, truth).mean())
 
-        col = {"without the cycle": err(0.0), "ungated (w = 1/2)": err(0.5)}
-        for g in GATES_MM:
-            for pw in POWERS:
-                col[f"gate {g:g} mm, power {pw:g}"] = err(cycle_weight(answer, cycle, g, pw))
+        col = {"without the cycle": err(0.0)}
+        for most in MOSTS:
+            col[f"ungated, w = {most:g}"] = err(most)
+            for g in GATES_MM:
+                for pw in POWERS:
+                    col[f"gate {g:g} mm, power {pw:g}, at most {most:g}"] = err(
+                        cycle_weight(answer, cycle, g, pw, most)
+                    )
         columns[name] = col
         print(f"{name}: {len(truth)} triplets", file=sys.stderr, flush=True)
     chosen_by = [n for n in columns if n in VALIDATION_SETS]

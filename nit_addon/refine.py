@@ -9,22 +9,26 @@ an identity I, both in the canonical frame (facing -Y, pelvis at the origin):
 2. **Mirrored**: mirror both bodies left-right, ask the network, mirror the answer back. A
    mirrored body in a mirrored pose is as valid a question as the original.
 3. **Cycle**: ask the network the reverse question, the source's body in the identity's pose,
-   S_I = N(I, S) (also asked mirrored, and the two averaged). The deformation from S_I to S is
-   then the source's own pose change, measured on its own body: classical deformation transfer
-   (Sumner-Popovic) applies it to I. This is the oracle baseline of the evaluation, with the
-   oracle's rest pose replaced by the network's estimate S_I.
+   S_I = N(P, S) with P a body in that pose (also asked mirrored, and the two averaged). The
+   deformation from S_I to S is then the source's own pose change, measured on its own body:
+   classical deformation transfer (Sumner-Popovic) applies it to I. This is the oracle baseline of
+   the evaluation, with the oracle's rest pose replaced by the network's estimate S_I. For an
+   identity at rest (``at_rest``), P is the neutral body, so that the network reads no body but
+   the source and the neutral one, and the identity enters through deformation transfer alone;
+   for a posed identity P is the identity itself.
 
-The result is ``(1 - w) (direct + mirrored) / 2 + w cycle``, with w = 1/2 min(1, (GATE_MM / d) **
+The result is ``(1 - w) (direct + mirrored) / 2 + w cycle``, with w = 1/2 min(1, (gate / d) **
 GATE_POWER) and d the mean distance in mm between the network's answer (direct and mirrored
 averaged) and the cycle's after a rigid alignment. One half, the most the cycle gets, was fixed a
-priori; the gate lowers it almost everywhere, and most where the routes disagree most. Ordinary
-bodies disagree by 9 to 13 mm in the median, so the cycle gets 0.3 to 0.45 there. The cycle is the
-route that fails first on bodies unlike any in training, since the reverse question makes such a
-body the pose source. Those bodies disagree by 15 mm in the median and up to 36 mm, which gives 0.27
-down to 0.11. GATE_MM and the power were chosen on two validation sets that share no body with any
-test set (``benchmarks/refine_gate.py``; the README has the table). Cost: four network passes, one
-factorisation of the source's mesh (for the reverse question's prior) and one Poisson solve on the
-identity's, already factorised.
+priori; the gate lowers it where the routes disagree. Which route fails first on a body unlike any
+in training decides the gate. With the identity as the reverse question's pose source the cycle
+fails first (the source's rest read 18.0 mm off on extreme identities), so that cycle is gated
+hard (GATE_MM, 8 mm). With the neutral body (5.4 mm off there) the direct answer fails first,
+and the disagreement it causes should not turn the cycle down: GATE_REST_MM, 20 mm. The gates
+and the power were chosen on the validation sets, which share no body with any test set
+(``benchmarks/refine_gate.py``; the README has the table). Cost: four network passes, one
+factorisation of the source's mesh (for the reverse question's prior) and one Poisson solve on
+the identity's, already factorised.
 """
 
 from __future__ import annotations
@@ -36,15 +40,19 @@ import torch
 
 from .geometry import mean_vertex_error_mm
 from .model import NIT
-from .prior import RotationPrior
+from .placement import to_canonical
+from .prior import RotationPrior, neutral_frames_inv, polar_rotation, triangle_frames
 from .template import load_template
 from .tensors import device_of, to_numpy, to_tensor
 from .validate import checked_result
 
 CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirrored split the rest
-# disagreement (mm) beyond which the cycle's share falls off as (GATE_MM / d)^GATE_POWER
+# disagreement (mm) beyond which the cycle's share falls off as (gate / d)^GATE_POWER: GATE_MM for
+# a posed identity (the reverse question reads it as the pose source), GATE_REST_MM for one at
+# rest (the reverse question reads the neutral body)
 GATE_MM = 8.0
-GATE_POWER = 1.0  # both chosen on validation sets (benchmarks/refine_gate.py)
+GATE_REST_MM = 20.0
+GATE_POWER = 1.0  # all chosen on validation sets (benchmarks/refine_gate.py)
 
 
 class Parts(NamedTuple):
@@ -77,12 +85,16 @@ def combine(parts: Parts, direct: np.ndarray | None = None) -> np.ndarray:
 
 
 def cycle_weight(
-    answer: np.ndarray, cycle: np.ndarray, gate_mm: float = GATE_MM, power: float = GATE_POWER
+    answer: np.ndarray,
+    cycle: np.ndarray,
+    gate_mm: float = GATE_MM,
+    power: float = GATE_POWER,
+    most: float = CYCLE_WEIGHT,
 ) -> np.ndarray:
     """The cycle's share (n,) from its disagreement with the network's answer, both batched (n, V,
-    3). (``benchmarks/refine_gate.py`` scans gate_mm and power.)"""
+    3), at most ``most``. (``benchmarks/refine_gate.py`` scans gate_mm, power and most.)"""
     d = mean_vertex_error_mm(cycle, answer)
-    return CYCLE_WEIGHT * np.minimum(1.0, (gate_mm / np.maximum(d, 1e-9)) ** power)
+    return most * np.minimum(1.0, (gate_mm / np.maximum(d, 1e-9)) ** power)
 
 
 def consensus_parts(
@@ -97,10 +109,43 @@ def consensus_parts(
     identity, the source), so they stay with ``net``, the network as trained (measured: asked of the
     fine-tuned copy, the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets,
     measured ungated); the gate, too, is measured on ``net``'s answers. Arrays are float64."""
-    direct, mirrored, cycle = answers(net, sources, identity, prior, bases)
-    w = cycle_weight(0.5 * (direct + mirrored), cycle)
+    resting = at_rest(identity)
+    direct, mirrored, cycle = answers(net, sources, identity, prior, bases, resting)
+    w = cycle_weight(0.5 * (direct + mirrored), cycle, GATE_REST_MM if resting else GATE_MM)
     half = 0.5 * (1.0 - w)
     return Parts(direct, half[:, None, None] * mirrored + w[:, None, None] * cycle, half)
+
+
+# an identity whose limbs and head are each turned less than this from the neutral body's (their
+# mean triangle rotation) stands in the neutral body's rest pose: anny's bodies at rest measure up
+# to 9.3 degrees (extreme and dressed ones included), posed ones 39 (a walk) and more
+REST_LIMB_DEG = 12.0
+_REST_PARTS = ("upperarm", "forearm", "hand", "thigh", "shin", "foot")
+
+
+def at_rest(identity: np.ndarray) -> bool:
+    """Whether a (13718, 3) canonical body stands in the neutral body's rest pose
+    (REST_LIMB_DEG)."""
+    t = load_template()
+    parts = [f"{p}.{side}" for p in _REST_PARTS for side in "LR"] + ["head"]
+    labels = t.part_labels[t.faces[:, 0]]
+    inv = neutral_frames_inv(t)
+    for name in parts:
+        tri = np.flatnonzero(labels == t.part_names.index(name))
+        turned = polar_rotation(triangle_frames(identity, t.faces[tri]) @ inv[tri])
+        mean = polar_rotation(turned.mean(0, keepdims=True))[0]
+        if np.degrees(np.arccos(np.clip((np.trace(mean) - 1.0) / 2.0, -1.0, 1.0))) > REST_LIMB_DEG:
+            return False
+    return True
+
+
+def posed_like(identity: np.ndarray, resting: bool | None = None) -> np.ndarray:
+    """(13718, 3) float64, a body in the identity's pose for the reverse question: the neutral
+    body in the canonical frame for an identity at rest (``resting``; None: ``at_rest``), else
+    the identity itself."""
+    if not (at_rest(identity) if resting is None else resting):
+        return np.asarray(identity, dtype=np.float64)
+    return to_canonical(load_template().neutral.astype(np.float64))[0]
 
 
 def answers(
@@ -109,8 +154,11 @@ def answers(
     identity: np.ndarray,
     prior: RotationPrior | None,
     bases: np.ndarray | None,
+    resting: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The three routes, ungated: (direct, mirrored, cycle) answers, each (n, V, 3) float64."""
+    """The three routes, ungated: (direct, mirrored, cycle) answers, each (n, V, 3) float64.
+    ``resting``: whether the identity is at rest (None: ``at_rest`` tells), which picks the reverse
+    question's pose source (``posed_like``)."""
     t = load_template()
     n = len(sources)
     dev = device_of(net)
@@ -131,10 +179,12 @@ def answers(
 
     idents = np.broadcast_to(identity, sources.shape)
     direct, mirrored = run(sources, idents, bases if uses_prior else None)
+    # the reverse question's pose source, a body in the identity's pose (``posed_like``)
+    pose = posed_like(identity, resting)
     reverse_bases = None
-    if uses_prior:  # M_init of the reverse questions: each source's body in the identity's pose
-        reverse_bases = np.stack([RotationPrior(s, t).pose_like(identity) for s in sources])
-    s_in_i, s_in_i_m = run(idents, sources, reverse_bases)
+    if uses_prior:  # M_init of the reverse questions: each source's body in that pose
+        reverse_bases = np.stack([RotationPrior(s, t).pose_like(pose) for s in sources])
+    s_in_i, s_in_i_m = run(np.broadcast_to(pose, sources.shape), sources, reverse_bases)
     s_in_i = 0.5 * (s_in_i + s_in_i_m)
     cycle = np.stack(
         [prior.deformation_transfer(ref, src) for ref, src in zip(s_in_i, sources, strict=True)]

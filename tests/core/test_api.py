@@ -82,12 +82,13 @@ def test_result_follows_a_moved_and_turned_source(samples, shipped_model, refine
 
 def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model):
     """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
-    answers (the source's body in the identity's pose) to the source, the last weighted by the
-    gate; then stood where the source stands (``placement.Stance``)."""
+    answers (the source's body in the identity's pose: at rest, read with the neutral body as the
+    pose source) to the source, the last weighted by the rest gate; then stood where the source
+    stands (``placement.Stance``)."""
     from nit_addon.geometry import mean_vertex_error_mm
     from nit_addon.placement import Stance, to_canonical
     from nit_addon.prior import deformation_transfer
-    from nit_addon.refine import GATE_MM, GATE_POWER
+    from nit_addon.refine import GATE_POWER, GATE_REST_MM, at_rest
     from nit_addon.template import load_template
 
     model, _ = shipped_model
@@ -102,10 +103,12 @@ def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model)
         )
 
     direct, mirrored = ff(src, ident), t.reflect(ff(t.reflect(src), t.reflect(ident)))
-    src_in_ident = 0.5 * (ff(ident, src) + t.reflect(ff(t.reflect(ident), t.reflect(src))))
+    assert at_rest(ident)
+    rest = to_canonical(t.neutral.astype(np.float64))[0]
+    src_in_ident = 0.5 * (ff(rest, src) + t.reflect(ff(t.reflect(rest), t.reflect(src))))
     answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
     # the cycle's share
-    w = 0.5 * min(1.0, (GATE_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
+    w = 0.5 * min(1.0, (GATE_REST_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
     by_hand = Stance(ident).place((1 - w) * answer + w * cycle, src)
     refined = transfer(
         src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True, ground="pelvis"
@@ -115,6 +118,35 @@ def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model)
     # the API reflects M_init rather than re-solving it for the mirror images
     assert err.mean() < 2e-3
     assert np.linalg.norm(refined - direct, axis=1).mean() > 5 * err.mean()
+
+
+def test_the_reverse_question_reads_the_neutral_body_for_an_identity_at_rest(samples):
+    """The cycle's reverse question needs a body in the identity's pose: the neutral body where
+    the identity stands at rest, the identity itself where it is posed (a walk, or only its arms
+    raised 45 degrees, as a T-pose raises them)."""
+    from nit_addon.placement import to_canonical
+    from nit_addon.refine import at_rest, posed_like
+    from nit_addon.template import load_template
+
+    t = load_template()
+    neutral = to_canonical(t.neutral.astype(np.float64))[0]
+    for name, rest in samples["rest"].items():
+        c = to_canonical(rest.astype(np.float64))[0]
+        assert at_rest(c), name
+        assert np.array_equal(posed_like(c), neutral)
+    walk = to_canonical(samples["walk"][3].astype(np.float64))[0]
+    assert not at_rest(walk) and np.array_equal(posed_like(walk), walk)
+    # the left arm (upper arm, forearm, hand) raised 45 degrees about the shoulder, front to back
+    arm = np.isin(
+        t.part_labels, [t.part_names.index(p) for p in ("upperarm.L", "forearm.L", "hand.L")]
+    )
+    raised = to_canonical(samples["rest"]["Ada"].astype(np.float64))[0]
+    shoulder = raised[arm][np.argmin(np.abs(raised[arm, 0]))]  # the arm's innermost vertex
+    side = np.sign(raised[arm, 0].mean())
+    a = np.radians(45.0) * side
+    turn = np.array([[np.cos(a), 0.0, -np.sin(a)], [0.0, 1.0, 0.0], [np.sin(a), 0.0, np.cos(a)]])
+    raised[arm] = (raised[arm] - shoulder) @ turn.T + shoulder
+    assert not at_rest(raised)
 
 
 def test_the_gate_turns_down_a_cycle_that_disagrees():
