@@ -127,16 +127,18 @@ def at_rest(identity: np.ndarray) -> bool:
     """Whether a (13718, 3) canonical body stands in the neutral body's rest pose
     (REST_LIMB_DEG)."""
     t = load_template()
-    parts = [f"{p}.{side}" for p in _REST_PARTS for side in "LR"] + ["head"]
-    labels = t.part_labels[t.faces[:, 0]]
-    inv = neutral_frames_inv(t)
-    for name in parts:
-        tri = np.flatnonzero(labels == t.part_names.index(name))
-        turned = polar_rotation(triangle_frames(identity, t.faces[tri]) @ inv[tri])
-        mean = polar_rotation(turned.mean(0, keepdims=True))[0]
-        if np.degrees(np.arccos(np.clip((np.trace(mean) - 1.0) / 2.0, -1.0, 1.0))) > REST_LIMB_DEG:
-            return False
-    return True
+    names = [f"{p}.{side}" for p in _REST_PARTS for side in "LR"] + ["head"]
+    part = t.part_labels[t.faces[:, 0]]
+    # every 8th of their 24,145 triangles: a part's mean turn from some hundreds, in 1 ms
+    tri = np.flatnonzero(np.isin(part, [t.part_names.index(n) for n in names]))[::8]
+    group = np.searchsorted(np.unique(part[tri]), part[tri])  # 0..12, one per part
+    frames = triangle_frames(np.asarray(identity, dtype=np.float32), t.faces[tri])
+    turned = polar_rotation(frames @ neutral_frames_inv(t)[tri].astype(np.float32))
+    sums = np.zeros((group.max() + 1, 3, 3), dtype=np.float32)
+    np.add.at(sums, group, turned)
+    mean = polar_rotation(sums)  # each part's mean rotation
+    cos = (np.trace(mean, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return bool((cos >= np.cos(np.radians(REST_LIMB_DEG))).all())
 
 
 def posed_like(identity: np.ndarray, resting: bool | None = None) -> np.ndarray:
