@@ -168,8 +168,11 @@ class PoissonSolver:
 
     def solve(self, targets: np.ndarray) -> np.ndarray:
         """targets (F, 3, 3) -> X (V, 3) float64, each piece at an arbitrary translation."""
-        # (F, 3 coordinates, 3 corners)
-        contrib = np.asarray(targets, dtype=np.float64) @ self.collect
+        return self.solve_collected(np.asarray(targets, dtype=np.float64) @ self.collect)
+
+    def solve_collected(self, contrib: np.ndarray) -> np.ndarray:
+        """``solve`` from ``targets @ collect`` (F, 3 coordinates, 3 corners), for a caller that
+        folds a fixed factor of its targets into ``collect`` once."""
         rhs = np.stack(
             [
                 np.bincount(self.faces.ravel(), contrib[:, i].ravel(), self.n_vertices)
@@ -208,6 +211,8 @@ class RotationPrior:
         self.identity = np.asarray(identity, dtype=np.float64)
         self.solver = PoissonSolver(self.identity, self.t.faces, self.t.components, backend)
         self.unrotate = np.swapaxes(self.rotations(self.identity), -1, -2)
+        # M_t = R_source,t unrotate_t, and the solve needs M_t collect_t: one product per frame
+        self._collect_unrotated = self.unrotate @ self.solver.collect
         self.anchors = _piece_anchors(self.t)
         self.offsets = _piece_offsets(self.t, self.anchors, self.identity)
 
@@ -221,8 +226,10 @@ class RotationPrior:
     def pose_like(self, source: np.ndarray) -> np.ndarray:
         """The identity in the pose of ``source`` (13718, 3), its pelvis on the source's. (13718, 3)
         float64."""
-        rot = self.rotations(source) @ self.unrotate
-        x = self.solver.solve(rot)
+        turned = self.rotations(source)
+        x = self.solver.solve_collected(turned @ self._collect_unrotated)
+        anchor = [a.triangle for a in self.anchors]  # the pieces need their triangles' M_t alone
+        rot = turned[anchor] @ self.unrotate[anchor]
         return place_pieces(x, rot, self.t, self.anchors, self.offsets, np.asarray(source))
 
     def deformation_transfer(self, source_ref: np.ndarray, source_posed: np.ndarray) -> np.ndarray:
@@ -234,9 +241,8 @@ class RotationPrior:
             np.asarray(source_posed, dtype=np.float64), self.t.faces
         ) @ np.linalg.inv(triangle_frames(np.asarray(source_ref, dtype=np.float64), self.t.faces))
         x = self.solver.solve(grads)
-        return place_pieces(
-            x, polar_rotation(grads), self.t, self.anchors, self.offsets, np.asarray(source_posed)
-        )
+        rot = polar_rotation(grads[[a.triangle for a in self.anchors]])
+        return place_pieces(x, rot, self.t, self.anchors, self.offsets, np.asarray(source_posed))
 
 
 # derived from the template once (keyed by the template object, which load_template caches)
@@ -275,10 +281,11 @@ def _piece_offsets(t: Template, anchors: list[_Anchor], mesh: np.ndarray) -> lis
 
 def place_pieces(x, rot, t, anchors, rest_offsets, source) -> np.ndarray:
     """Translate every small piece so that its centroid keeps its offset from its anchor triangle,
-    rotated with that triangle; then the whole body so that its pelvis joint is the source's."""
+    rotated with that triangle (``rot``: (len(anchors), 3, 3), each anchor triangle's rotation);
+    then the whole body so that its pelvis joint is the source's."""
     x = x.copy()
-    for a, off in zip(anchors, rest_offsets, strict=True):
-        want = x[t.faces[a.triangle]].mean(0) + rot[a.triangle] @ off
+    for a, off, r in zip(anchors, rest_offsets, rot, strict=True):
+        want = x[t.faces[a.triangle]].mean(0) + r @ off
         x[a.piece] += want - x[a.piece].mean(0)
     return x + (t.pelvis(source) - t.pelvis(x))
 
