@@ -120,7 +120,8 @@ class Stance:
         cos = (np.trace(turned, axis1=-2, axis2=-1) - 1.0) / 2.0
         self._near_rest = cos > np.cos(np.radians(STANCE_REST_DEG))
         self._rest = self._near_rest.mean() >= STANCE_REST_SHARE
-        self._ident_inv = np.linalg.inv(frames)
+        self._ident_inv32 = np.linalg.inv(frames).astype(np.float32)
+        self._neutral_inv32 = self._neutral_inv.astype(np.float32)
         self._hips = np.flatnonzero(t.part_labels == t.part_names.index("hips"))
         self._ident_hips = ident[self._hips]
         self._ident_pelvis = t.pelvis(ident)
@@ -130,10 +131,11 @@ class Stance:
         identity for an identity given posed."""
         if not self._rest:
             return np.eye(3)
-        mine = polar_rotation(triangle_frames(result, self._faces) @ self._ident_inv)
-        theirs = polar_rotation(triangle_frames(source, self._faces) @ self._neutral_inv)
+        # float32, as the prior's rotations (to 2e-7; half the time of float64)
+        mine = polar_rotation(_frames32(result, self._faces) @ self._ident_inv32)
+        theirs = polar_rotation(_frames32(source, self._faces) @ self._neutral_inv32)
         diff = theirs[self._near_rest] @ np.swapaxes(mine[self._near_rest], -1, -2)
-        return polar_rotation(diff.mean(0, keepdims=True))[0]
+        return polar_rotation(diff.mean(0, keepdims=True, dtype=np.float64))[0]
 
     def place(self, result: np.ndarray, source: np.ndarray) -> np.ndarray:
         """(V, 3) float64: the (V, 3) result on this identity turned and moved so that it stands
@@ -141,6 +143,10 @@ class Stance:
         out = np.asarray(result, dtype=np.float64) @ self.turn(result, source).T
         pelvis = _rigid_carry(self._ident_hips, out[self._hips], self._ident_pelvis)
         return out + (load_template().pelvis(source) - pelvis)
+
+
+def _frames32(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    return triangle_frames(np.asarray(verts, dtype=np.float32), faces)
 
 
 def _rigid_carry(a: np.ndarray, b: np.ndarray, point: np.ndarray) -> np.ndarray:
