@@ -38,6 +38,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from .caches import LRUCache
 from .geometry import mean_vertex_error_mm
 from .model import NIT
 from .placement import to_canonical
@@ -123,19 +124,46 @@ REST_LIMB_DEG = 12.0
 _REST_PARTS = ("upperarm", "forearm", "hand", "thigh", "shin", "foot")
 
 
+class _RestReference(NamedTuple):
+    """What ``at_rest`` and ``posed_like`` take from the template, made once per template."""
+
+    faces: np.ndarray  # (N, 3) the sampled limb and head triangles
+    group: np.ndarray  # (N,) each one's part, 0..12
+    neutral_inv: np.ndarray  # (N, 3, 3) float32 inverses of the neutral body's frames
+    neutral: np.ndarray  # (13718, 3) float64 the neutral body in the canonical frame
+
+
+_REST_REFERENCE: LRUCache[_RestReference] = LRUCache(2)  # by template, as prior's caches
+
+
+def _rest_reference() -> _RestReference:
+    t = load_template()
+
+    def make() -> _RestReference:
+        names = [f"{p}.{side}" for p in _REST_PARTS for side in "LR"] + ["head"]
+        part = t.part_labels[t.faces[:, 0]]
+        # every 8th of their 24,145 triangles: a part's mean turn from some hundreds, in 1 ms
+        tri = np.flatnonzero(np.isin(part, [t.part_names.index(n) for n in names]))[::8]
+        neutral = to_canonical(t.neutral.astype(np.float64))[0]
+        neutral.setflags(write=False)  # handed to every reverse question
+        return _RestReference(
+            t.faces[tri],
+            np.searchsorted(np.unique(part[tri]), part[tri]),
+            neutral_frames_inv(t)[tri].astype(np.float32),
+            neutral,
+        )
+
+    return _REST_REFERENCE.get(id(t), make)
+
+
 def at_rest(identity: np.ndarray) -> bool:
     """Whether a (13718, 3) canonical body stands in the neutral body's rest pose
     (REST_LIMB_DEG)."""
-    t = load_template()
-    names = [f"{p}.{side}" for p in _REST_PARTS for side in "LR"] + ["head"]
-    part = t.part_labels[t.faces[:, 0]]
-    # every 8th of their 24,145 triangles: a part's mean turn from some hundreds, in 1 ms
-    tri = np.flatnonzero(np.isin(part, [t.part_names.index(n) for n in names]))[::8]
-    group = np.searchsorted(np.unique(part[tri]), part[tri])  # 0..12, one per part
-    frames = triangle_frames(np.asarray(identity, dtype=np.float32), t.faces[tri])
-    turned = polar_rotation(frames @ neutral_frames_inv(t)[tri].astype(np.float32))
-    sums = np.zeros((group.max() + 1, 3, 3), dtype=np.float32)
-    np.add.at(sums, group, turned)
+    ref = _rest_reference()
+    frames = triangle_frames(np.asarray(identity, dtype=np.float32), ref.faces)
+    turned = polar_rotation(frames @ ref.neutral_inv)
+    sums = np.zeros((ref.group.max() + 1, 3, 3), dtype=np.float32)
+    np.add.at(sums, ref.group, turned)
     mean = polar_rotation(sums)  # each part's mean rotation
     cos = (np.trace(mean, axis1=-2, axis2=-1) - 1.0) / 2.0
     return bool((cos >= np.cos(np.radians(REST_LIMB_DEG))).all())
@@ -147,7 +175,7 @@ def posed_like(identity: np.ndarray, resting: bool | None = None) -> np.ndarray:
     the identity itself."""
     if not (at_rest(identity) if resting is None else resting):
         return np.asarray(identity, dtype=np.float64)
-    return to_canonical(load_template().neutral.astype(np.float64))[0]
+    return _rest_reference().neutral
 
 
 def answers(
