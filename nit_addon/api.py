@@ -175,8 +175,9 @@ def prior_transfer(pose, identity, *, ground: str = DEFAULT_GROUND) -> np.ndarra
     _check_choice("ground", ground, GROUNDS)
     src = body(pose, "pose source")
     ident = body(identity, "identity target", remember=True)
-    out = _stood(_prior(ident).pose_like(src.vertices), src, ground, _derived(ident).stance)
-    out = _derived(ident).same.blend(out, src)
+    derived = _derived(ident)
+    out = _stood(_prior(ident).pose_like(src.vertices), src, ground, derived.stance)
+    out = derived.same.blend(out, src)
     return checked_result(_to_identity_labels(out, ident).astype(np.float32), "the prior's result")
 
 
@@ -338,8 +339,8 @@ def _template_events(
 ):
     """Frames and progress for template bodies, placed by ``_Placing(..., ground, floor)``."""
     if method == "prior":
-        prior, same = _prior(ident), _derived(ident).same
-        placing = _Placing(_derived(ident).stance, ground, floor)
+        prior, derived = _prior(ident), _derived(ident)
+        same, placing = derived.same, _Placing(derived.stance, ground, floor)
         for k in range(len(frames)):
             f = frames[k]
             out = placing(prior.pose_like(f.vertices), f)
