@@ -59,7 +59,7 @@ def main() -> None:
             ident = to_canonical(np.asarray(c.identity, dtype=np.float64))[0]
             prior = RotationPrior(ident)
             routes.append(
-                [r[0] for r in answers(model, src, ident, prior, prior.pose_like(src[0])[None])]
+                [r[0] for r in answers(model, src, ident, prior, prior.pose_like(src[0])[None])[:3]]
             )
             truths.append(np.asarray(c.truth, dtype=np.float64))
         direct, mirrored, cycle = (np.stack(r) for r in zip(*routes, strict=True))

@@ -110,6 +110,13 @@ class Rig:
         sub = slice(None) if subset is None else subset
         rest = self.mean[sub] + torch.einsum("k,kvi->vi", beta, self.basis[:, sub])
         heads = self.heads_mean + torch.einsum("k,kbi->bi", beta, self.heads_basis)
+        x = self.skin(rest, *self.transforms(rotvec, heads), subset)
+        return torch.exp(log_scale) * x + trans
+
+    def transforms(self, rotvec, heads) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each bone's world rotation (bones, 3, 3) and translation (bones, 3) for the bones'
+        local turns ``rotvec`` (bones, 3; each about the bone's head, in the rest pose's axes, and
+        carried down the tree, as anny's ``local-ref``) and rest heads (bones, 3)."""
         rot = _rodrigues(rotvec)
         rw, tw = [], []  # per depth of the tree, its bones' world rotations and translations
         for bones, parent_pos in self.levels:
@@ -123,11 +130,16 @@ class Rig:
             r = rp @ r
             rw.append(r)
             tw.append((rp @ h[..., None])[..., 0] + tp - (r @ h[..., None])[..., 0])
-        rw, tw = torch.cat(rw)[self.unorder], torch.cat(tw)[self.unorder]
-        blend = self.weights[sub] @ torch.cat([rw, tw[..., None]], -1).reshape(-1, 12)
+        return torch.cat(rw)[self.unorder], torch.cat(tw)[self.unorder]
+
+    def skin(self, rest, rw, tw, subset=None) -> torch.Tensor:
+        """Linear blend skinning of rest vertices (all, or ``subset``'s) by the bones' world
+        transforms (``transforms``)."""
+        sub = slice(None) if subset is None else subset
+        weights = self.weights[sub].to(rest.dtype)
+        blend = weights @ torch.cat([rw, tw[..., None]], -1).reshape(-1, 12).to(rest.dtype)
         blend = blend.reshape(-1, 3, 4)
-        x = (blend[:, :, :3] @ rest[..., None])[..., 0] + blend[:, :, 3]
-        return torch.exp(log_scale) * x + trans
+        return (blend[:, :, :3] @ rest[..., None])[..., 0] + blend[:, :, 3]
 
     def _levels(self):
         """The bones by depth in the tree, each level with its parents' positions in the order

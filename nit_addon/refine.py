@@ -38,6 +38,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from . import skinning
 from .caches import LRUCache
 from .geometry import mean_vertex_error_mm
 from .model import NIT
@@ -54,6 +55,12 @@ CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirro
 GATE_MM = 8.0
 GATE_REST_MM = 20.0
 GATE_POWER = 1.0  # all chosen on validation sets (benchmarks/refine_gate.py)
+# the rig route's share (``skinning``) for an identity at rest; the network's routes share the
+# rest. Chosen on the validation sets with the gates above kept (benchmarks/refine_gate.py)
+RIG_WEIGHT = 0.5
+# a source that the rig skins no nearer than this (mean mm, from its body at rest as the network
+# reads it) is not a body the rig can carry: its rig route is left out (anny's: 2-3 mm)
+RIG_MAX_RESIDUAL_MM = 15.0
 
 
 class Parts(NamedTuple):
@@ -111,10 +118,15 @@ def consensus_parts(
     fine-tuned copy, the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets,
     measured ungated); the gate, too, is measured on ``net``'s answers. Arrays are float64."""
     resting = at_rest(identity)
-    direct, mirrored, cycle = answers(net, sources, identity, prior, bases, resting)
-    w = cycle_weight(0.5 * (direct + mirrored), cycle, GATE_REST_MM if resting else GATE_MM)
-    half = 0.5 * (1.0 - w)
-    return Parts(direct, half[:, None, None] * mirrored + w[:, None, None] * cycle, half)
+    r = answers(net, sources, identity, prior, bases, resting)
+    w = cycle_weight(0.5 * (r.direct + r.mirrored), r.cycle, GATE_REST_MM if resting else GATE_MM)
+    # the rig route's share, per source; the network's routes share the rest
+    a = np.zeros(len(sources)) if r.skinned is None else np.where(r.rig_fitted, RIG_WEIGHT, 0.0)
+    half = (1.0 - a) * 0.5 * (1.0 - w)
+    others = half[:, None, None] * r.mirrored + ((1.0 - a) * w)[:, None, None] * r.cycle
+    if r.skinned is not None:
+        others = others + a[:, None, None] * np.where(r.rig_fitted[:, None, None], r.skinned, 0.0)
+    return Parts(r.direct, others, half)
 
 
 # an identity whose limbs and head are each turned less than this from the neutral body's (their
@@ -178,6 +190,17 @@ def posed_like(identity: np.ndarray, resting: bool | None = None) -> np.ndarray:
     return _rest_reference().neutral
 
 
+class Routes(NamedTuple):
+    """The refinement's answers, ungated, each (n, V, 3) float64."""
+
+    direct: np.ndarray
+    mirrored: np.ndarray
+    cycle: np.ndarray
+    skinned: np.ndarray | None  # the rig route (``skinning``); None for a posed identity
+    # (n,) whether the rig fitted each source (RIG_MAX_RESIDUAL_MM); None with skinned
+    rig_fitted: np.ndarray | None = None
+
+
 def answers(
     net: NIT,
     sources: np.ndarray,
@@ -185,10 +208,11 @@ def answers(
     prior: RotationPrior | None,
     bases: np.ndarray | None,
     resting: bool | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The three routes, ungated: (direct, mirrored, cycle) answers, each (n, V, 3) float64.
-    ``resting``: whether the identity is at rest (None: ``at_rest`` tells), which picks the reverse
-    question's pose source (``posed_like``)."""
+) -> Routes:
+    """The routes, ungated (``Routes``). ``resting``: whether the identity is at rest (None:
+    ``at_rest`` tells), which picks the reverse question's pose source (``posed_like``) and
+    whether the rig route runs: its reverse question then reads each source at rest, and the rig
+    skins the identity's rest body."""
     t = load_template()
     n = len(sources)
     dev = device_of(net)
@@ -209,6 +233,7 @@ def answers(
 
     idents = np.broadcast_to(identity, sources.shape)
     direct, mirrored = run(sources, idents, bases if uses_prior else None)
+    resting = at_rest(identity) if resting is None else resting
     # the reverse question's pose source, a body in the identity's pose (``posed_like``)
     pose = posed_like(identity, resting)
     reverse_bases = None
@@ -219,4 +244,11 @@ def answers(
     cycle = np.stack(
         [prior.deformation_transfer(ref, src) for ref, src in zip(s_in_i, sources, strict=True)]
     )
-    return direct, mirrored, cycle
+    if not resting:
+        return Routes(direct, mirrored, cycle, None)
+    # the rig route: each source's bone turns from its body at rest (s_in_i), on the identity
+    turns = [skinning.bone_turns(src, rest) for src, rest in zip(sources, s_in_i, strict=True)]
+    skinned = np.stack([skinning.skinned(identity, tr) for tr in turns])
+    fitted = np.array([tr.residual_mm <= RIG_MAX_RESIDUAL_MM for tr in turns])
+    fitted &= np.isfinite(skinned).all(axis=(1, 2))
+    return Routes(direct, mirrored, cycle, skinned, fitted)

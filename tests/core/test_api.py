@@ -80,15 +80,17 @@ def test_result_follows_a_moved_and_turned_source(samples, shipped_model, refine
     assert np.abs(moved - (base @ rz.T + shift)).max() < 1e-3
 
 
-def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model):
+def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
     answers (the source's body in the identity's pose: at rest, read with the neutral body as the
-    pose source) to the source, the last weighted by the rest gate; then stood where the source
-    stands (``placement.Stance``)."""
+    pose source) to the source, the last weighted by the rest gate; those with the rig route
+    (the identity skinned with the bone turns read from the source and that reverse answer), half
+    and half; then stood where the source stands (``placement.Stance``)."""
+    from nit_addon import skinning
     from nit_addon.geometry import mean_vertex_error_mm
     from nit_addon.placement import Stance, to_canonical
     from nit_addon.prior import deformation_transfer
-    from nit_addon.refine import GATE_POWER, GATE_REST_MM, at_rest
+    from nit_addon.refine import GATE_POWER, GATE_REST_MM, RIG_WEIGHT, at_rest
     from nit_addon.template import load_template
 
     model, _ = shipped_model
@@ -109,7 +111,9 @@ def test_refinement_is_the_consensus_of_its_four_answers(samples, shipped_model)
     answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
     # the cycle's share
     w = 0.5 * min(1.0, (GATE_REST_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
-    by_hand = Stance(ident).place((1 - w) * answer + w * cycle, src)
+    rig = skinning.transfer(src, src_in_ident, ident)
+    network = (1 - w) * answer + w * cycle
+    by_hand = Stance(ident).place((1 - RIG_WEIGHT) * network + RIG_WEIGHT * rig, src)
     refined = transfer(
         src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True, ground="pelvis"
     )
@@ -180,11 +184,11 @@ def test_sequence_modes(samples, shipped_model):
     none = transfer_sequence(poses, ident, finetune="none", model=model)
     assert none.shape == poses.shape
 
-    def same_up_to_planting(a, b):
+    def same_up_to_planting(a, b, atol=1e-5):
         """The same body, moved over the floor as a whole (the walk plants its feet, so a clip's
         later frames are moved to hold the planted foot)."""
         d = np.asarray(a, np.float64) - b
-        return np.abs(d[:, 2]).max() < 1e-5 and np.abs(d[:, :2] - d[0, :2]).max() < 1e-5
+        return np.abs(d[:, 2]).max() < atol and np.abs(d[:, :2] - d[0, :2]).max() < atol
 
     one = transfer(poses[1], ident, finetune_steps=0, model=model, refine=False)
     assert same_up_to_planting(none[1], one)
@@ -192,7 +196,10 @@ def test_sequence_modes(samples, shipped_model):
         none[0], transfer(poses[0], ident, finetune_steps=0, model=model, refine=False), atol=1e-5
     )
     refined = transfer_sequence(poses[:2], ident, finetune="none", model=model, refine=True)
-    assert same_up_to_planting(refined[1], transfer(poses[1], ident, finetune_steps=0, model=model))
+    # to 0.1 mm: the rig route's fit, stopped after FIT_STEPS, carries the batched network's
+    # rounding (1e-7 m) to about 1e-5 m
+    single = transfer(poses[1], ident, finetune_steps=0, model=model)
+    assert same_up_to_planting(refined[1], single, atol=1e-4)
     assert (
         transfer_sequence(poses, ident, finetune="identity", model=model, finetune_steps=3).shape
         == poses.shape

@@ -1,0 +1,78 @@
+"""The rig route (``nit_addon.skinning``): bone turns read from a posed body and its rest, put on
+another body by skinning."""
+
+import numpy as np
+import torch
+
+from nit_addon import skinning
+from nit_addon.fitting import load_rig
+from nit_addon.geometry import mean_vertex_error_mm
+
+
+def _body(beta_seed: int) -> np.ndarray:
+    """A rig body at rest: the mean plus a random shape."""
+    rig = load_rig()
+    beta = np.random.default_rng(beta_seed).normal(size=rig.n_components)
+    basis = rig.basis.double().numpy()
+    return rig.mean.double().numpy() + np.einsum("k,kvi->vi", beta, basis)
+
+
+def _pose(seed: int) -> skinning.Turns:
+    """Turns of the hips, knees, shoulders, elbows and spine, up to 60 degrees, and a root
+    turn."""
+    rig = load_rig()
+    rng = np.random.default_rng(seed)
+    rv = np.zeros((len(rig.bones), 3))
+    for s in "LR":
+        rv[rig.bone(f"upperleg01.{s}")] = rng.uniform(-0.8, 0.8, 3) * [1, 0.3, 0.3]
+        rv[rig.bone(f"lowerleg01.{s}")] = [rng.uniform(0, 1.0), 0, 0]
+        rv[rig.bone(f"upperarm01.{s}")] = rng.uniform(-0.8, 0.8, 3)
+        rv[rig.bone(f"lowerarm01.{s}")] = rng.uniform(-0.6, 0.6, 3)
+    rv[rig.bone("spine03")] = rng.uniform(-0.3, 0.3, 3)
+    rv[rig.bone("root")] = rng.uniform(-0.2, 0.2, 3)
+    return skinning.Turns(rv, rng.uniform(-0.1, 0.1, 3), 0.0)
+
+
+def test_joints_of_the_mean_body_are_the_rigs_mean_heads():
+    rig = load_rig()
+    heads = skinning.joints(rig.mean.double().numpy())
+    assert np.abs(heads - rig.heads_mean.double().numpy()).max() < 1e-6
+
+
+def test_skinning_with_no_turn_gives_the_rest_body_back():
+    rest = _body(0)
+    still = skinning.Turns(np.zeros((len(load_rig().bones), 3)), np.zeros(3), 0.0)
+    # the skinning weights are stored in float32: they sum to 1 within 1e-7
+    assert np.abs(skinning.skinned(rest, still) - rest).max() < 1e-6
+
+
+def test_turns_read_from_one_body_pose_another_as_the_true_turns_do():
+    """The contract of the route: turns fitted on a posed body and its rest put a second body in
+    the same pose as the true turns put it (the rig's own bodies: exact up to the fit's
+    convergence; FIT_STEPS leaves 1.6-2.3 mm here, 100 steps 0.5-0.6)."""
+    source_rest, identity = _body(1), _body(2)
+    for seed in range(3):
+        truth = _pose(seed)
+        posed = skinning.skinned(source_rest, truth)
+        want = skinning.skinned(identity, truth)
+        # far from any other pose: the fit has to move
+        assert mean_vertex_error_mm(skinning.skinned(identity, _pose(seed + 10)), want) > 100
+        for steps, within in ((skinning.FIT_STEPS, 3.0), (100, 1.0)):
+            turns = skinning.bone_turns(posed, source_rest, steps)
+            assert turns.residual_mm < within, (seed, steps, turns.residual_mm)
+            err = mean_vertex_error_mm(skinning.skinned(identity, turns), want)
+            assert err < within, (seed, steps, err)
+
+
+def test_rig_transforms_and_skin_make_the_rigs_pose():
+    """``Rig.pose`` is ``skin`` of its shape's rest by ``transforms`` about its shape's heads."""
+    rig = load_rig()
+    beta = torch.from_numpy(
+        np.random.default_rng(3).normal(size=rig.n_components).astype(np.float32)
+    )
+    rv = torch.from_numpy(_pose(4).rotvec.astype(np.float32))
+    x = rig.pose(beta, rv, torch.zeros(3), torch.zeros(()))
+    rest = rig.mean + torch.einsum("k,kvi->vi", beta, rig.basis.float())
+    heads = rig.heads_mean + torch.einsum("k,kbi->bi", beta, rig.heads_basis)
+    y = rig.skin(rest, *rig.transforms(rv, heads))
+    assert torch.abs(x - y).max() < 1e-5
