@@ -1,12 +1,13 @@
-"""How the refinement's gate was chosen: the three routes of ``refine.answers`` on validation
-triplets, then the consensus error for a grid of gate thresholds, powers and largest shares,
-ungated and without the cycle. The choice is the lowest mean over the validation sets, which share
-no body with any test set: the training identities of data/extanny in its held-out poses
-("validation"), the extreme identities of a separate small ExtAnny, seed 11
-("data/extanny-val:extreme"), and the hard set's held-out and extreme identities in its hard poses
-(data/extanny-hard, seed 13; all made by ``make data``). Their identities are at rest, so this
-chooses GATE_REST_MM (the cycle's reverse question reads the neutral body). Test sets can be added
-as columns (to look after choosing, not to choose).
+"""How the refinement's gate and the rig route's share were chosen: the routes of
+``refine.answers`` on validation triplets, then the consensus error for a grid of gate thresholds,
+powers and largest shares, ungated and without the cycle, each with the rig route's share
+RIG_WEIGHTS (0: the network's routes alone, as before the rig route). The choice is the lowest
+mean over the validation sets, which share no body with any test set: the training identities of
+data/extanny in its held-out poses ("validation"), the extreme identities of a separate small
+ExtAnny, seed 11 ("data/extanny-val:extreme"), and the hard set's held-out and extreme identities
+in its hard poses (data/extanny-hard, seed 13; all made by ``make data``). Their identities are at
+rest, so this chooses GATE_REST_MM (the cycle's reverse question reads the neutral body) and
+RIG_WEIGHT. Test sets can be added as columns (to look after choosing, not to choose).
 
     python benchmarks/refine_gate.py [--dataset data/extanny] [--max-triplets 200] [SET | PATH:SET
     ...]
@@ -31,6 +32,7 @@ VALIDATION_SETS = (
 GATES_MM = (8.0, 12.0, 20.0)
 POWERS = (1.0, 2.0)
 MOSTS = (0.5, 0.7, 1.0)  # the cycle's largest share
+RIG_WEIGHTS = (0.0, 1.0 / 3.0, 0.5, 0.6, 0.7)  # the rig route's share (refine.RIG_WEIGHT)
 
 
 def main() -> None:
@@ -58,25 +60,31 @@ def main() -> None:
             src = to_canonical(np.asarray(c.source, dtype=np.float64))[0][None]
             ident = to_canonical(np.asarray(c.identity, dtype=np.float64))[0]
             prior = RotationPrior(ident)
-            routes.append(
-                [r[0] for r in answers(model, src, ident, prior, prior.pose_like(src[0])[None])[:3]]
-            )
+            r = answers(model, src, ident, prior, prior.pose_like(src[0])[None])
+            if r.skinned is None or not r.rig_fitted[0]:
+                raise SystemExit(f"{name}: an identity not at rest, or a source the rig misses")
+            routes.append([r.direct[0], r.mirrored[0], r.cycle[0], r.skinned[0]])
             truths.append(np.asarray(c.truth, dtype=np.float64))
-        direct, mirrored, cycle = (np.stack(r) for r in zip(*routes, strict=True))
+        direct, mirrored, cycle, rig = (np.stack(r) for r in zip(*routes, strict=True))
         answer, truth = 0.5 * (direct + mirrored), np.stack(truths)
 
-        def err(w, answer=answer, cycle=cycle, truth=truth):
+        def err(w, a_rig, answer=answer, cycle=cycle, rig=rig, truth=truth):
             w = np.broadcast_to(w, len(truth))[:, None, None]
-            return float(mean_vertex_error_mm((1 - w) * answer + w * cycle, truth).mean())
+            network = (1 - w) * answer + w * cycle
+            out = (1 - a_rig) * network + a_rig * rig
+            return float(mean_vertex_error_mm(out, truth).mean())
 
-        col = {"without the cycle": err(0.0)}
-        for most in MOSTS:
-            col[f"ungated, w = {most:g}"] = err(most)
-            for g in GATES_MM:
-                for pw in POWERS:
-                    col[f"gate {g:g} mm, power {pw:g}, at most {most:g}"] = err(
-                        cycle_weight(answer, cycle, g, pw, most)
-                    )
+        col = {"the rig route alone": err(0.0, 1.0)}
+        for a_rig in RIG_WEIGHTS:
+            rig_ = f", rig {a_rig:.2g}"
+            col[f"without the cycle{rig_}"] = err(0.0, a_rig)
+            for most in MOSTS:
+                col[f"ungated, w = {most:g}{rig_}"] = err(most, a_rig)
+                for g in GATES_MM:
+                    for pw in POWERS:
+                        col[f"gate {g:g} mm, power {pw:g}, at most {most:g}{rig_}"] = err(
+                            cycle_weight(answer, cycle, g, pw, most), a_rig
+                        )
         columns[name] = col
         print(f"{name}: {len(truth)} triplets", file=sys.stderr, flush=True)
     chosen_by = [n for n in columns if n in VALIDATION_SETS]

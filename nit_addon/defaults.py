@@ -56,8 +56,9 @@ KEYFRAMES_FOR_IDENTITY_FINETUNE = 4  # the frames of a clip that the "identity" 
 REFINE_TRANSFER = True
 REFINE_SEQUENCE = False
 REFINE_DESCRIPTION = (
-    "Combine four answers, weighted: the direct one, the mirrored one, and the reverse question "
-    "through deformation transfer (about 0.2 s more a body)"
+    "Combine five answers, weighted: the direct one, the mirrored one, the reverse question "
+    "through deformation transfer, and the source's bone turns read by the rig and put on the "
+    "identity (about 0.3 s more a body)"
 )
 
 # an animation longer than this is written as a mesh cache rather than a shape key per frame

@@ -10,14 +10,20 @@ function of a 32-component shape space) skins that template. So:
    question already asks it (``refine.answers``). Its joints are the rig's bone heads for its
    projection onto the shape space (``joints``).
 2. **The bone turns** (``bone_turns``): each bone's world rotation from the rest vertices it
-   dominates to the posed ones (Kabsch), in tree order, as a start; then all of them and a
-   translation by L-BFGS on FIT_VERTICES of the body, the posed source against the skinned rest.
+   dominates to the posed ones (Kabsch) as a start; then all of them and a translation by
+   Gauss-Newton steps (damped) on FIT_VERTICES of the body, the posed source against the skinned
+   rest. The turns are each bone's own, in the world (``_transforms`` puts each head on its
+   parent's), not carried down the tree, so each vertex's derivatives are a few cross products
+   (``_lever``). A fixed number of Gauss-Newton steps is a smooth function of its input: turning
+   the source turns the result with it (L-BFGS with a line search, stopped before it converged,
+   moved a result by up to 2.6 mm for a change of 1e-7 m in its input).
 3. **The identity** at rest is skinned with those turns about its own joints (``skinned``): its
    own vertices, so its shape is kept exactly and only the pose comes from the fit.
 
 Without the network's rest (the rig's shape fitted together with the turns) the turns absorb the
 build: a fit 2.4 mm from the source on pose-test, posed onto the source's own true rest body 8-17
-mm off. Measured in the README. torch and numpy; no anny.
+mm off (the research log has the figures). numpy; no anny (the rig's arrays come through
+``fitting.load_rig``).
 """
 
 from __future__ import annotations
@@ -26,13 +32,17 @@ from functools import cache
 from typing import NamedTuple
 
 import numpy as np
-import torch
 
-from .fitting import Rig, load_rig
+from .fitting import load_rig
 from .prior import polar_rotation
 
-FIT_VERTICES = 3000  # body vertices the L-BFGS fit compares (every vertex: the same to 0.1 mm)
-FIT_STEPS = 30  # its iterations (100: 0.3 mm better on pose-test, three times the time)
+# body vertices the fit compares: on 40 hard, extreme and pose-test triplets the route was 10.38 /
+# 10.49 / 10.49 mm with 1,500 / 3,000 / 6,000 of them (0.11 / 0.13 / 0.22 s with the skinning)
+FIT_VERTICES = 1500
+# Gauss-Newton steps: the route 10.49 / 10.49 / 10.52 / 10.62 mm after 2 / 3 / 4 / 8 (on 3,000
+# vertices; on the rig's own bodies 0.1 mm after 2, 0.02 after 8): more fits the rest's errors
+FIT_STEPS = 3
+DAMPING = 1e-3  # Levenberg's: this share of the normal matrix's mean diagonal is added to it
 DOMINANT = 0.6  # a vertex belongs to a bone's Kabsch start where its weight is at least this
 MIN_DOMINATED = 12  # a bone with fewer such vertices starts with its parent's rotation
 
@@ -40,35 +50,52 @@ MIN_DOMINATED = 12  # a bone with fewer such vertices starts with its parent's r
 class _RigTables(NamedTuple):
     """What the route takes from the rig, made once."""
 
-    rig: Rig
+    weights: np.ndarray  # (V, bones) float64 skinning weights
     project: np.ndarray  # (32, 3V) float64: rest vertices minus the mean -> shape coefficients
     mean: np.ndarray  # (V, 3) float64
     heads_mean: np.ndarray  # (bones, 3) float64
     heads_basis: np.ndarray  # (32, bones, 3) float64
     dominated: list[np.ndarray]  # each bone's vertices (DOMINANT)
+    parents: np.ndarray  # (bones,) each bone's parent, -1 for the root (bone 0)
     order: np.ndarray  # bones, parents before children
-    subset: torch.Tensor  # FIT_VERTICES vertex indices
+    subset: np.ndarray  # FIT_VERTICES vertex indices
+    # (bones, bones): [k, j] = 1 where j is k or one of its ancestors
+    ancestry: np.ndarray
+    children: np.ndarray  # (bones, bones): [c, j] = 1 where j is c's parent
 
 
 @cache
 def _tables() -> _RigTables:
     rig = load_rig()
     basis = rig.basis.double().numpy().reshape(rig.n_components, -1)
-    weights = rig.weights.numpy()
-    depth: list[int] = []
-    for p in rig.parents:
-        depth.append(0 if p < 0 else depth[p] + 1)
+    weights = rig.weights.double().numpy()
+    parents = np.asarray(rig.parents)
+    nb = len(parents)
+    depth = np.zeros(nb, dtype=int)
+    for k in range(nb):  # parents come before their children in the rig
+        depth[k] = 0 if parents[k] < 0 else depth[parents[k]] + 1
+    ancestry = np.eye(nb)
+    for k in range(nb):
+        j = parents[k]
+        while j >= 0:
+            ancestry[k, j] = 1.0
+            j = parents[j]
+    children = np.zeros((nb, nb))
+    children[np.flatnonzero(parents >= 0), parents[parents >= 0]] = 1.0
     n = len(weights)
     pick = np.sort(np.random.default_rng(0).choice(n, min(FIT_VERTICES, n), replace=False))
     return _RigTables(
-        rig,
+        weights,
         np.linalg.pinv(basis.T),
         rig.mean.double().numpy(),
         rig.heads_mean.double().numpy(),
         rig.heads_basis.double().numpy(),
-        [np.flatnonzero(weights[:, k] >= DOMINANT) for k in range(len(rig.parents))],
+        [np.flatnonzero(weights[:, k] >= DOMINANT) for k in range(nb)],
+        parents,
         np.argsort(depth, kind="stable"),
-        torch.from_numpy(pick),
+        pick,
+        ancestry,
+        children,
     )
 
 
@@ -80,84 +107,125 @@ def joints(rest: np.ndarray) -> np.ndarray:
     return t.heads_mean + np.einsum("k,kbi->bi", beta, t.heads_basis)
 
 
-def _log(r: np.ndarray) -> np.ndarray:
-    """Rotation vectors (..., 3) of rotation matrices (..., 3, 3)."""
-    cos = np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
-    v = np.stack(
-        [r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1
-    )
-    s = np.sin(theta)
-    f = np.where(s > 1e-6, theta / (2.0 * np.maximum(s, 1e-12)), 0.5)
-    return v * f[..., None]
+def _exp(v: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of rotation vectors (..., 3) (Rodrigues)."""
+    theta = np.linalg.norm(v, axis=-1)[..., None, None]
+    k = v / np.maximum(theta[..., 0], 1e-12)
+    z = np.zeros_like(k[..., 0])
+    kx = np.stack(
+        [z, -k[..., 2], k[..., 1], k[..., 2], z, -k[..., 0], -k[..., 1], k[..., 0], z], -1
+    ).reshape(v.shape[:-1] + (3, 3))
+    return np.eye(3) + np.sin(theta) * kx + (1.0 - np.cos(theta)) * (kx @ kx)
 
 
 def _start(posed: np.ndarray, rest: np.ndarray) -> np.ndarray:
-    """(bones, 3) local turns as a start: each bone's world rotation by Kabsch of the vertices it
-    dominates, rest onto posed, in tree order (a bone dominating too few takes its parent's)."""
+    """(bones, 3, 3) world rotations as a start: each bone's by Kabsch of the vertices it
+    dominates, rest onto posed (a bone dominating too few takes its parent's)."""
     t = _tables()
-    parents = t.rig.parents
-    world = np.zeros((len(parents), 3, 3))
-    for k in t.order:
-        idx = t.dominated[k]
+    cov = np.zeros((len(t.parents), 3, 3))
+    for k, idx in enumerate(t.dominated):
         if len(idx) >= MIN_DOMINATED:
             a = rest[idx] - rest[idx].mean(0)
-            b = posed[idx] - posed[idx].mean(0)
-            world[k] = polar_rotation((b.T @ a)[None])[0]
-        else:
-            world[k] = world[parents[k]] if parents[k] >= 0 else np.eye(3)
-    local = np.stack([world[k] if p < 0 else world[p].T @ world[k] for k, p in enumerate(parents)])
-    return _log(local)
+            cov[k] = (posed[idx] - posed[idx].mean(0)).T @ a
+    world = polar_rotation(cov)  # the bones without vertices get the identity here, then:
+    for k in t.order:
+        if len(t.dominated[k]) < MIN_DOMINATED and t.parents[k] >= 0:
+            world[k] = world[t.parents[k]]
+    return world
+
+
+def _posed_heads(rotation: np.ndarray, heads: np.ndarray, trans: np.ndarray) -> np.ndarray:
+    """(bones, 3) each bone's head posed: the root's where it was (plus ``trans``), each other
+    on its parent's, the rest bone between them turned by the parent's world rotation. One
+    product over the tree, no walk down it."""
+    t = _tables()
+    parent = np.where(t.parents < 0, np.arange(len(t.parents)), t.parents)
+    step = (rotation[parent] @ (heads - heads[parent])[..., None])[..., 0]  # the root's: zero
+    return heads[0] + trans + t.ancestry @ step
 
 
 class Turns(NamedTuple):
     """A pose as the rig's bone turns."""
 
-    rotvec: np.ndarray  # (bones, 3) float64, local turns (``Rig.transforms``)
-    trans: np.ndarray  # (3,) float64, added after skinning
-    residual_mm: (
-        float  # mean distance of the skinned rest from the posed body, on the fit's vertices
-    )
+    rotation: np.ndarray  # (bones, 3, 3) float64, each bone's world rotation about its head
+    trans: np.ndarray  # (3,) float64, the root's move
+    residual_mm: float  # mean distance of the skinned rest from the posed body (fit's vertices)
+
+
+def _skin(x, weights, rotation, posed_heads, heads) -> tuple[np.ndarray, np.ndarray]:
+    """(skinned vertices (n, 3), each bone's arm to each vertex (n, bones, 3): R_k (x - h_k))."""
+    nb = len(rotation)
+    turned = x @ np.transpose(rotation, (2, 0, 1)).reshape(3, 3 * nb)  # R_k x for every k
+    arm = turned.reshape(len(x), nb, 3) - (rotation @ heads[..., None])[..., 0]
+    return (weights[:, None, :] @ arm)[:, 0] + weights @ posed_heads, arm
+
+
+def _lever(weights, below, arm, posed_heads) -> np.ndarray:
+    """(n, bones, 3): how each vertex moves as each bone turns, dv = delta_j x lever_vj for a
+    small world turn delta_j of bone j: its own arm, weighted, and the posed heads of its
+    children, each weighted by the vertex's weight on that child's subtree (``below``)."""
+    t = _tables()
+    # [c, (j, d)]: the move of child c's posed head from its parent j's, one matrix product
+    apart = t.children[:, :, None] * (posed_heads[:, None, :] - posed_heads[None, :, :])
+    return weights[..., None] * arm + (below @ apart.reshape(len(apart), -1)).reshape(arm.shape)
+
+
+def _cross_sum(u: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """(bones, 3): sum over vertices of u_vj x r_v, for u (n, bones, 3) and r (n, 3)."""
+    c = (u.reshape(len(u), -1).T @ r).reshape(-1, 3, 3)  # [j, b, c] = sum_v u_vjb r_vc
+    return np.stack([c[:, 1, 2] - c[:, 2, 1], c[:, 2, 0] - c[:, 0, 2], c[:, 0, 1] - c[:, 1, 0]], -1)
 
 
 def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> Turns:
     """The rig's bone turns that skin ``rest`` (V, 3, the same body at rest, about its
-    ``joints``) onto ``posed`` (V, 3)."""
+    ``joints``) onto ``posed`` (V, 3): ``steps`` damped Gauss-Newton steps from the Kabsch
+    start."""
     t = _tables()
-    posed = np.array(posed, dtype=np.float64)  # copies: torch takes writable arrays only
-    rest = np.array(rest, dtype=np.float64)
-    heads = torch.from_numpy(joints(rest))
-    sub = t.subset
-    rest_sub = torch.from_numpy(rest)[sub]
-    target = torch.from_numpy(posed)[sub]
-    rv = torch.from_numpy(_start(posed, rest)).requires_grad_(True)
-    trans = torch.zeros(3, dtype=torch.float64, requires_grad=True)
-    opt = torch.optim.LBFGS([rv, trans], lr=1, max_iter=steps, line_search_fn="strong_wolfe")
-
-    def skinned_sub() -> torch.Tensor:
-        return t.rig.skin(rest_sub, *t.rig.transforms(rv, heads), sub) + trans
-
-    def closure():
-        opt.zero_grad()
-        loss = ((skinned_sub() - target) ** 2).sum(-1).mean() * 1e4  # cm^2: a well-scaled loss
-        loss.backward()
-        return loss
-
-    with torch.enable_grad():
-        opt.step(closure)
-    with torch.no_grad():
-        residual = float((skinned_sub() - target).norm(dim=-1).mean()) * 1000.0
-    return Turns(rv.detach().numpy(), trans.detach().numpy(), residual)
+    posed = np.asarray(posed, dtype=np.float64)
+    rest = np.asarray(rest, dtype=np.float64)
+    heads = joints(rest)
+    x, target = rest[t.subset], posed[t.subset]
+    w = t.weights[t.subset]
+    below = w @ t.ancestry  # each vertex's weight on each bone's subtree
+    nb = len(t.parents)
+    rotation, trans = _start(posed, rest), np.zeros(3)
+    trans = (target - _skin(x, w, rotation, _posed_heads(rotation, heads, trans), heads)[0]).mean(0)
+    for _ in range(steps):
+        ph = _posed_heads(rotation, heads, trans)
+        v, arm = _skin(x, w, rotation, ph, heads)
+        r = v - target
+        u = _lever(w, below, arm, ph)  # (n, bones, 3); the Jacobian of v_v is -[u_vj]x
+        grad = np.concatenate([_cross_sum(u, r).ravel(), r.sum(0)])
+        m = u.reshape(len(x), -1)
+        m = (m.T @ m).reshape(nb, 3, nb, 3)
+        # J^T J of the turns: sum_v (u_vj . u_vi) I - u_vi u_vj^T
+        jj = np.einsum("jdid->ji", m)[:, None, :, None] * np.eye(3)[None, :, None, :]
+        jj = jj - np.transpose(m, (2, 1, 0, 3))  # [j, a, i, b] = m[i, a, j, b]
+        h = np.zeros((3 * nb + 3, 3 * nb + 3))
+        h[: 3 * nb, : 3 * nb] = jj.reshape(3 * nb, 3 * nb)
+        s = u.sum(0)  # the turns against the move: [sum_v u_vj]x
+        z = np.zeros(nb)
+        cross = np.stack(
+            [z, -s[:, 2], s[:, 1], s[:, 2], z, -s[:, 0], -s[:, 1], s[:, 0], z], -1
+        ).reshape(nb, 3, 3)
+        h[: 3 * nb, 3 * nb :] = cross.reshape(3 * nb, 3)
+        h[3 * nb :, : 3 * nb] = cross.reshape(3 * nb, 3).T
+        h[3 * nb :, 3 * nb :] = len(x) * np.eye(3)
+        h[np.diag_indices_from(h)] += DAMPING * np.trace(h) / len(h)
+        step = -np.linalg.solve(h, grad)
+        rotation = _exp(step[: 3 * nb].reshape(nb, 3)) @ rotation
+        trans = trans + step[3 * nb :]
+    v = _skin(x, w, rotation, _posed_heads(rotation, heads, trans), heads)[0]
+    return Turns(rotation, trans, float(np.linalg.norm(v - target, axis=1).mean()) * 1000.0)
 
 
 def skinned(rest: np.ndarray, turns: Turns) -> np.ndarray:
     """(V, 3) float64: a (V, 3) body at rest posed by ``turns`` about its own ``joints``."""
-    rig = _tables().rig
-    rest = np.array(rest, dtype=np.float64)  # a copy: torch takes writable arrays only
-    with torch.no_grad():
-        rw, tw = rig.transforms(torch.from_numpy(turns.rotvec), torch.from_numpy(joints(rest)))
-        out = rig.skin(torch.from_numpy(rest), rw, tw).numpy()
-    return out + turns.trans
+    t = _tables()
+    rest = np.asarray(rest, dtype=np.float64)
+    heads = joints(rest)
+    ph = _posed_heads(turns.rotation, heads, turns.trans)
+    return _skin(rest, t.weights, turns.rotation, ph, heads)[0]
 
 
 def transfer(source: np.ndarray, source_rest: np.ndarray, identity: np.ndarray) -> np.ndarray:

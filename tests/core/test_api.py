@@ -184,11 +184,11 @@ def test_sequence_modes(samples, shipped_model):
     none = transfer_sequence(poses, ident, finetune="none", model=model)
     assert none.shape == poses.shape
 
-    def same_up_to_planting(a, b, atol=1e-5):
+    def same_up_to_planting(a, b):
         """The same body, moved over the floor as a whole (the walk plants its feet, so a clip's
         later frames are moved to hold the planted foot)."""
         d = np.asarray(a, np.float64) - b
-        return np.abs(d[:, 2]).max() < atol and np.abs(d[:, :2] - d[0, :2]).max() < atol
+        return np.abs(d[:, 2]).max() < 1e-5 and np.abs(d[:, :2] - d[0, :2]).max() < 1e-5
 
     one = transfer(poses[1], ident, finetune_steps=0, model=model, refine=False)
     assert same_up_to_planting(none[1], one)
@@ -196,10 +196,8 @@ def test_sequence_modes(samples, shipped_model):
         none[0], transfer(poses[0], ident, finetune_steps=0, model=model, refine=False), atol=1e-5
     )
     refined = transfer_sequence(poses[:2], ident, finetune="none", model=model, refine=True)
-    # to 0.1 mm: the rig route's fit, stopped after FIT_STEPS, carries the batched network's
-    # rounding (1e-7 m) to about 1e-5 m
     single = transfer(poses[1], ident, finetune_steps=0, model=model)
-    assert same_up_to_planting(refined[1], single, atol=1e-4)
+    assert same_up_to_planting(refined[1], single)
     assert (
         transfer_sequence(poses, ident, finetune="identity", model=model, finetune_steps=3).shape
         == poses.shape

@@ -18,8 +18,8 @@ def _body(beta_seed: int) -> np.ndarray:
 
 
 def _pose(seed: int) -> skinning.Turns:
-    """Turns of the hips, knees, shoulders, elbows and spine, up to 60 degrees, and a root
-    turn."""
+    """World turns of the hips, knees, shoulders, elbows and spine, up to 60 degrees, a root
+    turn and a move."""
     rig = load_rig()
     rng = np.random.default_rng(seed)
     rv = np.zeros((len(rig.bones), 3))
@@ -30,7 +30,7 @@ def _pose(seed: int) -> skinning.Turns:
         rv[rig.bone(f"lowerarm01.{s}")] = rng.uniform(-0.6, 0.6, 3)
     rv[rig.bone("spine03")] = rng.uniform(-0.3, 0.3, 3)
     rv[rig.bone("root")] = rng.uniform(-0.2, 0.2, 3)
-    return skinning.Turns(rv, rng.uniform(-0.1, 0.1, 3), 0.0)
+    return skinning.Turns(skinning._exp(rv), rng.uniform(-0.1, 0.1, 3), 0.0)
 
 
 def test_joints_of_the_mean_body_are_the_rigs_mean_heads():
@@ -41,7 +41,7 @@ def test_joints_of_the_mean_body_are_the_rigs_mean_heads():
 
 def test_skinning_with_no_turn_gives_the_rest_body_back():
     rest = _body(0)
-    still = skinning.Turns(np.zeros((len(load_rig().bones), 3)), np.zeros(3), 0.0)
+    still = skinning.Turns(np.tile(np.eye(3), (len(load_rig().bones), 1, 1)), np.zeros(3), 0.0)
     # the skinning weights are stored in float32: they sum to 1 within 1e-7
     assert np.abs(skinning.skinned(rest, still) - rest).max() < 1e-6
 
@@ -49,19 +49,31 @@ def test_skinning_with_no_turn_gives_the_rest_body_back():
 def test_turns_read_from_one_body_pose_another_as_the_true_turns_do():
     """The contract of the route: turns fitted on a posed body and its rest put a second body in
     the same pose as the true turns put it (the rig's own bodies: exact up to the fit's
-    convergence; FIT_STEPS leaves 1.6-2.3 mm here, 100 steps 0.5-0.6)."""
+    convergence, 0.1-0.3 mm after FIT_STEPS, under 0.1 after 12)."""
     source_rest, identity = _body(1), _body(2)
     for seed in range(3):
         truth = _pose(seed)
         posed = skinning.skinned(source_rest, truth)
         want = skinning.skinned(identity, truth)
         # far from any other pose: the fit has to move
-        assert mean_vertex_error_mm(skinning.skinned(identity, _pose(seed + 10)), want) > 100
-        for steps, within in ((skinning.FIT_STEPS, 3.0), (100, 1.0)):
+        assert mean_vertex_error_mm(skinning.skinned(identity, _pose(seed + 10)), want) > 40
+        for steps, within in ((skinning.FIT_STEPS, 0.5), (12, 0.1)):
             turns = skinning.bone_turns(posed, source_rest, steps)
             assert turns.residual_mm < within, (seed, steps, turns.residual_mm)
             err = mean_vertex_error_mm(skinning.skinned(identity, turns), want)
             assert err < within, (seed, steps, err)
+
+
+def test_the_fit_is_a_smooth_function_of_its_input():
+    """A fixed number of Gauss-Newton steps: a change of 1e-7 m in the input moves the result by
+    about as much (L-BFGS with a line search, stopped short, moved it by up to 2.6 mm), so a
+    result turns with its source."""
+    source_rest, identity = _body(3), _body(4)
+    posed = skinning.skinned(source_rest, _pose(5))
+    posed = posed + np.random.default_rng(6).normal(scale=0.003, size=posed.shape)  # not a rig's
+    a = skinning.skinned(identity, skinning.bone_turns(posed, source_rest))
+    b = skinning.skinned(identity, skinning.bone_turns(posed + 1e-7, source_rest * (1 + 1e-8)))
+    assert np.abs(a - b).max() < 1e-5
 
 
 def test_rig_transforms_and_skin_make_the_rigs_pose():
@@ -70,9 +82,22 @@ def test_rig_transforms_and_skin_make_the_rigs_pose():
     beta = torch.from_numpy(
         np.random.default_rng(3).normal(size=rig.n_components).astype(np.float32)
     )
-    rv = torch.from_numpy(_pose(4).rotvec.astype(np.float32))
+    rv = torch.from_numpy(np.random.default_rng(4).uniform(-0.5, 0.5, (len(rig.bones), 3)))
+    rv = rv.float()
     x = rig.pose(beta, rv, torch.zeros(3), torch.zeros(()))
     rest = rig.mean + torch.einsum("k,kvi->vi", beta, rig.basis.float())
     heads = rig.heads_mean + torch.einsum("k,kbi->bi", beta, rig.heads_basis)
     y = rig.skin(rest, *rig.transforms(rv, heads))
     assert torch.abs(x - y).max() < 1e-5
+
+
+def test_world_turns_skin_as_the_rigs_local_turns_do():
+    """The route's world rotations are the rig's local turns carried down its tree."""
+    rig = load_rig()
+    rest = _body(7)
+    rv = torch.from_numpy(np.random.default_rng(8).uniform(-0.5, 0.5, (len(rig.bones), 3)))
+    heads = torch.from_numpy(skinning.joints(rest))
+    world, move = rig.transforms(rv, heads)
+    want = rig.skin(torch.from_numpy(rest), world, move).numpy()
+    got = skinning.skinned(rest, skinning.Turns(world.numpy(), np.zeros(3), 0.0))
+    assert np.abs(got - want).max() < 1e-6
