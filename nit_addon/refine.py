@@ -1,4 +1,4 @@
-"""Test-time refinement by consensus (not in the paper): four estimates of the same result,
+"""Test-time refinement by consensus (not in the paper): several estimates of the same result,
 averaged.
 
 The network's errors are not the same when it is asked the same question in another way, so their
@@ -16,19 +16,25 @@ an identity I, both in the canonical frame (facing -Y, pelvis at the origin):
    identity at rest (``at_rest``), P is the neutral body, so that the network reads no body but
    the source and the neutral one, and the identity enters through deformation transfer alone;
    for a posed identity P is the identity itself.
+4. **Rig** (an identity at rest only): S_I is then the source's body at rest; the shipped rig's
+   bone turns that skin it onto S are fitted, and the identity is skinned with them about its own
+   joints (``skinning``).
 
-The result is ``(1 - w) (direct + mirrored) / 2 + w cycle``, with w = 1/2 min(1, (gate / d) **
-GATE_POWER) and d the mean distance in mm between the network's answer (direct and mirrored
-averaged) and the cycle's after a rigid alignment. One half, the most the cycle gets, was fixed a
-priori; the gate lowers it where the routes disagree. Which route fails first on a body unlike any
-in training decides the gate. With the identity as the reverse question's pose source the cycle
-fails first (the source's rest read 18.0 mm off on extreme identities), so that cycle is gated
-hard (GATE_MM, 8 mm). With the neutral body (5.4 mm off there) the direct answer fails first,
-and the disagreement it causes should not turn the cycle down: GATE_REST_MM, 20 mm. The gates
-and the power were chosen on the validation sets, which share no body with any test set
+The network's result is ``(1 - w) (direct + mirrored) / 2 + w cycle``, with w = 1/2 min(1, (gate
+/ d) ** GATE_POWER) and d the mean distance in mm between the network's answer (direct and
+mirrored averaged) and the cycle's after a rigid alignment. One half, the most the cycle gets, was
+fixed a priori; the gate lowers it where the routes disagree. Which route fails first on a body
+unlike any in training decides the gate. With the identity as the reverse question's pose source
+the cycle fails first (the source's rest read 18.0 mm off on extreme identities), so that cycle is
+gated hard (GATE_MM, 8 mm). With the neutral body (5.4 mm off there) the direct answer fails
+first: GATE_REST_MM. For an identity at rest the consensus is then ``(1 - RIG_WEIGHT) network +
+RIG_WEIGHT rig``: the rig route's errors are mostly not the network's (it turns each part as the
+source's own body at rest says, about the identity's joints, where the network and deformation
+transfer place the parts of an unusual body worst). The gates, the power and the rig's share were
+chosen on the validation sets, which share no body with any test set
 (``benchmarks/refine_gate.py``; the README has the table). Cost: four network passes, one
-factorisation of the source's mesh (for the reverse question's prior) and one Poisson solve on
-the identity's, already factorised.
+factorisation of the source's mesh (for the reverse question's prior), one Poisson solve on the
+identity's, already factorised, and the rig's fit (0.1 s).
 """
 
 from __future__ import annotations
@@ -53,10 +59,10 @@ CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirro
 # a posed identity (the reverse question reads it as the pose source), GATE_REST_MM for one at
 # rest (the reverse question reads the neutral body)
 GATE_MM = 8.0
-GATE_REST_MM = 20.0
+GATE_REST_MM = 12.0
 GATE_POWER = 1.0  # all chosen on validation sets (benchmarks/refine_gate.py)
 # the rig route's share (``skinning``) for an identity at rest; the network's routes share the
-# rest. Chosen on the validation sets with the gates above kept (benchmarks/refine_gate.py)
+# rest. Chosen with GATE_REST_MM (from 20 mm without the rig route) on the validation sets
 RIG_WEIGHT = 0.5
 # a source that the rig skins no nearer than this (mean mm, from its body at rest as the network
 # reads it) is not a body the rig can carry: its rig route is left out (anny's: 2-3 mm)
