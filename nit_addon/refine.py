@@ -59,10 +59,12 @@ CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirro
 # a posed identity (the reverse question reads it as the pose source), GATE_REST_MM for one at
 # rest (the reverse question reads the neutral body)
 GATE_MM = 8.0
-GATE_REST_MM = 12.0
+GATE_REST_MM = 20.0
 GATE_POWER = 1.0  # all chosen on validation sets (benchmarks/refine_gate.py)
 # the rig route's share (``skinning``) for an identity at rest; the network's routes share the
-# rest. Chosen with GATE_REST_MM (from 20 mm without the rig route) on the validation sets
+# rest. Chosen on the validation sets, the gates kept: rechosen with it, the best (GATE_REST_MM 12
+# mm, 9.13 mm mean against 9.19) gained less than 0.1 mm, the noise of 160 triplets, as did the
+# cycle's largest share 0.35 (9.25 against 9.31 in a first measure), and neither was taken
 RIG_WEIGHT = 0.5
 # a source that the rig skins no nearer than this (mean mm, from its body at rest as the network
 # reads it) is not a body the rig can carry: its rig route is left out (anny's: 2-3 mm)
