@@ -34,10 +34,10 @@ def test_shipped_network_beats_copying_the_source_on_unseen_bodies(tiny_dataset)
 
 
 def test_refinement_beats_the_network_alone_on_unseen_bodies(tiny_dataset):
-    """The consensus of four answers against the direct answer, both ways round, every pose. (On
-    these 8 cases the gain is 5.1%, against 15% on the 40 pose-test triplets: in the one random pose
-    the direct answer is 25 mm off, and the gate, which only sees that the routes disagree, gives
-    the better cycle less weight.)"""
+    """The consensus of its answers against the direct answer, both ways round, every pose. (On
+    these 8 cases the gain was 5.1% before the rig route, against 15% on the 40 pose-test
+    triplets: in the one random pose the direct answer is 25 mm off, and the gate, which only sees
+    that the routes disagree, gives the better cycle less weight.)"""
     ds = tiny_dataset
     model = load_model()
     a, b = ds.meta["test_identities"]
