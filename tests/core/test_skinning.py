@@ -101,3 +101,26 @@ def test_world_turns_skin_as_the_rigs_local_turns_do():
     want = rig.skin(torch.from_numpy(rest), world, move).numpy()
     got = skinning.skinned(rest, skinning.Turns(world.numpy(), np.zeros(3), 0.0))
     assert np.abs(got - want).max() < 1e-6
+
+
+def test_the_refinement_leaves_out_the_rig_route_where_the_rig_cannot_skin_the_source(samples):
+    """A source the rig skins no nearer than RIG_MAX_RESIDUAL_MM (here a body under 4 cm of
+    noise, nothing a rig makes) gets the network's routes alone; a body of the template gets the
+    rig route."""
+    from nit_addon import load_model
+    from nit_addon.placement import to_canonical
+    from nit_addon.prior import RotationPrior
+    from nit_addon.refine import answers, consensus_parts
+
+    model = load_model()
+    ident = to_canonical(np.asarray(samples["rest"]["Bruno"], dtype=np.float64))[0]
+    walk = to_canonical(np.asarray(samples["walk"][2], dtype=np.float64))[0]
+    noisy = walk + np.random.default_rng(0).normal(scale=0.04, size=walk.shape)
+    prior = RotationPrior(ident)
+    sources = np.stack([walk, noisy])
+    bases = np.stack([prior.pose_like(s) for s in sources])
+    r = answers(model, sources, ident, prior, bases)
+    assert r.rig_fitted.tolist() == [True, False]
+    parts = consensus_parts(model, sources, ident, prior, bases)
+    # the noisy source's consensus is the network's alone: its direct share is that of no rig
+    assert parts.direct_weight[1] > parts.direct_weight[0] > 0
