@@ -71,15 +71,13 @@ def _tables() -> _RigTables:
     weights = rig.weights.double().numpy()
     parents = np.asarray(rig.parents)
     nb = len(parents)
-    depth = np.zeros(nb, dtype=int)
-    for k in range(nb):  # parents come before their children in the rig
-        depth[k] = 0 if parents[k] < 0 else depth[parents[k]] + 1
     ancestry = np.eye(nb)
     for k in range(nb):
         j = parents[k]
         while j >= 0:
             ancestry[k, j] = 1.0
             j = parents[j]
+    depth = ancestry.sum(1) - 1  # how many ancestors
     children = np.zeros((nb, nb))
     children[np.flatnonzero(parents >= 0), parents[parents >= 0]] = 1.0
     n = len(weights)
@@ -107,14 +105,18 @@ def joints(rest: np.ndarray) -> np.ndarray:
     return t.heads_mean + np.einsum("k,kbi->bi", beta, t.heads_basis)
 
 
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3): the cross-product matrices [v]x of vectors (..., 3), [v]x w = v x w."""
+    z = np.zeros_like(v[..., 0])
+    return np.stack(
+        [z, -v[..., 2], v[..., 1], v[..., 2], z, -v[..., 0], -v[..., 1], v[..., 0], z], -1
+    ).reshape(v.shape[:-1] + (3, 3))
+
+
 def _exp(v: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) of rotation vectors (..., 3) (Rodrigues)."""
     theta = np.linalg.norm(v, axis=-1)[..., None, None]
-    k = v / np.maximum(theta[..., 0], 1e-12)
-    z = np.zeros_like(k[..., 0])
-    kx = np.stack(
-        [z, -k[..., 2], k[..., 1], k[..., 2], z, -k[..., 0], -k[..., 1], k[..., 0], z], -1
-    ).reshape(v.shape[:-1] + (3, 3))
+    kx = _skew(v / np.maximum(theta[..., 0], 1e-12))
     return np.eye(3) + np.sin(theta) * kx + (1.0 - np.cos(theta)) * (kx @ kx)
 
 
@@ -203,11 +205,7 @@ def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> T
         jj = jj - np.transpose(m, (2, 1, 0, 3))  # [j, a, i, b] = m[i, a, j, b]
         h = np.zeros((3 * nb + 3, 3 * nb + 3))
         h[: 3 * nb, : 3 * nb] = jj.reshape(3 * nb, 3 * nb)
-        s = u.sum(0)  # the turns against the move: [sum_v u_vj]x
-        z = np.zeros(nb)
-        cross = np.stack(
-            [z, -s[:, 2], s[:, 1], s[:, 2], z, -s[:, 0], -s[:, 1], s[:, 0], z], -1
-        ).reshape(nb, 3, 3)
+        cross = _skew(u.sum(0))  # the turns against the move: [sum_v u_vj]x
         h[: 3 * nb, 3 * nb :] = cross.reshape(3 * nb, 3)
         h[3 * nb :, : 3 * nb] = cross.reshape(3 * nb, 3).T
         h[3 * nb :, 3 * nb :] = len(x) * np.eye(3)
