@@ -23,7 +23,7 @@ function of a 32-component shape space) skins that template. So:
 Without the network's rest (the rig's shape fitted together with the turns) the turns absorb the
 build: a fit 2.4 mm from the source on pose-test, posed onto the source's own true rest body 8-17
 mm off (the research log has the figures). numpy; no anny (the rig's arrays come through
-``fitting.load_rig``).
+``fitting.load_rig``, loaded on first use).
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .fitting import load_rig
 from .prior import polar_rotation
 
 # body vertices the fit compares: on 40 hard, extreme and pose-test triplets the route was 10.38 /
@@ -59,6 +58,8 @@ class _RigTables(NamedTuple):
     parents: np.ndarray  # (bones,) each bone's parent, -1 for the root (bone 0)
     order: np.ndarray  # bones, parents before children
     subset: np.ndarray  # FIT_VERTICES vertex indices
+    fit_weights: np.ndarray  # (FIT_VERTICES, bones) their skinning weights
+    fit_below: np.ndarray  # (FIT_VERTICES, bones) their weights on each bone's subtree
     # (bones, bones): [k, j] = 1 where j is k or one of its ancestors
     ancestry: np.ndarray
     children: np.ndarray  # (bones, bones): [c, j] = 1 where j is c's parent
@@ -66,6 +67,10 @@ class _RigTables(NamedTuple):
 
 @cache
 def _tables() -> _RigTables:
+    # here, not at the top: the rig (and the registration's fitting module, scipy with it) is
+    # loaded by the first refined transfer, not by every import of the refinement (0.13 s)
+    from .fitting import load_rig
+
     rig = load_rig()
     basis = rig.basis.double().numpy().reshape(rig.n_components, -1)
     weights = rig.weights.double().numpy()
@@ -92,6 +97,8 @@ def _tables() -> _RigTables:
         parents,
         np.argsort(depth, kind="stable"),
         pick,
+        weights[pick],
+        weights[pick] @ ancestry,
         ancestry,
         children,
     )
@@ -187,8 +194,7 @@ def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> T
     rest = np.asarray(rest, dtype=np.float64)
     heads = joints(rest)
     x, target = rest[t.subset], posed[t.subset]
-    w = t.weights[t.subset]
-    below = w @ t.ancestry  # each vertex's weight on each bone's subtree
+    w, below = t.fit_weights, t.fit_below
     nb = len(t.parents)
     rotation, trans = _start(posed, rest), np.zeros(3)
     trans = (target - _skin(x, w, rotation, _posed_heads(rotation, heads, trans), heads)[0]).mean(0)
