@@ -27,10 +27,12 @@ fixed a priori; the gate lowers it where the routes disagree. Which route fails 
 unlike any in training decides the gate. With the identity as the reverse question's pose source
 the cycle fails first (the source's rest read 18.0 mm off on extreme identities), so that cycle is
 gated hard (GATE_MM, 8 mm). With the neutral body (5.4 mm off there) the direct answer fails
-first: GATE_REST_MM. For an identity at rest the consensus is then ``(1 - RIG_WEIGHT) network +
-RIG_WEIGHT rig``: the rig route's errors are mostly not the network's (it turns each part as the
-source's own body at rest says, about the identity's joints, where the network and deformation
-transfer place the parts of an unusual body worst). The gates, the power and the rig's share were
+first, and its gate (GATE_REST_MM) was 20 mm while the network's routes carried half the
+consensus or more; with the rig route's larger share it is 8 mm too. For an identity at rest the
+consensus is then ``(1 - RIG_WEIGHT) network + RIG_WEIGHT rig``: the rig route's errors are
+mostly not the network's (it turns each part as the source's own body at rest says, about the
+identity's joints, read from its own vertices, where the network and deformation transfer place
+the parts of an unusual body worst). The gates, the power and the rig's share were
 chosen on the validation sets, which share no body with any test set
 (``benchmarks/refine_gate.py``; the README has the table). Cost: four network passes, one
 factorisation of the source's mesh (for the reverse question's prior), one Poisson solve on the
@@ -59,13 +61,14 @@ CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirro
 # a posed identity (the reverse question reads it as the pose source), GATE_REST_MM for one at
 # rest (the reverse question reads the neutral body)
 GATE_MM = 8.0
-GATE_REST_MM = 20.0
+GATE_REST_MM = 8.0
 GATE_POWER = 1.0  # all chosen on validation sets (benchmarks/refine_gate.py)
 # the rig route's share (``skinning``) for an identity at rest; the network's routes share the
-# rest. Chosen on the validation sets, the gates kept: rechosen with it, the best (GATE_REST_MM 12
-# mm, 9.13 mm mean against 9.19) gained less than 0.1 mm, the noise of 160 triplets, as did the
-# cycle's largest share 0.35 (9.25 against 9.31 in a first measure), and neither was taken
-RIG_WEIGHT = 0.5
+# rest. Chosen with GATE_REST_MM on the validation sets once the identity's joints were read from
+# its own vertices (2026-12-18): their mean 8.40 mm at the shares before (gate 20 mm, rig 1/2),
+# 8.19 with rig 0.7, 8.06 with the gate at 8 mm too (a change is taken where it gains 0.1 mm or
+# more, the noise of 160 triplets)
+RIG_WEIGHT = 0.7
 # a source that the rig skins no nearer than this (mean mm, from its body at rest as the network
 # reads it) is not a body the rig can carry: its rig route is left out (anny's: 2-3 mm)
 RIG_MAX_RESIDUAL_MM = 15.0

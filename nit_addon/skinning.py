@@ -34,6 +34,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .prior import polar_rotation
+from .template import ASSETS
+
+HEADS_PATH = ASSETS / "head_regressor.npz"
 
 # body vertices the fit compares: on 40 hard, extreme and pose-test triplets the route was 10.38 /
 # 10.49 / 10.49 mm with 1,500 / 3,000 / 6,000 of them (0.11 / 0.13 / 0.22 s with the skinning)
@@ -50,7 +53,9 @@ class _RigTables(NamedTuple):
     """What the route takes from the rig, made once."""
 
     weights: np.ndarray  # (V, bones) float64 skinning weights
-    project: np.ndarray  # (32, 3V) float64: rest vertices minus the mean -> shape coefficients
+    # (35, 3V) float64: rest vertices minus the mean -> shape coefficients and a move (the rig's
+    # bodies stand with their root head at the origin; a body read by the network does not)
+    project: np.ndarray
     mean: np.ndarray  # (V, 3) float64
     heads_mean: np.ndarray  # (bones, 3) float64
     heads_basis: np.ndarray  # (32, bones, 3) float64
@@ -63,6 +68,8 @@ class _RigTables(NamedTuple):
     # (bones, bones): [k, j] = 1 where j is k or one of its ancestors
     ancestry: np.ndarray
     children: np.ndarray  # (bones, bones): [c, j] = 1 where j is c's parent
+    head_indices: np.ndarray  # (bones, k) each head's vertices (``head_regressor.npz``)
+    head_weights: np.ndarray  # (bones, k) float64, their weights (each row sums to 1)
 
 
 @cache
@@ -72,6 +79,8 @@ def _tables() -> _RigTables:
     from .fitting import load_rig
 
     rig = load_rig()
+    with np.load(HEADS_PATH) as z:
+        head_indices, head_weights = z["indices"].astype(np.intp), z["weights"].astype(np.float64)
     basis = rig.basis.double().numpy().reshape(rig.n_components, -1)
     weights = rig.weights.double().numpy()
     parents = np.asarray(rig.parents)
@@ -89,7 +98,7 @@ def _tables() -> _RigTables:
     pick = np.sort(np.random.default_rng(0).choice(n, min(FIT_VERTICES, n), replace=False))
     return _RigTables(
         weights,
-        np.linalg.pinv(basis.T),
+        np.linalg.pinv(np.concatenate([basis, np.tile(np.eye(3), len(weights))]).T),
         rig.mean.double().numpy(),
         rig.heads_mean.double().numpy(),
         rig.heads_basis.double().numpy(),
@@ -101,15 +110,29 @@ def _tables() -> _RigTables:
         weights[pick] @ ancestry,
         ancestry,
         children,
+        head_indices,
+        head_weights,
     )
 
 
 def joints(rest: np.ndarray) -> np.ndarray:
-    """(bones, 3) float64: the rig's bone heads for a (V, 3) body at rest, through its projection
-    onto the rig's shape space."""
+    """(bones, 3) float64: the rig's bone heads for a (V, 3) body at rest, each a weighted mean of
+    the body's own vertices near it (``build_rig.fit_head_regressor``: it moves with the body, and
+    reads a body outside the shape space: on held-out extreme identities 2.4 mm off, against 4.1
+    through the shape space, whose hips, knees and spine were 13-19 mm off)."""
     t = _tables()
-    beta = t.project @ (np.asarray(rest, dtype=np.float64) - t.mean).ravel()
-    return t.heads_mean + np.einsum("k,kbi->bi", beta, t.heads_basis)
+    rest = np.asarray(rest, dtype=np.float64)
+    return np.einsum("bk,bki->bi", t.head_weights, rest[t.head_indices])
+
+
+def shape_joints(rest: np.ndarray) -> np.ndarray:
+    """(bones, 3) float64: the rig's bone heads for a (V, 3) body at rest wherever it stands,
+    through its projection onto the rig's shape space and a move. (Without the move, the heads of
+    a rest body read by the network, its root 10-35 mm from the origin, sat that far off its
+    vertices: 4 pose-test triplets, the route 11.4 -> 7.8 mm once mended.)"""
+    t = _tables()
+    coef = t.project @ (np.asarray(rest, dtype=np.float64) - t.mean).ravel()
+    return t.heads_mean + np.einsum("k,kbi->bi", coef[:-3], t.heads_basis) + coef[-3:]
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -143,21 +166,21 @@ def _start(posed: np.ndarray, rest: np.ndarray) -> np.ndarray:
     return world
 
 
-def _posed_heads(rotation: np.ndarray, heads: np.ndarray, trans: np.ndarray) -> np.ndarray:
-    """(bones, 3) each bone's head posed: the root's where it was (plus ``trans``), each other
+def _posed_heads(rotation: np.ndarray, heads: np.ndarray, root: np.ndarray) -> np.ndarray:
+    """(bones, 3) each bone's head posed: the root's at ``root``, each other
     on its parent's, the rest bone between them turned by the parent's world rotation. One
     product over the tree, no walk down it."""
     t = _tables()
     parent = np.where(t.parents < 0, np.arange(len(t.parents)), t.parents)
     step = (rotation[parent] @ (heads - heads[parent])[..., None])[..., 0]  # the root's: zero
-    return heads[0] + trans + t.ancestry @ step
+    return root + t.ancestry @ step
 
 
 class Turns(NamedTuple):
     """A pose as the rig's bone turns."""
 
     rotation: np.ndarray  # (bones, 3, 3) float64, each bone's world rotation about its head
-    trans: np.ndarray  # (3,) float64, the root's move
+    root: np.ndarray  # (3,) float64, where the root's head is posed (the pelvis joint)
     residual_mm: float  # mean distance of the skinned rest from the posed body (fit's vertices)
 
 
@@ -192,14 +215,19 @@ def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> T
     t = _tables()
     posed = np.asarray(posed, dtype=np.float64)
     rest = np.asarray(rest, dtype=np.float64)
-    heads = joints(rest)
+    # the rest body's heads through the shape space, not its own vertices (``joints``): the rest
+    # is the network's reading, and its vertices' errors move the regressor's heads (the
+    # validation sets' mean 8.50 mm with them, 8.40 through the shape space)
+    heads = shape_joints(rest)
     x, target = rest[t.subset], posed[t.subset]
     w, below = t.fit_weights, t.fit_below
     nb = len(t.parents)
-    rotation, trans = _start(posed, rest), np.zeros(3)
-    trans = (target - _skin(x, w, rotation, _posed_heads(rotation, heads, trans), heads)[0]).mean(0)
+    rotation, root = _start(posed, rest), heads[0]
+    root = root + (
+        target - _skin(x, w, rotation, _posed_heads(rotation, heads, root), heads)[0]
+    ).mean(0)
     for _ in range(steps):
-        ph = _posed_heads(rotation, heads, trans)
+        ph = _posed_heads(rotation, heads, root)
         v, arm = _skin(x, w, rotation, ph, heads)
         r = v - target
         u = _lever(w, below, arm, ph)  # (n, bones, 3); the Jacobian of v_v is -[u_vj]x
@@ -218,17 +246,18 @@ def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> T
         h[np.diag_indices_from(h)] += DAMPING * np.trace(h) / len(h)
         step = -np.linalg.solve(h, grad)
         rotation = _exp(step[: 3 * nb].reshape(nb, 3)) @ rotation
-        trans = trans + step[3 * nb :]
-    v = _skin(x, w, rotation, _posed_heads(rotation, heads, trans), heads)[0]
-    return Turns(rotation, trans, float(np.linalg.norm(v - target, axis=1).mean()) * 1000.0)
+        root = root + step[3 * nb :]
+    v = _skin(x, w, rotation, _posed_heads(rotation, heads, root), heads)[0]
+    return Turns(rotation, root, float(np.linalg.norm(v - target, axis=1).mean()) * 1000.0)
 
 
 def skinned(rest: np.ndarray, turns: Turns) -> np.ndarray:
-    """(V, 3) float64: a (V, 3) body at rest posed by ``turns`` about its own ``joints``."""
+    """(V, 3) float64: a (V, 3) body at rest posed by ``turns`` about its own ``joints``, its root
+    head (pelvis joint) where the fitted body's was posed."""
     t = _tables()
     rest = np.asarray(rest, dtype=np.float64)
     heads = joints(rest)
-    ph = _posed_heads(turns.rotation, heads, turns.trans)
+    ph = _posed_heads(turns.rotation, heads, turns.root)
     return _skin(rest, t.weights, turns.rotation, ph, heads)[0]
 
 

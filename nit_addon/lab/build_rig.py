@@ -24,7 +24,15 @@ from ..template import ASSETS
 from .synth import BodyModel, sample_extreme_identity, sample_identity
 
 RIG_PATH = ASSETS / "rig.npz"
+HEADS_PATH = ASSETS / "head_regressor.npz"
 N_COMPONENTS = 32
+# the bone heads of a rest body from its own vertices: each head an affine mean (weights summing
+# to 1) of the HEAD_SUPPORT vertices nearest it on the mean body, ridge-regularised by HEAD_RIDGE
+# (a share of the mean diagonal of the normal matrix). On 200 held-out rest bodies: the shape
+# space's heads 1.41 / 4.69 mm off (regular / extreme identities); 512 vertices 0.84 / 1.53 but
+# 5.6 / 5.9 with 2 mm of noise on the vertices; 2,048 at 1e-4, 1.04 / 2.25 and 1.30 / 2.38 noisy
+HEAD_SUPPORT = 2048
+HEAD_RIDGE = 1e-4
 
 
 def rest_bodies(bm: BodyModel, n_regular: int, n_extreme: int, seed: int):
@@ -45,6 +53,69 @@ def rest_bodies(bm: BodyModel, n_regular: int, n_extreme: int, seed: int):
             verts.append((rest["rest_vertices"] - root).numpy())
             heads.append((rest["rest_bone_heads"] - root).numpy())
     return np.concatenate(verts).astype(np.float64), np.concatenate(heads).astype(np.float64)
+
+
+def fit_head_regressor(verts, heads, support: int = HEAD_SUPPORT, ridge: float = HEAD_RIDGE):
+    """(indices (B, support) int32, weights (B, support) float32): each bone head of (N, V, 3)
+    rest bodies as the weighted sum of its support vertices (weights summing to 1, so it moves
+    with the body; least squares over the samples, ridge towards the plain mean)."""
+    mean_body, mean_heads = verts.mean(0), heads.mean(0)
+    idx, wts = [], []
+    for b in range(heads.shape[1]):
+        sup = np.sort(np.argsort(np.linalg.norm(mean_body - mean_heads[b], axis=1))[:support])
+        x = verts[:, sup, :].transpose(0, 2, 1).reshape(-1, support)  # rows: (body, axis)
+        y = heads[:, b, :].reshape(-1)
+        xtx = x.T @ x
+        lam = ridge * np.trace(xtx) / support
+        # minimise |X w - y|^2 + lam |w - uniform|^2 subject to sum(w) = 1 (KKT system)
+        kkt = np.zeros((support + 1, support + 1))
+        kkt[:support, :support] = xtx + lam * np.eye(support)
+        kkt[:support, support] = kkt[support, :support] = 1.0
+        rhs = np.concatenate([x.T @ y + lam / support, [1.0]])
+        idx.append(sup)
+        wts.append(np.linalg.solve(kkt, rhs)[:support])
+    return np.asarray(idx, dtype=np.int32), np.asarray(wts, dtype=np.float32)
+
+
+def build_head_regressor(out: Path = HEADS_PATH) -> dict:
+    """Fit and save the head regressor (``fit_head_regressor``) on the rig's own sample of rest
+    bodies; returns its held-out errors beside the shape space's."""
+    t0 = time.time()
+    bm = BodyModel()
+    verts, heads = rest_bodies(bm, 1200, 200, seed=0)
+    idx, wts = fit_head_regressor(verts, heads)
+    tv, th = rest_bodies(bm, 160, 40, seed=1)
+    del verts
+    got = np.einsum("bk,nbki->nbi", wts.astype(np.float64), tv[:, idx])
+    noisy = tv + np.random.default_rng(0).normal(size=tv.shape) * 0.002
+    got_noisy = np.einsum("bk,nbki->nbi", wts.astype(np.float64), noisy[:, idx])
+    with np.load(RIG_PATH) as z:
+        basis = z["basis"].astype(np.float64).reshape(len(z["basis"]), -1)
+        mean, hm, hb = z["mean"].astype(np.float64), z["heads_mean"], z["heads_basis"]
+    coef = (tv - mean).reshape(len(tv), -1) @ np.linalg.pinv(basis)
+    spaced = hm + np.einsum("nk,kbi->nbi", coef, hb.astype(np.float64))
+
+    def err(h):
+        e = 1000 * np.linalg.norm(h - th, axis=-1)
+        return [round(float(e[:160].mean()), 2), round(float(e[160:].mean()), 2)]
+
+    stats = {
+        "support": HEAD_SUPPORT,
+        "ridge": HEAD_RIDGE,
+        "heldout_mm_regular_extreme": err(got),
+        "heldout_noisy_2mm_mm_regular_extreme": err(got_noisy),
+        "shape_space_heldout_mm_regular_extreme": err(spaced),
+    }
+    meta = {"anny_version": bm.anny_version, "stats": stats}
+    with atomic_path(out) as tmp:
+        np.savez_compressed(
+            tmp,
+            indices=idx.astype(np.int16),
+            weights=wts,
+            meta_json=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+        )
+    stats["seconds"] = round(time.time() - t0, 1)
+    return stats
 
 
 def build(out: Path, n_components: int = N_COMPONENTS) -> dict:
@@ -106,8 +177,15 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=RIG_PATH)
     p.add_argument("--components", type=int, default=N_COMPONENTS)
+    p.add_argument(
+        "--heads-only",
+        action="store_true",
+        help="rebuild only the bone-head regressor (assets/head_regressor.npz)",
+    )
     a = p.parse_args(argv)
-    print(json.dumps(build(a.out, a.components), indent=1))
+    if not a.heads_only:
+        print(json.dumps(build(a.out, a.components), indent=1))
+    print(json.dumps(build_head_regressor(), indent=1))
 
 
 if __name__ == "__main__":

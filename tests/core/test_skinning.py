@@ -34,14 +34,32 @@ def _pose(seed: int) -> skinning.Turns:
 
 
 def test_joints_of_the_mean_body_are_the_rigs_mean_heads():
+    """Through the shape space exactly; from the body's own vertices (the head regressor, fitted
+    on anny's rest bodies) within half a millimetre."""
     rig = load_rig()
-    heads = skinning.joints(rig.mean.double().numpy())
-    assert np.abs(heads - rig.heads_mean.double().numpy()).max() < 1e-6
+    mean, want = rig.mean.double().numpy(), rig.heads_mean.double().numpy()
+    assert np.abs(skinning.shape_joints(mean) - want).max() < 1e-6
+    assert np.abs(skinning.joints(mean) - want).max() < 5e-4
+
+
+def test_joints_from_the_vertices_move_and_turn_with_the_body():
+    """Each head a weighted mean of vertices (weights summing to 1): a body moved and turned has
+    its heads moved and turned alike, and the shape space's heads agree on the rig's bodies."""
+    rest = _body(11)
+    turn = skinning._exp(np.array([0.3, -0.2, 1.1]))
+    moved = rest @ turn.T + [0.4, -1.0, 0.2]
+    assert (
+        np.abs(skinning.joints(moved) - (skinning.joints(rest) @ turn.T + [0.4, -1.0, 0.2])).max()
+        < 1e-6  # the weights are stored in float32: they sum to 1 within 1e-7
+    )
+    apart = np.linalg.norm(skinning.joints(rest) - skinning.shape_joints(rest), axis=1)
+    assert apart.mean() < 2e-3, apart.mean()
 
 
 def test_skinning_with_no_turn_gives_the_rest_body_back():
     rest = _body(0)
-    still = skinning.Turns(np.tile(np.eye(3), (len(load_rig().bones), 1, 1)), np.zeros(3), 0.0)
+    root = skinning.joints(rest)[0]  # posed where it is
+    still = skinning.Turns(np.tile(np.eye(3), (len(load_rig().bones), 1, 1)), root, 0.0)
     # the skinning weights are stored in float32: they sum to 1 within 1e-7
     assert np.abs(skinning.skinned(rest, still) - rest).max() < 1e-6
 
@@ -51,9 +69,13 @@ def test_turns_read_from_one_body_pose_another_as_the_true_turns_do():
     the same pose as the true turns put it (the rig's own bodies: exact up to the fit's
     convergence, 0.1-0.3 mm after FIT_STEPS, under 0.1 after 12)."""
     source_rest, identity = _body(1), _body(2)
+    # the fit reads the source's rest joints through the shape space (``bone_turns``)
+    heads = skinning.shape_joints(source_rest)
+    weights = skinning._tables().weights
     for seed in range(3):
         truth = _pose(seed)
-        posed = skinning.skinned(source_rest, truth)
+        ph = skinning._posed_heads(truth.rotation, heads, truth.root)
+        posed = skinning._skin(source_rest, weights, truth.rotation, ph, heads)[0]
         want = skinning.skinned(identity, truth)
         # far from any other pose: the fit has to move
         assert mean_vertex_error_mm(skinning.skinned(identity, _pose(seed + 10)), want) > 40
@@ -99,7 +121,7 @@ def test_world_turns_skin_as_the_rigs_local_turns_do():
     heads = torch.from_numpy(skinning.joints(rest))
     world, move = rig.transforms(rv, heads)
     want = rig.skin(torch.from_numpy(rest), world, move).numpy()
-    got = skinning.skinned(rest, skinning.Turns(world.numpy(), np.zeros(3), 0.0))
+    got = skinning.skinned(rest, skinning.Turns(world.numpy(), heads[0].numpy(), 0.0))
     assert np.abs(got - want).max() < 1e-6
 
 
