@@ -32,7 +32,7 @@ VALIDATION_SETS = (
 GATES_MM = (8.0, 12.0, 20.0)
 POWERS = (1.0, 2.0)
 MOSTS = (0.5, 0.7, 1.0)  # the cycle's largest share
-RIG_WEIGHTS = (0.0, 1.0 / 3.0, 0.5, 0.6, 0.7)  # the rig route's share (refine.RIG_WEIGHT)
+RIG_WEIGHTS = (0.0, 1.0 / 3.0, 0.5, 0.6, 0.7, 0.8)  # the rig route's share (refine.RIG_WEIGHT)
 
 
 def main() -> None:

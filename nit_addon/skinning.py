@@ -3,12 +3,13 @@ identity by linear blend skinning.
 
 Where two bodies share a rig, posing one as the other is exact. NIT is given meshes, not rigs, but
 every body it reads is on the MakeHuman template (directly, or through its registration), and the
-shipped rig (``assets/rig.npz``: anny's bone tree, skinning weights and bone heads as a linear
-function of a 32-component shape space) skins that template. So:
+shipped rig (``assets/rig.npz``: anny's bone tree and skinning weights) skins that template, and
+the shipped head regressor (``assets/head_regressor.npz``) reads a rest body's bone heads from its
+own vertices (``joints``). So:
 
 1. **The source's rest** is the network's reading of it, N(neutral, S): the refinement's reverse
-   question already asks it (``refine.answers``). Its joints are the rig's bone heads for its
-   projection onto the shape space (``joints``).
+   question already asks it (``refine.answers``). Its joints are read by the robust regressor (a
+   heavier ridge: the network's errors are in its vertices).
 2. **The bone turns** (``bone_turns``): each bone's world rotation from the rest vertices it
    dominates to the posed ones (Kabsch) as a start; then all of them and a translation by
    Gauss-Newton steps (damped) on FIT_VERTICES of the body, the posed source against the skinned
@@ -53,12 +54,6 @@ class _RigTables(NamedTuple):
     """What the route takes from the rig, made once."""
 
     weights: np.ndarray  # (V, bones) float64 skinning weights
-    # (35, 3V) float64: rest vertices minus the mean -> shape coefficients and a move (the rig's
-    # bodies stand with their root head at the origin; a body read by the network does not)
-    project: np.ndarray
-    mean: np.ndarray  # (V, 3) float64
-    heads_mean: np.ndarray  # (bones, 3) float64
-    heads_basis: np.ndarray  # (32, bones, 3) float64
     dominated: list[np.ndarray]  # each bone's vertices (DOMINANT)
     parents: np.ndarray  # (bones,) each bone's parent, -1 for the root (bone 0)
     order: np.ndarray  # bones, parents before children
@@ -70,6 +65,7 @@ class _RigTables(NamedTuple):
     children: np.ndarray  # (bones, bones): [c, j] = 1 where j is c's parent
     head_indices: np.ndarray  # (bones, k) each head's vertices (``head_regressor.npz``)
     head_weights: np.ndarray  # (bones, k) float64, their weights (each row sums to 1)
+    head_weights_robust: np.ndarray  # (bones, k) float64, under a heavier ridge
 
 
 @cache
@@ -80,8 +76,8 @@ def _tables() -> _RigTables:
 
     rig = load_rig()
     with np.load(HEADS_PATH) as z:
-        head_indices, head_weights = z["indices"].astype(np.intp), z["weights"].astype(np.float64)
-    basis = rig.basis.double().numpy().reshape(rig.n_components, -1)
+        heads = [z[k].astype(np.float64) for k in ("weights", "weights_robust")]
+        head_indices = z["indices"].astype(np.intp)
     weights = rig.weights.double().numpy()
     parents = np.asarray(rig.parents)
     nb = len(parents)
@@ -98,10 +94,6 @@ def _tables() -> _RigTables:
     pick = np.sort(np.random.default_rng(0).choice(n, min(FIT_VERTICES, n), replace=False))
     return _RigTables(
         weights,
-        np.linalg.pinv(np.concatenate([basis, np.tile(np.eye(3), len(weights))]).T),
-        rig.mean.double().numpy(),
-        rig.heads_mean.double().numpy(),
-        rig.heads_basis.double().numpy(),
         [np.flatnonzero(weights[:, k] >= DOMINANT) for k in range(nb)],
         parents,
         np.argsort(depth, kind="stable"),
@@ -111,28 +103,21 @@ def _tables() -> _RigTables:
         ancestry,
         children,
         head_indices,
-        head_weights,
+        *heads,
     )
 
 
-def joints(rest: np.ndarray) -> np.ndarray:
+def joints(rest: np.ndarray, robust: bool = False) -> np.ndarray:
     """(bones, 3) float64: the rig's bone heads for a (V, 3) body at rest, each a weighted mean of
-    the body's own vertices near it (``build_rig.fit_head_regressor``: it moves with the body, and
-    reads a body outside the shape space: on held-out extreme identities 2.4 mm off, against 4.1
-    through the shape space, whose hips, knees and spine were 13-19 mm off)."""
+    the body's own vertices near it (``build_rig.fit_head_regressor``). It moves with the body and
+    reads a body outside the rig's shape space: on held-out extreme identities 2.4 mm off, against
+    4.1 through the shape space, whose hips, knees and spine were 13-19 mm off. ``robust``: under
+    a heavier ridge (5.2 mm off on those), for a body read by the network: with it the rig route
+    alone was 8.16 mm on 60 validation triplets, 9.20 through the shape space and 9.26 with the
+    plain regressor on the network's rest bodies."""
     t = _tables()
-    rest = np.asarray(rest, dtype=np.float64)
-    return np.einsum("bk,bki->bi", t.head_weights, rest[t.head_indices])
-
-
-def shape_joints(rest: np.ndarray) -> np.ndarray:
-    """(bones, 3) float64: the rig's bone heads for a (V, 3) body at rest wherever it stands,
-    through its projection onto the rig's shape space and a move. (Without the move, the heads of
-    a rest body read by the network, its root 10-35 mm from the origin, sat that far off its
-    vertices: 4 pose-test triplets, the route 11.4 -> 7.8 mm once mended.)"""
-    t = _tables()
-    coef = t.project @ (np.asarray(rest, dtype=np.float64) - t.mean).ravel()
-    return t.heads_mean + np.einsum("k,kbi->bi", coef[:-3], t.heads_basis) + coef[-3:]
+    w = t.head_weights_robust if robust else t.head_weights
+    return np.einsum("bk,bki->bi", w, np.asarray(rest, dtype=np.float64)[t.head_indices])
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -215,10 +200,7 @@ def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> T
     t = _tables()
     posed = np.asarray(posed, dtype=np.float64)
     rest = np.asarray(rest, dtype=np.float64)
-    # the rest body's heads through the shape space, not its own vertices (``joints``): the rest
-    # is the network's reading, and its vertices' errors move the regressor's heads (the
-    # validation sets' mean 8.50 mm with them, 8.40 through the shape space)
-    heads = shape_joints(rest)
+    heads = joints(rest, robust=True)  # the rest is the network's reading
     x, target = rest[t.subset], posed[t.subset]
     w, below = t.fit_weights, t.fit_below
     nb = len(t.parents)

@@ -33,6 +33,10 @@ N_COMPONENTS = 32
 # 5.6 / 5.9 with 2 mm of noise on the vertices; 2,048 at 1e-4, 1.04 / 2.25 and 1.30 / 2.38 noisy
 HEAD_SUPPORT = 2048
 HEAD_RIDGE = 1e-4
+# for a rest body read by the network (the rig route's source at rest), whose vertices carry its
+# errors: the route alone on 60 validation triplets 9.20 mm with the shape space's heads, 8.49 /
+# 8.27 / 8.16 / 8.20 with ridges of 1e-3 / 3e-3 / 1e-2 / 3e-2
+HEAD_RIDGE_ROBUST = 1e-2
 
 
 def rest_bodies(bm: BodyModel, n_regular: int, n_extreme: int, seed: int):
@@ -84,11 +88,15 @@ def build_head_regressor(out: Path = HEADS_PATH) -> dict:
     bm = BodyModel()
     verts, heads = rest_bodies(bm, 1200, 200, seed=0)
     idx, wts = fit_head_regressor(verts, heads)
+    idx_r, wts_r = fit_head_regressor(verts, heads, ridge=HEAD_RIDGE_ROBUST)
+    assert (idx == idx_r).all()  # the support depends on the mean body alone
     tv, th = rest_bodies(bm, 160, 40, seed=1)
     del verts
-    got = np.einsum("bk,nbki->nbi", wts.astype(np.float64), tv[:, idx])
     noisy = tv + np.random.default_rng(0).normal(size=tv.shape) * 0.002
-    got_noisy = np.einsum("bk,nbki->nbi", wts.astype(np.float64), noisy[:, idx])
+
+    def read(w, bodies):
+        return np.einsum("bk,nbki->nbi", w.astype(np.float64), bodies[:, idx])
+
     with np.load(RIG_PATH) as z:
         basis = z["basis"].astype(np.float64).reshape(len(z["basis"]), -1)
         mean, hm, hb = z["mean"].astype(np.float64), z["heads_mean"], z["heads_basis"]
@@ -102,8 +110,11 @@ def build_head_regressor(out: Path = HEADS_PATH) -> dict:
     stats = {
         "support": HEAD_SUPPORT,
         "ridge": HEAD_RIDGE,
-        "heldout_mm_regular_extreme": err(got),
-        "heldout_noisy_2mm_mm_regular_extreme": err(got_noisy),
+        "ridge_robust": HEAD_RIDGE_ROBUST,
+        "heldout_mm_regular_extreme": err(read(wts, tv)),
+        "heldout_noisy_2mm_mm_regular_extreme": err(read(wts, noisy)),
+        "robust_heldout_mm_regular_extreme": err(read(wts_r, tv)),
+        "robust_heldout_noisy_2mm_mm_regular_extreme": err(read(wts_r, noisy)),
         "shape_space_heldout_mm_regular_extreme": err(spaced),
     }
     meta = {"anny_version": bm.anny_version, "stats": stats}
@@ -112,6 +123,7 @@ def build_head_regressor(out: Path = HEADS_PATH) -> dict:
             tmp,
             indices=idx.astype(np.int16),
             weights=wts,
+            weights_robust=wts_r,
             meta_json=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
         )
     stats["seconds"] = round(time.time() - t0, 1)

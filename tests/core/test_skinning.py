@@ -33,18 +33,24 @@ def _pose(seed: int) -> skinning.Turns:
     return skinning.Turns(skinning._exp(rv), rng.uniform(-0.1, 0.1, 3), 0.0)
 
 
-def test_joints_of_the_mean_body_are_the_rigs_mean_heads():
-    """Through the shape space exactly; from the body's own vertices (the head regressor, fitted
-    on anny's rest bodies) within half a millimetre."""
+def test_joints_of_the_rigs_bodies_are_the_rigs_heads():
+    """The head regressors (fitted on anny's rest bodies) read the rig's own bodies' heads: the
+    mean body's within half a millimetre, a shaped body's within 2 mm on average (the robust one,
+    for the network's rest bodies, within 4)."""
     rig = load_rig()
     mean, want = rig.mean.double().numpy(), rig.heads_mean.double().numpy()
-    assert np.abs(skinning.shape_joints(mean) - want).max() < 1e-6
     assert np.abs(skinning.joints(mean) - want).max() < 5e-4
+    beta = np.random.default_rng(11).normal(size=rig.n_components)
+    body = mean + np.einsum("k,kvi->vi", beta, rig.basis.double().numpy())
+    heads = want + np.einsum("k,kbi->bi", beta, rig.heads_basis.double().numpy())
+    for robust, within in ((False, 2e-3), (True, 4e-3)):
+        apart = np.linalg.norm(skinning.joints(body, robust) - heads, axis=1).mean()
+        assert apart < within, (robust, apart)
 
 
 def test_joints_from_the_vertices_move_and_turn_with_the_body():
     """Each head a weighted mean of vertices (weights summing to 1): a body moved and turned has
-    its heads moved and turned alike, and the shape space's heads agree on the rig's bodies."""
+    its heads moved and turned alike."""
     rest = _body(11)
     turn = skinning._exp(np.array([0.3, -0.2, 1.1]))
     moved = rest @ turn.T + [0.4, -1.0, 0.2]
@@ -52,8 +58,6 @@ def test_joints_from_the_vertices_move_and_turn_with_the_body():
         np.abs(skinning.joints(moved) - (skinning.joints(rest) @ turn.T + [0.4, -1.0, 0.2])).max()
         < 1e-6  # the weights are stored in float32: they sum to 1 within 1e-7
     )
-    apart = np.linalg.norm(skinning.joints(rest) - skinning.shape_joints(rest), axis=1)
-    assert apart.mean() < 2e-3, apart.mean()
 
 
 def test_skinning_with_no_turn_gives_the_rest_body_back():
@@ -69,8 +73,8 @@ def test_turns_read_from_one_body_pose_another_as_the_true_turns_do():
     the same pose as the true turns put it (the rig's own bodies: exact up to the fit's
     convergence, 0.1-0.3 mm after FIT_STEPS, under 0.1 after 12)."""
     source_rest, identity = _body(1), _body(2)
-    # the fit reads the source's rest joints through the shape space (``bone_turns``)
-    heads = skinning.shape_joints(source_rest)
+    # the fit reads the source's rest joints with the robust regressor (``bone_turns``)
+    heads = skinning.joints(source_rest, robust=True)
     weights = skinning._tables().weights
     for seed in range(3):
         truth = _pose(seed)
