@@ -64,10 +64,11 @@ GATE_MM = 8.0
 GATE_REST_MM = 8.0
 GATE_POWER = 1.0  # all chosen on validation sets (benchmarks/refine_gate.py)
 # the rig route's share (``skinning``) for an identity at rest; the network's routes share the
-# rest. Chosen with GATE_REST_MM on the validation sets once the identity's joints were read from
-# its own vertices (2026-12-18): their mean 8.40 mm at the shares before (gate 20 mm, rig 1/2),
-# 8.19 with rig 0.7, 8.06 with the gate at 8 mm too (a change is taken where it gains 0.1 mm or
-# more, the noise of 160 triplets)
+# rest. Chosen with GATE_REST_MM on the validation sets once the bodies' joints were read from
+# their own vertices (2026-12-18; ``skinning.joints``): their mean 8.40 mm at the shares before
+# (gate 20 mm, rig 1/2), 8.19 with rig 0.7, 8.06 with the gate at 8 mm too (a change is taken
+# where it gains 0.1 mm or more, the noise of 160 triplets); then with the robust heads for the
+# source's rest 7.75 (rig 0.8: 7.81; the grid's best, 7.74, a power of 2)
 RIG_WEIGHT = 0.7
 # a source that the rig skins no nearer than this (mean mm, from its body at rest as the network
 # reads it) is not a body the rig can carry: its rig route is left out (anny's: 2-3 mm)

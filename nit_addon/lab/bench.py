@@ -56,8 +56,8 @@ def bench_prior(repeats: int = 20) -> dict:
 
 
 def bench_network(weights=None, repeats: int = 10) -> dict:
-    """The transfer API on 13,718-vertex bodies: feed-forward, refined, fine-tuned, and the default
-    (fine-tuned and refined), with the identity already factorised; and a 100-frame sequence with
+    """The transfer API on 13,718-vertex bodies: feed-forward, refined (the default), fine-tuned,
+    and fine-tuned and refined, with the identity already factorised; and a 100-frame sequence with
     one identity fine-tune."""
     from .. import WEIGHTS_PATH, load_model, new_model, transfer, transfer_sequence
     from ..samples import load_samples
@@ -82,9 +82,9 @@ def bench_network(weights=None, repeats: int = 10) -> dict:
 
     return {
         "transfer feed-forward (ms)": _median_ms(one(0, False), repeats),
-        "transfer refined, no fine-tune (ms)": _median_ms(one(0, True), repeats),
+        "transfer default: refined, no fine-tune (ms)": _median_ms(one(0, True), repeats),
         "transfer fine-tuned, 50 steps (s)": _median_ms(one(50, False), 3) / 1000,
-        "transfer default: fine-tuned + refined (s)": _median_ms(one(50, True), 3) / 1000,
+        "transfer fine-tuned + refined (s)": _median_ms(one(50, True), 3) / 1000,
         "sequence of 100 frames, identity fine-tune (s)": seq_s,
         "sequence per frame beyond the fine-tune (ms)": per_frame,
         "untrained weights (timing only)": not (weights or WEIGHTS_PATH.is_file()),
