@@ -68,6 +68,13 @@ class _RigTables(NamedTuple):
     head_weights_robust: np.ndarray  # (bones, k) float64, under a heavier ridge
 
 
+def head_weights(stored: np.ndarray) -> np.ndarray:
+    """(B, k) float64 head weights from their stored float16, each row's sum put back to 1 (so that
+    a head moves exactly with its body)."""
+    w = np.asarray(stored, dtype=np.float64)
+    return w + (1.0 - w.sum(1, keepdims=True)) / w.shape[1]
+
+
 @cache
 def _tables() -> _RigTables:
     # here, not at the top: the rig (and the registration's fitting module, scipy with it) is
@@ -76,7 +83,7 @@ def _tables() -> _RigTables:
 
     rig = load_rig()
     with np.load(HEADS_PATH) as z:
-        heads = [z[k].astype(np.float64) for k in ("weights", "weights_robust")]
+        heads = [head_weights(z[k]) for k in ("weights", "weights_robust")]
         head_indices = z["indices"].astype(np.intp)
     weights = rig.weights.double().numpy()
     parents = np.asarray(rig.parents)

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from ..files import atomic_path
+from ..skinning import head_weights
 from ..template import ASSETS
 from .synth import BodyModel, sample_extreme_identity, sample_identity
 
@@ -87,8 +88,11 @@ def build_head_regressor(out: Path = HEADS_PATH) -> dict:
     t0 = time.time()
     bm = BodyModel()
     verts, heads = rest_bodies(bm, 1200, 200, seed=0)
+    # stored in float16 (the heads move by 0.008 mm on average, 0.08 at most; the loader puts each
+    # row's sum back to 1), half the size in the extension's zip
     idx, wts = fit_head_regressor(verts, heads)
     idx_r, wts_r = fit_head_regressor(verts, heads, ridge=HEAD_RIDGE_ROBUST)
+    wts, wts_r = head_weights(wts.astype(np.float16)), head_weights(wts_r.astype(np.float16))
     assert (idx == idx_r).all()  # the support depends on the mean body alone
     tv, th = rest_bodies(bm, 160, 40, seed=1)
     del verts
@@ -122,8 +126,8 @@ def build_head_regressor(out: Path = HEADS_PATH) -> dict:
         np.savez_compressed(
             tmp,
             indices=idx.astype(np.int16),
-            weights=wts,
-            weights_robust=wts_r,
+            weights=wts.astype(np.float16),
+            weights_robust=wts_r.astype(np.float16),
             meta_json=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
         )
     stats["seconds"] = round(time.time() - t0, 1)
