@@ -201,9 +201,9 @@ def _cross_sum(u: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> Turns:
-    """The rig's bone turns that skin ``rest`` (V, 3, the same body at rest, about its
-    ``joints``) onto ``posed`` (V, 3): ``steps`` damped Gauss-Newton steps from the Kabsch
-    start."""
+    """The rig's bone turns that skin ``rest`` (V, 3, the same body at rest, about its robust
+    ``joints``: it is the network's reading) onto ``posed`` (V, 3): ``steps`` damped Gauss-Newton
+    steps from the Kabsch start."""
     t = _tables()
     posed = np.asarray(posed, dtype=np.float64)
     rest = np.asarray(rest, dtype=np.float64)
