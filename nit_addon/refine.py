@@ -260,7 +260,8 @@ def answers(
         return Routes(direct, mirrored, cycle, None)
     # the rig route: each source's bone turns from its body at rest (s_in_i), on the identity
     turns = [skinning.bone_turns(src, rest) for src, rest in zip(sources, s_in_i, strict=True)]
-    skinned = np.stack([skinning.skinned(identity, tr) for tr in turns])
+    heads = skinning.joints(identity)  # once for the chunk's sources
+    skinned = np.stack([skinning.skinned(identity, tr, heads) for tr in turns])
     fitted = np.array([tr.residual_mm <= RIG_MAX_RESIDUAL_MM for tr in turns])
     fitted &= np.isfinite(skinned).all(axis=(1, 2))
     return Routes(direct, mirrored, cycle, skinned, fitted)

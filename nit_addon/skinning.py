@@ -240,12 +240,13 @@ def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> T
     return Turns(rotation, root, float(np.linalg.norm(v - target, axis=1).mean()) * 1000.0)
 
 
-def skinned(rest: np.ndarray, turns: Turns) -> np.ndarray:
-    """(V, 3) float64: a (V, 3) body at rest posed by ``turns`` about its own ``joints``, its root
-    head (pelvis joint) where the fitted body's was posed."""
+def skinned(rest: np.ndarray, turns: Turns, heads: np.ndarray | None = None) -> np.ndarray:
+    """(V, 3) float64: a (V, 3) body at rest posed by ``turns`` about its bone ``heads`` (None:
+    its own ``joints``; given, for one body posed many times), its root head (pelvis joint) where
+    the fitted body's was posed."""
     t = _tables()
     rest = np.asarray(rest, dtype=np.float64)
-    heads = joints(rest)
+    heads = joints(rest) if heads is None else heads
     ph = _posed_heads(turns.rotation, heads, turns.root)
     return _skin(rest, t.weights, turns.rotation, ph, heads)[0]
 

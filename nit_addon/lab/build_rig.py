@@ -20,18 +20,18 @@ import numpy as np
 import torch
 
 from ..files import atomic_path
-from ..skinning import head_weights
+from ..skinning import HEADS_PATH, head_weights
 from ..template import ASSETS
 from .synth import BodyModel, sample_extreme_identity, sample_identity
 
 RIG_PATH = ASSETS / "rig.npz"
-HEADS_PATH = ASSETS / "head_regressor.npz"
 N_COMPONENTS = 32
 # the bone heads of a rest body from its own vertices: each head an affine mean (weights summing
 # to 1) of the HEAD_SUPPORT vertices nearest it on the mean body, ridge-regularised by HEAD_RIDGE
-# (a share of the mean diagonal of the normal matrix). On 200 held-out rest bodies: the shape
-# space's heads 1.41 / 4.69 mm off (regular / extreme identities); 512 vertices 0.84 / 1.53 but
-# 5.6 / 5.9 with 2 mm of noise on the vertices; 2,048 at 1e-4, 1.04 / 2.25 and 1.30 / 2.38 noisy
+# (a share of the mean diagonal of the normal matrix). On 200 held-out rest bodies (the build's
+# own figures, in the asset's meta): the shape space's heads 1.24 / 4.11 mm off (regular /
+# extreme identities), 2,048 vertices at 1e-4 1.01 / 2.42 and 1.25 / 2.50 with 2 mm of noise on
+# the vertices; a first try on 800 bodies: 512 vertices at 1e-6, 0.84 / 1.53 but 5.6 / 5.9 noisy
 HEAD_SUPPORT = 2048
 HEAD_RIDGE = 1e-4
 # for a rest body read by the network (the rig route's source at rest), whose vertices carry its

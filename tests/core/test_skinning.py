@@ -56,7 +56,7 @@ def test_joints_from_the_vertices_move_and_turn_with_the_body():
     moved = rest @ turn.T + [0.4, -1.0, 0.2]
     assert (
         np.abs(skinning.joints(moved) - (skinning.joints(rest) @ turn.T + [0.4, -1.0, 0.2])).max()
-        < 1e-6  # the weights are stored in float32: they sum to 1 within 1e-7
+        < 1e-6  # stored in float16, each row's sum is put back to 1 in float64 on loading
     )
 
 
@@ -75,11 +75,9 @@ def test_turns_read_from_one_body_pose_another_as_the_true_turns_do():
     source_rest, identity = _body(1), _body(2)
     # the fit reads the source's rest joints with the robust regressor (``bone_turns``)
     heads = skinning.joints(source_rest, robust=True)
-    weights = skinning._tables().weights
     for seed in range(3):
         truth = _pose(seed)
-        ph = skinning._posed_heads(truth.rotation, heads, truth.root)
-        posed = skinning._skin(source_rest, weights, truth.rotation, ph, heads)[0]
+        posed = skinning.skinned(source_rest, truth, heads)
         want = skinning.skinned(identity, truth)
         # far from any other pose: the fit has to move
         assert mean_vertex_error_mm(skinning.skinned(identity, _pose(seed + 10)), want) > 40
