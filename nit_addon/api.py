@@ -10,7 +10,7 @@ runs where torch and scipy are not installed.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from functools import cached_property
+from functools import cache, cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -60,10 +60,33 @@ class _Derived:
 
     def __init__(self, ident: Body):
         self.ident = ident
+        self._for_network = None  # (the network, _NetworkIdentity) of the last network asked
 
     @cached_property
     def stance(self) -> Stance:
-        return Stance(self.ident.vertices)
+        # from the body in the network's frame, which faces as the neutral body does: an identity
+        # turned in the scene is the same identity (from its scene frame, one turned 30 degrees
+        # counted as posed, and its results lost the turn: 5.9 mm apart on average)
+        return Stance(self.canonical)
+
+    def for_network(self, net: NIT) -> _NetworkIdentity:
+        """The identity as ``net`` is given it: at rest as it is; given posed, taken back to its
+        rest first (``refine.unposed_identity``), where the network and the rig route read a body
+        best; as given where the rig cannot carry it."""
+        if self._for_network is None or self._for_network[0] is not net:
+            from .refine import at_rest, unposed_identity
+
+            made = None
+            if not at_rest(self.canonical):
+                rest = unposed_identity(net, self.canonical)
+                if rest is not None:
+                    made = _NetworkIdentity.of(to_canonical(rest)[0])
+            if made is None:
+                made = _NetworkIdentity(
+                    self.canonical, self.stance, lambda: _prior(self.ident, self.canonical)
+                )
+            self._for_network = (net, made)
+        return self._for_network[1]
 
     @cached_property
     def same(self) -> SameBody:
@@ -78,6 +101,22 @@ class _Derived:
 
 
 _DERIVED: LRUCache[_Derived] = LRUCache(4)  # per identity
+
+
+class _NetworkIdentity:
+    """The identity that the network transfers onto, in its frame: ``canonical`` (13718, 3)
+    float64, its ``stance``, and ``prior()``, its factorised RotationPrior (made on first use)."""
+
+    def __init__(self, canonical: np.ndarray, stance: Stance, prior):
+        self.canonical, self.stance, self._prior = canonical, stance, prior
+
+    @classmethod
+    def of(cls, canonical: np.ndarray) -> _NetworkIdentity:
+        canonical.setflags(write=False)
+        return cls(canonical, Stance(canonical), cache(lambda: RotationPrior(canonical)))
+
+    def prior(self) -> RotationPrior:
+        return self._prior()
 
 
 def _prior(ident: Body, canonical: np.ndarray | None = None) -> RotationPrior:
@@ -519,9 +558,10 @@ def _network_frames(frames, ident, mode, steps, refine, reference, placed_by, mo
     if reference is not None:
         cfg = FinetuneConfig(steps=steps, reference=reference)
     derived = _derived(ident)
-    ident_c = derived.canonical
+    target = derived.for_network(net)  # a posed identity taken back to its rest
+    ident_c = target.canonical
     same = derived.same  # a source that is the identity's own body comes back itself
-    placing = _Placing(derived.stance, *placed_by)  # (ground, floor)
+    placing = _Placing(target.stance, *placed_by)  # (ground, floor)
     placed = {}  # frame -> (rotation back, pelvis, origin), until its result is placed
 
     def canonical(idx) -> np.ndarray:
@@ -538,7 +578,7 @@ def _network_frames(frames, ident, mode, steps, refine, reference, placed_by, mo
         len(frames),
         canonical,
         ident_c,
-        lambda: _prior(ident, ident_c),
+        target.prior,
         mode,
         cfg,
         chunk,
@@ -600,7 +640,7 @@ def morph(
     out = morph_codes(net, src_c, tuple(ids_c), priors, w)
     out = from_canonical(out.astype(np.float64), back, pelvis)
     # each body stood as one between A and B at rest would be
-    mixed = [(1.0 - x) * ids[0].vertices + x * ids[1].vertices for x in w]
+    mixed = [(1.0 - x) * ids_c[0] + x * ids_c[1] for x in w]  # facing as the neutral body
     out = np.stack([_stood(o, src, ground, Stance(m)) for o, m in zip(out, mixed, strict=True)])
     if bindings[0] is not None:
         out = np.stack([bindings[0].apply(o) for o in out])

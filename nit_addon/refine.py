@@ -213,6 +213,34 @@ class Routes(NamedTuple):
     rig_fitted: np.ndarray | None = None
 
 
+def _ask(
+    net: NIT, sources: np.ndarray, idents: np.ndarray, bases: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The network on (n, V, 3) questions and their mirror images: (answers, mirrored answers
+    mirrored back), each (n, V, 3) float64."""
+    t = load_template()
+    n, dev = len(sources), device_of(net)
+
+    def tensor(x):
+        return None if x is None else to_tensor(np.concatenate([x, t.reflect(x)]), dev)
+
+    with torch.no_grad():
+        out = to_numpy(net(tensor(sources), tensor(idents), base=tensor(bases))).astype(np.float64)
+    checked_result(out, "the network's answer")
+    return out[:n], t.reflect(out[n:])
+
+
+def _read_in(net: NIT, pose: np.ndarray, bodies: np.ndarray) -> np.ndarray:
+    """(n, V, 3) float64: each of the (n, V, 3) canonical ``bodies`` in ``pose`` (V, 3), as the
+    network reads it, asked directly and mirrored (the two averaged): the reverse question."""
+    t = load_template()
+    bases = None
+    if net.config.base == "prior":  # M_init: each body's own prior posed so
+        bases = np.stack([RotationPrior(b, t).pose_like(pose) for b in bodies])
+    answer, mirrored = _ask(net, np.broadcast_to(pose, bodies.shape), bodies, bases)
+    return 0.5 * (answer + mirrored)
+
+
 def answers(
     net: NIT,
     sources: np.ndarray,
@@ -225,34 +253,13 @@ def answers(
     ``at_rest`` tells), which picks the reverse question's pose source (``posed_like``) and
     whether the rig route runs: its reverse question then reads each source at rest, and the rig
     skins the identity's rest body."""
-    t = load_template()
-    n = len(sources)
-    dev = device_of(net)
     uses_prior = net.config.base == "prior"
-    prior = prior or RotationPrior(identity, t)
-
-    def run(src: np.ndarray, ident: np.ndarray, base: np.ndarray | None):
-        """N on the given questions and their mirror images: (answers, mirrored answers mirrored
-        back)."""
-
-        def tensor(x):
-            return None if x is None else to_tensor(np.concatenate([x, t.reflect(x)]), dev)
-
-        with torch.no_grad():
-            out = to_numpy(net(tensor(src), tensor(ident), base=tensor(base))).astype(np.float64)
-        checked_result(out, "the network's answer")
-        return out[:n], t.reflect(out[n:])
-
+    prior = prior or RotationPrior(identity, load_template())
     idents = np.broadcast_to(identity, sources.shape)
-    direct, mirrored = run(sources, idents, bases if uses_prior else None)
+    direct, mirrored = _ask(net, sources, idents, bases if uses_prior else None)
     resting = at_rest(identity) if resting is None else resting
-    # the reverse question's pose source, a body in the identity's pose (``posed_like``)
-    pose = posed_like(identity, resting)
-    reverse_bases = None
-    if uses_prior:  # M_init of the reverse questions: each source's body in that pose
-        reverse_bases = np.stack([RotationPrior(s, t).pose_like(pose) for s in sources])
-    s_in_i, s_in_i_m = run(np.broadcast_to(pose, sources.shape), sources, reverse_bases)
-    s_in_i = 0.5 * (s_in_i + s_in_i_m)
+    # the reverse question: each source's body in the identity's pose (``posed_like``)
+    s_in_i = _read_in(net, posed_like(identity, resting), sources)
     cycle = np.stack(
         [prior.deformation_transfer(ref, src) for ref, src in zip(s_in_i, sources, strict=True)]
     )
@@ -265,3 +272,23 @@ def answers(
     fitted = np.array([tr.residual_mm <= RIG_MAX_RESIDUAL_MM for tr in turns])
     fitted &= np.isfinite(skinned).all(axis=(1, 2))
     return Routes(direct, mirrored, cycle, skinned, fitted)
+
+
+def unposed_identity(net: NIT, identity: np.ndarray) -> np.ndarray | None:
+    """(13718, 3) float64: a canonical identity given posed, taken back to the rest pose, or None
+    where the rig does not carry it (RIG_MAX_RESIDUAL_MM, or a blend it cannot undo).
+
+    The network reads the body at rest (the reverse question, as for a source), the rig's turns
+    are fitted from that reading onto the body as given (``skinning.bone_turns``), and the body
+    as given is taken back through them (``skinning.unposed``): its own surface, in the rest pose
+    that the network and the rig route read best. On 15 validation cases (an ExtAnny identity in
+    a training pose, a source in a held-out one) the default transfer was 10.4 mm from the truth
+    from the posed identity, 7.7 from it unposed, 7.9 from the network's reading itself, and 6.3
+    from the identity's true rest body."""
+    body = np.asarray(identity, dtype=np.float64)
+    rest = _read_in(net, _rest_reference().neutral, body[None])[0]
+    turns = skinning.bone_turns(body, rest)
+    if not turns.residual_mm <= RIG_MAX_RESIDUAL_MM:
+        return None
+    out = skinning.unposed(body, turns, skinning.joints(rest, robust=True))
+    return out if np.isfinite(out).all() else None

@@ -251,6 +251,24 @@ def skinned(rest: np.ndarray, turns: Turns, heads: np.ndarray | None = None) -> 
     return _skin(rest, t.weights, turns.rotation, ph, heads)[0]
 
 
+def unposed(posed: np.ndarray, turns: Turns, heads: np.ndarray) -> np.ndarray:
+    """(V, 3) float64: the body whose ``skinned(..., turns, heads)`` is the (V, 3) ``posed`` one,
+    each vertex taken back through its own blend of the bones' moves (inverse linear blend
+    skinning). Its surface is the posed body's own; only the turns are undone. Non-finite where a
+    vertex's blend cannot be undone (bones turned against each other)."""
+    t = _tables()
+    ph = _posed_heads(turns.rotation, heads, turns.root)
+    blend = np.einsum("vk,kij->vij", t.weights, turns.rotation)
+    moved = t.weights @ (ph - (turns.rotation @ heads[..., None])[..., 0])
+    y = np.asarray(posed, dtype=np.float64) - moved
+    with np.errstate(all="ignore"):
+        det = np.linalg.det(blend)
+        ok = np.abs(det) > 1e-6
+        out = np.full(y.shape, np.nan)
+        out[ok] = np.linalg.solve(blend[ok], y[ok][..., None])[..., 0]
+    return out
+
+
 def transfer(source: np.ndarray, source_rest: np.ndarray, identity: np.ndarray) -> np.ndarray:
     """(V, 3) float64: ``identity`` (at rest) in the pose of ``source``, whose body at rest is
     (estimated as) ``source_rest``."""

@@ -80,6 +80,42 @@ def test_result_follows_a_moved_and_turned_source(samples, shipped_model, refine
     assert np.abs(moved - (base @ rz.T + shift)).max() < 1e-3
 
 
+@pytest.mark.parametrize("refine", [False, True])
+def test_an_identity_moved_and_turned_in_the_scene_gives_the_same_result(
+    samples, shipped_model, refine
+):
+    """Only the identity's body counts, not where it stands or faces (read from its scene frame,
+    an identity turned 30 degrees counted as posed: its results were 5.9 mm from the others)."""
+    model, _ = shipped_model
+    src, ident = _pair(samples)
+    base = transfer(src, ident, finetune_steps=0, model=model, refine=refine)
+    c, s = np.cos(0.5), np.sin(0.5)
+    rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    turned = transfer(
+        src, ident @ rz.T + [1.0, 2.0, 0.0], finetune_steps=0, model=model, refine=refine
+    )
+    assert np.abs(turned - base).max() < 1e-5
+
+
+def test_a_posed_identity_is_transferred_from_its_rest(samples, shipped_model):
+    """A posed identity is taken back to its rest before the network reads it
+    (``refine.unposed_identity``): its results are those of that rest body."""
+    from nit_addon import skinning
+    from nit_addon.placement import to_canonical
+    from nit_addon.refine import unposed_identity
+
+    model, _ = shipped_model
+    src, bruno = _pair(samples)
+    walk = np.asarray(samples["walk"][12], dtype=np.float64)
+    turns = skinning.bone_turns(walk, np.asarray(samples["rest"]["Ada"], dtype=np.float64))
+    posed = skinning.skinned(bruno.astype(np.float64), turns).astype(np.float32)
+    rest = unposed_identity(model, to_canonical(posed.astype(np.float64))[0])
+    for refine in (False, True):
+        got = transfer(src, posed, finetune_steps=0, model=model, refine=refine)
+        want = transfer(src, rest, finetune_steps=0, model=model, refine=refine)
+        assert np.abs(got - want).max() < 1e-5, refine
+
+
 def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
     answers (the source's body in the identity's pose: at rest, read with the neutral body as the
@@ -89,9 +125,10 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     from nit_addon import skinning
     from nit_addon.geometry import mean_vertex_error_mm
     from nit_addon.placement import Stance, to_canonical
-    from nit_addon.prior import deformation_transfer
+    from nit_addon.prior import RotationPrior, deformation_transfer
     from nit_addon.refine import GATE_POWER, GATE_REST_MM, RIG_WEIGHT, at_rest
     from nit_addon.template import load_template
+    from nit_addon.tensors import to_numpy, to_tensor
 
     model, _ = shipped_model
     t = load_template()
@@ -104,10 +141,17 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
             np.float64
         )
 
+    def reverse(p, i):
+        """The network alone on a posed identity as given (transfer() would take it to its
+        rest first), on the prior's M_init."""
+        x = to_tensor(np.stack([p, i, RotationPrior(i).pose_like(p)]), "cpu")
+        with torch.no_grad():
+            return to_numpy(model(x[:1], x[1:2], base=x[2:])[0]).astype(np.float64)
+
     direct, mirrored = ff(src, ident), t.reflect(ff(t.reflect(src), t.reflect(ident)))
     assert at_rest(ident)
     rest = to_canonical(t.neutral.astype(np.float64))[0]
-    src_in_ident = 0.5 * (ff(rest, src) + t.reflect(ff(t.reflect(rest), t.reflect(src))))
+    src_in_ident = 0.5 * (reverse(rest, src) + t.reflect(reverse(t.reflect(rest), t.reflect(src))))
     answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
     # the cycle's share
     w = 0.5 * min(1.0, (GATE_REST_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)

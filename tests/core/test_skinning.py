@@ -148,3 +148,34 @@ def test_the_refinement_leaves_out_the_rig_route_where_the_rig_cannot_skin_the_s
     parts = consensus_parts(model, sources, ident, prior, bases)
     # the noisy source's consensus is the network's alone: its direct share is that of no rig
     assert parts.direct_weight[1] > parts.direct_weight[0] > 0
+
+
+def test_unposing_undoes_the_skinning():
+    """``unposed`` takes a skinned body back through the same turns about the same heads: the rest
+    body again, to float precision, from a pose tens of centimetres away."""
+    rest = _body(7)
+    heads = skinning.joints(rest)
+    turns = _pose(8)
+    posed = skinning.skinned(rest, turns, heads)
+    assert mean_vertex_error_mm(posed, rest) > 40
+    assert np.abs(skinning.unposed(posed, turns, heads) - rest).max() < 1e-9
+
+
+def test_a_posed_identity_is_taken_back_to_its_rest(samples):
+    """A posed identity (Bruno skinned into a walk) comes back at rest, near his own rest body; a
+    body the rig cannot carry (under 4 cm of noise) is left as given (None)."""
+    from nit_addon import load_model
+    from nit_addon.placement import to_canonical
+    from nit_addon.refine import at_rest, unposed_identity
+
+    model = load_model()
+    bruno = to_canonical(np.asarray(samples["rest"]["Bruno"], dtype=np.float64))[0]
+    ada = np.asarray(samples["rest"]["Ada"], dtype=np.float64)
+    walk = np.asarray(samples["walk"][12], dtype=np.float64)
+    posed = to_canonical(skinning.skinned(bruno, skinning.bone_turns(walk, ada)))[0]
+    assert not at_rest(posed) and mean_vertex_error_mm(posed, bruno) > 100
+    back = unposed_identity(model, posed)
+    assert at_rest(to_canonical(back)[0])
+    assert mean_vertex_error_mm(back, bruno) < 15  # 10.4 (the network's reading alone: 11.0)
+    noisy = posed + np.random.default_rng(0).normal(scale=0.04, size=posed.shape)
+    assert unposed_identity(model, noisy) is None
