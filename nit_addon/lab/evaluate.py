@@ -40,6 +40,7 @@ def delta_loc_variation(ds: Dataset, batch: int = 32) -> dict[str, float]:
 SETS = ("pose-test", "id-test", "extreme", "dressed")
 VALIDATION = "validation"  # for choosing test-time settings; shares no body with SETS
 SELF = "self"  # self-consistency: a body as both its own pose source and identity
+POSED_IDENTITY = "posed-identity"  # the identity given in another pose than its rest
 
 
 @dataclass
@@ -66,6 +67,9 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
     for choosing test-time settings without looking at a test set. self: self-consistency, each
     held-out identity as both roles, its own posed body the source and its rest body the
     identity, so the truth is the source itself (issue 15: it should come back within 1-2 mm).
+    posed-identity: pose-test's triplets with the identity given in a training pose instead of
+    its rest (one per triplet, in turn), as a character is often given (the oracle's deformation
+    transfer then starts from that pose, not from a rest).
     """
     meta = ds.meta
     tids, tposes = meta["test_identities"], meta["test_poses"]
@@ -94,6 +98,24 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
                             v[ds.find(b, 0)],
                             v[ds.find(b, p)],
                             ("main", b),
+                            meta["poses"][p]["family"],
+                        )
+                    )
+    elif which == POSED_IDENTITY:
+        train_poses = [p for p in range(1, len(meta["poses"])) if p not in tposes]
+        for b in tids:
+            for a in tids:
+                if a == b:
+                    continue
+                for p in tposes:
+                    q = train_poses[len(out) % len(train_poses)]
+                    out.append(
+                        Triplet(
+                            v[ds.find(a, p)],
+                            v[ds.find(a, 0)],
+                            v[ds.find(b, q)],
+                            v[ds.find(b, p)],
+                            ("posed", b, q),
                             meta["poses"][p]["family"],
                         )
                     )
@@ -133,7 +155,8 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
                     )
     else:
         raise ValueError(
-            f"unknown evaluation set {which!r}; known: {', '.join((*SETS, VALIDATION, SELF))}"
+            f"unknown evaluation set {which!r}; known: "
+            f"{', '.join((*SETS, VALIDATION, SELF, POSED_IDENTITY))}"
         )
     if not out:
         raise ValueError(
