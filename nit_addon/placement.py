@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .prior import neutral_frames_inv, polar_rotation, triangle_frames
+from .prior import neutral_frames_inv, polar_rotation, rotation_from_vector, triangle_frames
 from .template import load_template
 
 
@@ -51,14 +51,11 @@ def uprighting(rotation: np.ndarray) -> np.ndarray:
     up = rotation @ np.array([0.0, 0.0, 1.0])
     if up[2] >= np.cos(np.radians(MAX_TILT_DEG)):
         return np.eye(3)
-    z = np.array([0.0, 0.0, 1.0])
-    axis = np.cross(up, z)
-    s, c = np.linalg.norm(axis), float(up @ z)
+    axis = np.cross(up, [0.0, 0.0, 1.0])
+    s = np.linalg.norm(axis)
     if s < 1e-9:  # upside down: half a turn about X
         return np.diag([1.0, -1.0, -1.0])
-    k = axis / s
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + s * kx + (1.0 - c) * kx @ kx
+    return rotation_from_vector(axis / s * np.arctan2(s, up[2]))
 
 
 def to_canonical(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

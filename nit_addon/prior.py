@@ -56,6 +56,22 @@ def _cofactors(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array([[bc[k], ca[k], ab[k]] for k in range(3)]), det
 
 
+def skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3): the cross-product matrices [v]x of vectors (..., 3), [v]x w = v x w."""
+    z = np.zeros_like(v[..., 0])
+    return np.stack(
+        [z, -v[..., 2], v[..., 1], v[..., 2], z, -v[..., 0], -v[..., 1], v[..., 0], z], -1
+    ).reshape(v.shape[:-1] + (3, 3))
+
+
+def rotation_from_vector(v: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of rotation vectors (..., 3): about v, by |v| radians
+    (Rodrigues)."""
+    theta = np.linalg.norm(v, axis=-1)[..., None, None]
+    kx = skew(v / np.maximum(theta[..., 0], 1e-12))
+    return np.eye(3) + np.sin(theta) * kx + (1.0 - np.cos(theta)) * (kx @ kx)
+
+
 def polar_rotation(f: np.ndarray, max_iters: int = 30, tol: float | None = None) -> np.ndarray:
     """The rotation R of the polar decomposition F = R S, for (..., 3, 3) matrices.
 

@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .prior import polar_rotation
+from .prior import polar_rotation, rotation_from_vector, skew
 from .template import ASSETS
 
 HEADS_PATH = ASSETS / "head_regressor.npz"
@@ -127,21 +127,6 @@ def joints(rest: np.ndarray, robust: bool = False) -> np.ndarray:
     return np.einsum("bk,bki->bi", w, np.asarray(rest, dtype=np.float64)[t.head_indices])
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """(..., 3, 3): the cross-product matrices [v]x of vectors (..., 3), [v]x w = v x w."""
-    z = np.zeros_like(v[..., 0])
-    return np.stack(
-        [z, -v[..., 2], v[..., 1], v[..., 2], z, -v[..., 0], -v[..., 1], v[..., 0], z], -1
-    ).reshape(v.shape[:-1] + (3, 3))
-
-
-def _exp(v: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of rotation vectors (..., 3) (Rodrigues)."""
-    theta = np.linalg.norm(v, axis=-1)[..., None, None]
-    kx = _skew(v / np.maximum(theta[..., 0], 1e-12))
-    return np.eye(3) + np.sin(theta) * kx + (1.0 - np.cos(theta)) * (kx @ kx)
-
-
 def _start(posed: np.ndarray, rest: np.ndarray) -> np.ndarray:
     """(bones, 3, 3) world rotations as a start: each bone's by Kabsch of the vertices it
     dominates, rest onto posed (a bone dominating too few takes its parent's)."""
@@ -228,13 +213,13 @@ def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> T
         jj = jj - np.transpose(m, (2, 1, 0, 3))  # [j, a, i, b] = m[i, a, j, b]
         h = np.zeros((3 * nb + 3, 3 * nb + 3))
         h[: 3 * nb, : 3 * nb] = jj.reshape(3 * nb, 3 * nb)
-        cross = _skew(u.sum(0))  # the turns against the move: [sum_v u_vj]x
+        cross = skew(u.sum(0))  # the turns against the move: [sum_v u_vj]x
         h[: 3 * nb, 3 * nb :] = cross.reshape(3 * nb, 3)
         h[3 * nb :, : 3 * nb] = cross.reshape(3 * nb, 3).T
         h[3 * nb :, 3 * nb :] = len(x) * np.eye(3)
         h[np.diag_indices_from(h)] += DAMPING * np.trace(h) / len(h)
         step = -np.linalg.solve(h, grad)
-        rotation = _exp(step[: 3 * nb].reshape(nb, 3)) @ rotation
+        rotation = rotation_from_vector(step[: 3 * nb].reshape(nb, 3)) @ rotation
         root = root + step[3 * nb :]
     v = _skin(x, w, rotation, _posed_heads(rotation, heads, root), heads)[0]
     return Turns(rotation, root, float(np.linalg.norm(v - target, axis=1).mean()) * 1000.0)

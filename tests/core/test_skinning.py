@@ -7,6 +7,7 @@ import torch
 from nit_addon import skinning
 from nit_addon.fitting import load_rig
 from nit_addon.geometry import mean_vertex_error_mm
+from nit_addon.prior import rotation_from_vector
 
 
 def _body(beta_seed: int) -> np.ndarray:
@@ -30,7 +31,7 @@ def _pose(seed: int) -> skinning.Turns:
         rv[rig.bone(f"lowerarm01.{s}")] = rng.uniform(-0.6, 0.6, 3)
     rv[rig.bone("spine03")] = rng.uniform(-0.3, 0.3, 3)
     rv[rig.bone("root")] = rng.uniform(-0.2, 0.2, 3)
-    return skinning.Turns(skinning._exp(rv), rng.uniform(-0.1, 0.1, 3), 0.0)
+    return skinning.Turns(rotation_from_vector(rv), rng.uniform(-0.1, 0.1, 3), 0.0)
 
 
 def test_joints_of_the_rigs_bodies_are_the_rigs_heads():
@@ -52,7 +53,7 @@ def test_joints_from_the_vertices_move_and_turn_with_the_body():
     """Each head a weighted mean of vertices (weights summing to 1): a body moved and turned has
     its heads moved and turned alike."""
     rest = _body(11)
-    turn = skinning._exp(np.array([0.3, -0.2, 1.1]))
+    turn = rotation_from_vector(np.array([0.3, -0.2, 1.1]))
     moved = rest @ turn.T + [0.4, -1.0, 0.2]
     assert (
         np.abs(skinning.joints(moved) - (skinning.joints(rest) @ turn.T + [0.4, -1.0, 0.2])).max()
