@@ -20,10 +20,36 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     tmp = temporary_beside(path, suffix)
     try:
         yield tmp
+        _give_mode(tmp, path)
         os.replace(tmp, path)
     finally:
         if os.path.lexists(tmp):
             os.remove(tmp)
+
+
+def _give_mode(tmp: Path, path: Path) -> None:
+    """The permissions of the file that ``tmp`` replaces, or of a new file (0666 less the umask),
+    whatever its writer gave it: safetensors writes its files readable by their owner alone."""
+    try:
+        mode = os.stat(path).st_mode & 0o7777
+    except OSError:
+        mode = 0o666 & ~_umask()
+    if os.stat(tmp).st_mode & 0o7777 != mode:
+        os.chmod(tmp, mode)
+
+
+def _umask() -> int:
+    """The process's umask, read without changing it where Linux tells it."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)  # elsewhere: set and put back at once
+    os.umask(mask)
+    return mask
 
 
 def temporary_beside(path: Path, suffix: str | None = None) -> Path:

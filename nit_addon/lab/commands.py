@@ -202,7 +202,7 @@ def _export(a: argparse.Namespace) -> None:
             "hours": round(secs / 3600, 2),
             "machine": a.machine or machine(),
         },
-        "metrics": json.loads(Path(a.metrics).read_text()) if a.metrics else None,
+        "metrics": _metrics(a.metrics),
     }
     if cfg.init:  # the run started from other weights: their card's history, recursively
         before = model_card(cfg.init)
@@ -210,12 +210,33 @@ def _export(a: argparse.Namespace) -> None:
             "weights": cfg.init,
             **{k: before.get(k) for k in ("data", "training")},
         }
-    motion = Path(a.metrics).with_name(Path(a.metrics).stem + "_motion.json") if a.metrics else None
-    if motion is not None and motion.is_file():
-        card["metrics"]["motion"] = json.loads(motion.read_text())
     if a.average_with:
         average_into(model, card, a.average_with, a.average_weight)
     print(f"wrote {save_model(model, a.output, card)}")
+
+
+def _metrics(path: Path | None) -> dict | None:
+    """The figures of ``nit evaluate --json PATH`` for a model card, with its clips' figures
+    (PATH's ``_motion.json`` beside it) where they were measured."""
+    import json
+
+    if path is None:
+        return None
+    metrics = json.loads(Path(path).read_text())
+    motion = Path(path).with_name(Path(path).stem + "_motion.json")
+    if motion.is_file():
+        metrics["motion"] = json.loads(motion.read_text())
+    return metrics
+
+
+def _set_metrics(a: argparse.Namespace) -> None:
+    """A weights file's card with its figures measured again (the tensors as they were)."""
+    from ..weights import load_model, model_card, save_model
+
+    card = model_card(a.weights)
+    card["metrics"] = _metrics(a.metrics)
+    card["metrics_measured"] = a.note
+    print(f"wrote {save_model(load_model(a.weights), a.output or a.weights, card)}")
 
 
 def average_into(model, card: dict, other: Path, weight: float) -> None:
@@ -356,6 +377,16 @@ def add_commands(sub) -> None:
         "--average-weight", type=float, default=0.5, help="the other file's share (default 0.5)"
     )
     p.set_defaults(func=_export)
+
+    p = sub.add_parser(
+        "set-metrics",
+        help="put figures measured again into a weights file's model card (tensors unchanged)",
+    )
+    p.add_argument("weights", type=Path)
+    p.add_argument("--metrics", type=Path, required=True, help="JSON from `nit evaluate --json`")
+    p.add_argument("--note", required=True, help="when and with what code they were measured")
+    p.add_argument("-o", "--output", type=Path, help="write here instead of in place")
+    p.set_defaults(func=_set_metrics)
 
     p = sub.add_parser(
         "evaluate", help="errors of the methods on the test sets (section 4 of the paper)"

@@ -33,3 +33,21 @@ def test_makehuman_base_mesh_is_mapped_to_the_template(template):
 def test_unsupported_format_is_refused(template, tmp_path):
     with pytest.raises(ValueError, match="unsupported mesh format"):
         write_mesh(tmp_path / "body.stl", template.neutral)
+
+
+def test_files_written_whole_get_the_usual_permissions(tmp_path):
+    """A new file gets what open() would give it (0666 less the umask), a replaced one keeps its
+    own, whichever writer made it (safetensors makes its files readable by their owner alone)."""
+    import os
+
+    from nit_addon import new_model, save_model
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    new = save_model(new_model(), tmp_path / "new.safetensors")
+    assert os.stat(new).st_mode & 0o777 == 0o666 & ~mask
+    kept = tmp_path / "kept.safetensors"
+    kept.write_bytes(b"")
+    os.chmod(kept, 0o640)
+    save_model(new_model(), kept)
+    assert os.stat(kept).st_mode & 0o777 == 0o640

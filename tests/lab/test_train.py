@@ -180,3 +180,27 @@ def test_exported_weights_can_be_averaged_with_another_file(tiny_dataset, tmp_pa
         average_into(model, {}, other, 0.5)
     with pytest.raises(ValueError, match="share"):
         average_into(model, {}, WEIGHTS_PATH, 1.5)
+
+
+def test_set_metrics_puts_new_figures_in_the_card_and_keeps_the_tensors(tmp_path):
+    """nit set-metrics: the card's figures (and its clips', beside them) replaced, with the note
+    of when they were measured; the rest of the card and every tensor as they were."""
+    from nit_addon import WEIGHTS_PATH, load_model, model_card
+    from nit_addon.cli import main
+    from nit_addon.lab.train import _checksum
+
+    (tmp_path / "eval.json").write_text(json.dumps({"pose-test": {"NIT refined": {"mean_mm": 1}}}))
+    (tmp_path / "eval_motion.json").write_text(json.dumps({"refined": {"error_mm": 2}}))
+    out = tmp_path / "w.safetensors"
+    argv = ["set-metrics", str(WEIGHTS_PATH), "--metrics", str(tmp_path / "eval.json")]
+    assert main([*argv, "--note", "today", "-o", str(out)]) == 0
+    card, before = model_card(out), model_card()
+    assert card["metrics"] == {
+        "pose-test": {"NIT refined": {"mean_mm": 1}},
+        "motion": {"refined": {"error_mm": 2}},
+    }
+    assert card["metrics_measured"] == "today"
+    assert {k: v for k, v in card.items() if not k.startswith("metrics")} == {
+        k: v for k, v in before.items() if not k.startswith("metrics")
+    }
+    assert _checksum(load_model(out)) == _checksum(load_model())
