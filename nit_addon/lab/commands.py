@@ -105,7 +105,10 @@ def _evaluate(a: argparse.Namespace) -> None:
             )
     for name in sets:
         cases = triplets(ds, name, max_triplets=a.max_triplets)
-        by_set[name] = evaluate(cases, methods, progress=name)
+        asked = methods
+        if name == "posed-identity":  # the oracle's deformation transfer needs a rest identity
+            asked = {k: v for k, v in methods.items() if not k.startswith("oracle")}
+        by_set[name] = evaluate(cases, asked, progress=name)
         for m, r in by_set[name].items():
             fam = ", ".join(f"{f} {e:.1f}" for f, e in r["per_family_mm"].items())
             print(
@@ -118,7 +121,7 @@ def _evaluate(a: argparse.Namespace) -> None:
         if a.sheet:
             result_sheet(
                 cases,
-                {k: v for k, v in methods.items() if k != "copy source"},
+                {k: v for k, v in asked.items() if k != "copy source"},
                 per_set(a.sheet, name),
             )
             print(f"wrote {per_set(a.sheet, name)}")

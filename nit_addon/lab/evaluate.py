@@ -309,7 +309,7 @@ def result_sheet(cases: list[Triplet], methods: dict, path, n: int = 6, vmax: fl
             render(np.asarray(c.identity), faces),
             render(truth, faces, extent=ext),
         ]
-        titles = [c.family, "rest", ""]
+        titles = [c.family, "as given" if c.identity_key[0] == "posed" else "rest", ""]
         for factory in methods.values():
             out = factory(np.asarray(c.identity, dtype=np.float64))(
                 np.asarray(c.source, dtype=np.float64), np.asarray(c.source_rest)
