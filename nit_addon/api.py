@@ -618,8 +618,9 @@ def morph(
     pose, identity_a, identity_b: (13718, 3) metres on the template, or Bodies; weights: a sequence
     of w (0 is A, 1 is B; values outside [0, 1] extrapolate). Returns (len(weights), V, 3)
     float32, placed where the pose source is (``ground`` as for ``transfer``). Feed-forward: no
-    fine-tuning. pose_faces, identity_a_faces, identity_b_faces: as ``transfer``'s, for a side on
-    another mesh topology; with identity A on one, the bodies are on A's own mesh (V its vertices).
+    fine-tuning. An identity given posed is taken back to its rest first, as for ``transfer``.
+    pose_faces, identity_a_faces, identity_b_faces: as ``transfer``'s, for a side on another mesh
+    topology; with identity A on one, the bodies are on A's own mesh (V its vertices).
     """
     _check_choice("ground", ground, GROUNDS)
     from .inference import morph_codes
@@ -635,9 +636,9 @@ def morph(
         bindings.append(binding)
     net = _network(model)
     src_c, back, pelvis = to_canonical(src.vertices.astype(np.float64))
-    ids_c = [to_canonical(x.vertices.astype(np.float64))[0] for x in ids]
-    priors = tuple((lambda b=b, c=c: _prior(b, c)) for b, c in zip(ids, ids_c, strict=True))
-    out = morph_codes(net, src_c, tuple(ids_c), priors, w)
+    targets = [_derived(x).for_network(net) for x in ids]  # one given posed: at its rest
+    ids_c = [x.canonical for x in targets]
+    out = morph_codes(net, src_c, tuple(ids_c), tuple(x.prior for x in targets), w)
     out = from_canonical(out.astype(np.float64), back, pelvis)
     # each body stood as one between A and B at rest would be
     mixed = [(1.0 - x) * ids_c[0] + x * ids_c[1] for x in w]  # facing as the neutral body

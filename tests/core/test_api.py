@@ -6,6 +6,7 @@ from nit_addon import (
     WeightsError,
     load_model,
     model_card,
+    morph,
     new_model,
     save_model,
     transfer,
@@ -114,6 +115,9 @@ def test_a_posed_identity_is_transferred_from_its_rest(samples, shipped_model):
         got = transfer(src, posed, finetune_steps=0, model=model, refine=refine)
         want = transfer(src, rest, finetune_steps=0, model=model, refine=refine)
         assert np.abs(got - want).max() < 1e-5, refine
+    chloe = samples["rest"]["Chloe"]  # and the morph between two identities
+    got = morph(src, posed, chloe, [0.0, 0.5], model=model)
+    assert np.abs(got - morph(src, rest, chloe, [0.0, 0.5], model=model)).max() < 1e-5
 
 
 def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
