@@ -20,6 +20,9 @@ own vertices (``joints``). So:
    moved a result by up to 2.6 mm for a change of 1e-7 m in its input).
 3. **The identity** at rest is skinned with those turns about its own joints (``skinned``): its
    own vertices, so its shape is kept exactly and only the pose comes from the fit.
+4. **An identity given posed** is first taken back to its rest the other way round: turns fitted
+   from the network's reading of it at rest, then its own vertices unskinned through them
+   (``unposed``; ``refine.unposed_identity``).
 
 Without the network's rest (the rig's shape fitted together with the turns) the turns absorb the
 build: a fit 2.4 mm from the source on pose-test, posed onto the source's own true rest body 8-17

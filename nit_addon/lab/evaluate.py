@@ -68,8 +68,8 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
     held-out identity as both roles, its own posed body the source and its rest body the
     identity, so the truth is the source itself (issue 15: it should come back within 1-2 mm).
     posed-identity: pose-test's triplets with the identity given in a training pose instead of
-    its rest (one per triplet, in turn), as a character is often given (the oracle's deformation
-    transfer then starts from that pose, not from a rest).
+    its rest (one per triplet, in turn), as a character is often given (``nit evaluate`` leaves
+    the oracle out of it: its deformation transfer needs the identity at rest).
     """
     meta = ds.meta
     tids, tposes = meta["test_identities"], meta["test_poses"]
