@@ -9,9 +9,9 @@ runs where torch and scipy are not installed.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from functools import cache, cached_property
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -103,20 +103,17 @@ class _Derived:
 _DERIVED: LRUCache[_Derived] = LRUCache(4)  # per identity
 
 
-class _NetworkIdentity:
-    """The identity that the network transfers onto, in its frame: ``canonical`` (13718, 3)
-    float64, its ``stance``, and ``prior()``, its factorised RotationPrior (made on first use)."""
+class _NetworkIdentity(NamedTuple):
+    """The identity that the network transfers onto, in its frame."""
 
-    def __init__(self, canonical: np.ndarray, stance: Stance, prior):
-        self.canonical, self.stance, self._prior = canonical, stance, prior
+    canonical: np.ndarray  # (13718, 3) float64, read-only
+    stance: Stance
+    prior: Callable[[], RotationPrior]  # its factorised prior, made on first use
 
     @classmethod
     def of(cls, canonical: np.ndarray) -> _NetworkIdentity:
         canonical.setflags(write=False)
         return cls(canonical, Stance(canonical), cache(lambda: RotationPrior(canonical)))
-
-    def prior(self) -> RotationPrior:
-        return self._prior()
 
 
 def _prior(ident: Body, canonical: np.ndarray | None = None) -> RotationPrior:

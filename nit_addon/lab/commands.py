@@ -66,6 +66,7 @@ def _evaluate(a: argparse.Namespace) -> None:
 
     from .dataset import load_dataset
     from .evaluate import (
+        POSED_IDENTITY,
         baseline_methods,
         cumulative_plot,
         evaluate,
@@ -106,7 +107,7 @@ def _evaluate(a: argparse.Namespace) -> None:
     for name in sets:
         cases = triplets(ds, name, max_triplets=a.max_triplets)
         asked = methods
-        if name == "posed-identity":  # the oracle's deformation transfer needs a rest identity
+        if name == POSED_IDENTITY:  # the oracle's deformation transfer needs a rest identity
             asked = {k: v for k, v in methods.items() if not k.startswith("oracle")}
         by_set[name] = evaluate(cases, asked, progress=name)
         for m, r in by_set[name].items():

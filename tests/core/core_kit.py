@@ -35,3 +35,13 @@ def crouching_body() -> np.ndarray:
     with torch.no_grad():
         x = rig.pose(zero, crouch(rig), torch.zeros(3), torch.tensor(0.0))
     return x.numpy().astype(np.float64)
+
+
+def posed_bruno(samples) -> np.ndarray:
+    """(13718, 3) float64: Bruno at rest skinned into Ada's walk (frame 12) by the rig's turns
+    fitted on Ada: a posed identity whose rest body is known."""
+    from nit_addon import skinning
+
+    walk = np.asarray(samples["walk"][12], dtype=np.float64)
+    turns = skinning.bone_turns(walk, np.asarray(samples["rest"]["Ada"], dtype=np.float64))
+    return skinning.skinned(np.asarray(samples["rest"]["Bruno"], dtype=np.float64), turns)

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 import torch
+from core_kit import posed_bruno
 
 from nit_addon import (
     WeightsError,
@@ -101,15 +102,12 @@ def test_an_identity_moved_and_turned_in_the_scene_gives_the_same_result(
 def test_a_posed_identity_is_transferred_from_its_rest(samples, shipped_model):
     """A posed identity is taken back to its rest before the network reads it
     (``refine.unposed_identity``): its results are those of that rest body."""
-    from nit_addon import skinning
     from nit_addon.placement import to_canonical
     from nit_addon.refine import unposed_identity
 
     model, _ = shipped_model
-    src, bruno = _pair(samples)
-    walk = np.asarray(samples["walk"][12], dtype=np.float64)
-    turns = skinning.bone_turns(walk, np.asarray(samples["rest"]["Ada"], dtype=np.float64))
-    posed = skinning.skinned(bruno.astype(np.float64), turns).astype(np.float32)
+    src, _ = _pair(samples)
+    posed = posed_bruno(samples).astype(np.float32)
     rest = unposed_identity(model, to_canonical(posed.astype(np.float64))[0])
     for refine in (False, True):
         got = transfer(src, posed, finetune_steps=0, model=model, refine=refine)

@@ -3,6 +3,7 @@ another body by skinning."""
 
 import numpy as np
 import torch
+from core_kit import posed_bruno
 
 from nit_addon import skinning
 from nit_addon.fitting import load_rig
@@ -171,9 +172,7 @@ def test_a_posed_identity_is_taken_back_to_its_rest(samples):
 
     model = load_model()
     bruno = to_canonical(np.asarray(samples["rest"]["Bruno"], dtype=np.float64))[0]
-    ada = np.asarray(samples["rest"]["Ada"], dtype=np.float64)
-    walk = np.asarray(samples["walk"][12], dtype=np.float64)
-    posed = to_canonical(skinning.skinned(bruno, skinning.bone_turns(walk, ada)))[0]
+    posed = to_canonical(posed_bruno(samples))[0]
     assert not at_rest(posed) and mean_vertex_error_mm(posed, bruno) > 100
     back = unposed_identity(model, posed)
     assert at_rest(to_canonical(back)[0])
