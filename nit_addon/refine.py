@@ -193,13 +193,19 @@ def at_rest(identity: np.ndarray) -> bool:
     return bool((cos >= np.cos(np.radians(REST_LIMB_DEG))).all())
 
 
+def neutral_body() -> np.ndarray:
+    """(13718, 3) float64, read-only: the template's neutral body in the canonical frame, the
+    reverse question's pose source for a body at rest (and training's, ``reverse_fraction``)."""
+    return _rest_reference().neutral
+
+
 def posed_like(identity: np.ndarray, resting: bool | None = None) -> np.ndarray:
     """(13718, 3) float64, a body in the identity's pose for the reverse question: the neutral
     body in the canonical frame for an identity at rest (``resting``; None: ``at_rest``), else
     the identity itself."""
     if not (at_rest(identity) if resting is None else resting):
         return np.asarray(identity, dtype=np.float64)
-    return _rest_reference().neutral
+    return neutral_body()
 
 
 class Routes(NamedTuple):
@@ -274,6 +280,12 @@ def answers(
     return Routes(direct, mirrored, cycle, skinned, fitted)
 
 
+def read_at_rest(net: NIT, body: np.ndarray) -> np.ndarray:
+    """(13718, 3) float64: a canonical body in any pose, read at rest by the network (the reverse
+    question with the neutral body as the pose source, asked directly and mirrored)."""
+    return _read_in(net, neutral_body(), np.asarray(body, dtype=np.float64)[None])[0]
+
+
 def unposed_identity(net: NIT, identity: np.ndarray) -> np.ndarray | None:
     """(13718, 3) float64: a canonical identity given posed, taken back to the rest pose, or None
     where the rig does not carry it (RIG_MAX_RESIDUAL_MM, or a blend it cannot undo).
@@ -286,7 +298,7 @@ def unposed_identity(net: NIT, identity: np.ndarray) -> np.ndarray | None:
     from the posed identity, 7.7 from it unposed, 7.9 from the network's reading itself, and 6.3
     from the identity's true rest body."""
     body = np.asarray(identity, dtype=np.float64)
-    rest = _read_in(net, _rest_reference().neutral, body[None])[0]
+    rest = read_at_rest(net, body)
     turns = skinning.bone_turns(body, rest)
     if not turns.residual_mm <= RIG_MAX_RESIDUAL_MM:
         return None

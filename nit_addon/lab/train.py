@@ -30,6 +30,7 @@ from ..geometry import procrustes_align
 from ..losses import Losses, LossWeights
 from ..model import NIT, ModelConfig
 from ..prior import RotationPrior
+from ..refine import neutral_body
 from ..template import load_template
 from ..weights import load_model, new_model
 from .dataset import Dataset, load_dataset
@@ -67,6 +68,12 @@ class TrainConfig:
     # M_init) with probability one half. A mirrored body in a mirrored pose is as valid as the
     # original, so this doubles the poses and identities seen, at no cost in data synthesis.
     mirror: bool = False
+    # Not in the paper, off by default: this share of the labelled triplets asks the reverse
+    # question that the test-time refinement asks (``refine``): the template's neutral body as the
+    # pose source, the target in any pose as the identity, and the target's own body at rest as the
+    # truth. The rig route and the unposing of a posed identity read a body at rest this way, and
+    # its errors are what the result's placement is off by (the research log).
+    reverse_fraction: float = 0.0
     weights: LossWeights = field(default_factory=LossWeights)
     model: ModelConfig = field(default_factory=ModelConfig)
 
@@ -90,9 +97,13 @@ class TrainConfig:
         return asdict(self)
 
 
+# the source index of a reverse triplet (``TrainConfig.reverse_fraction``): the neutral body
+NEUTRAL_SOURCE = -2
+
+
 class Triplets:
     """(source, identity, same-identity mesh, ground truth or -1) index rows over a dataset's train
-    split, deterministic in (seed, epoch)."""
+    split, deterministic in (seed, epoch). A source of NEUTRAL_SOURCE is the neutral body."""
 
     def __init__(self, ds: Dataset, cfg: TrainConfig):
         self.train = ds.split("train")
@@ -110,6 +121,15 @@ class Triplets:
         self.by_identity = {int(i): self.train[ident[self.train] == i] for i in ids}
         self.lab_by_key = {(int(ident[i]), int(pose[i])): int(i) for i in self.train[posed]}
         self.labelled_meshes = self.train[posed]
+        rest_poses = [p for p, m in enumerate(ds.meta["poses"]) if m["family"] == "rest"]
+        # each identity's rest body in the train split, the truth of its reverse triplets
+        self.rest_of = {
+            int(i): self.lab_by_key[(int(i), rest_poses[0])]
+            for i in ids
+            if rest_poses and (int(i), rest_poses[0]) in self.lab_by_key
+        }
+        if cfg.reverse_fraction > 0 and not self.rest_of:
+            raise ValueError("reverse triplets need the identities' rest bodies in the train split")
         if not cfg.weak_triplets:  # targets from the labelled share only
             self.train, self.labelled = self.train[self.labelled], self.labelled[self.labelled]
         self.identity = ident
@@ -120,6 +140,11 @@ class Triplets:
         a = int(self.train[k])
         ia = int(self.identity[a])
         if self.labelled[k]:
+            # no draw without reverse triplets, so that older runs replay the same triplets
+            if self.cfg.reverse_fraction > 0 and ia in self.rest_of:
+                if rng.random() < self.cfg.reverse_fraction:
+                    rest = self.rest_of[ia]
+                    return NEUTRAL_SOURCE, a, rest, rest
             while True:
                 s = int(self.labelled_meshes[rng.integers(len(self.labelled_meshes))])
                 gt = self.lab_by_key.get((ia, int(self.pose[s])))
@@ -160,21 +185,30 @@ class _TrainStep(nn.Module):
         return pred, z, self.model.encode(same)
 
 
+class Bodies:
+    """A dataset's bodies by index, NEUTRAL_SOURCE the template's neutral body (float32)."""
+
+    def __init__(self, ds: Dataset):
+        self.vertices = ds.vertices
+        self.neutral = neutral_body().astype(np.float32)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        return self.neutral if i == NEUTRAL_SOURCE else np.asarray(self.vertices[i])
+
+
 class PriorCache:
     """Rotation-prior bases M_init (13718, 3) float32 for (source, identity) pairs, computed on
     first use (about 0.1 s each) and kept (165 kB each: 250 MB for a 1,536-mesh train split)."""
 
-    def __init__(self, ds: Dataset):
-        self.ds = ds
+    def __init__(self, bodies: Bodies):
+        self.bodies = bodies
         self.cache: dict[tuple[int, int], np.ndarray] = {}
 
     def get(self, source: int, identity: int) -> np.ndarray:
         key = (source, identity)
         if key not in self.cache:
-            prior = RotationPrior(np.asarray(self.ds.vertices[identity]))
-            self.cache[key] = prior.pose_like(np.asarray(self.ds.vertices[source])).astype(
-                np.float32
-            )
+            prior = RotationPrior(self.bodies[identity])
+            self.cache[key] = prior.pose_like(self.bodies[source]).astype(np.float32)
         return self.cache[key]
 
 
@@ -265,7 +299,8 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
         step_fn = nn.parallel.DistributedDataParallel(step_fn, broadcast_buffers=False)
     losses = Losses().to(device)
     triplets = Triplets(ds, cfg)
-    priors = PriorCache(ds) if cfg.model.base == "prior" else None
+    v = Bodies(ds)
+    priors = PriorCache(v) if cfg.model.base == "prior" else None
     kept = _level1_indices()
     tmpl = load_template()
     per_rank = cfg.batch_size // world
@@ -313,7 +348,6 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
     # already there: nothing to do
     stopped = cfg.max_steps is not None and global_step >= cfg.max_steps
     epoch = start_epoch
-    v = ds.vertices
     while epoch < cfg.epochs and not stopped:
         rows = triplets.at_epoch(epoch)
         order = np.random.default_rng([cfg.seed, 2, epoch]).permutation(len(rows))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from nit_addon.lab.train import TrainConfig, Triplets, train
+from nit_addon.lab.train import NEUTRAL_SOURCE, TrainConfig, Triplets, train
 
 pytestmark = pytest.mark.slow
 
@@ -48,6 +48,36 @@ def test_without_weak_triplets_every_target_is_labelled(tiny_dataset):
     assert (rows[:, 3] >= 0).all() and len(rows) == int((ds.pose[train_split] >= 0).sum())
     for s, a, _same, gt in rows:
         assert ds.pose[gt] == ds.pose[s] and ds.identity[gt] == ds.identity[a] != ds.identity[s]
+
+
+def test_reverse_triplets_read_the_target_at_rest(tiny_dataset, tmp_path):
+    """reverse_fraction: that share of the labelled targets gets the neutral body as its source
+    and its own rest body as its truth; the other triplets are drawn as before, and none without
+    it (older runs replay the same triplets); a run with them trains and resumes exactly."""
+    ds = tiny_dataset
+    plain = Triplets(ds, _cfg(ds, weak_triplets=False)).at_epoch(0)
+    rows = Triplets(ds, _cfg(ds, weak_triplets=False, reverse_fraction=0.5)).at_epoch(0)
+    assert np.array_equal(Triplets(ds, _cfg(ds, weak_triplets=False)).at_epoch(0), plain)
+    reverse = rows[:, 0] == NEUTRAL_SOURCE
+    assert 0.2 < reverse.mean() < 0.8 and (plain[:, 0] >= 0).all()
+    rest = [p for p, m in enumerate(ds.meta["poses"]) if m["family"] == "rest"]
+    for _s, a, same, gt in rows[reverse]:
+        assert same == gt and ds.identity[gt] == ds.identity[a] and ds.pose[gt] == rest[0]
+    for s, a, _same, gt in rows[~reverse]:
+        assert ds.pose[gt] == ds.pose[s] and ds.identity[gt] == ds.identity[a] != ds.identity[s]
+    cfg = _cfg(ds, weak_triplets=False, reverse_fraction=0.5, mirror=True)
+    straight = train(
+        TrainConfig(**{**cfg.__dict__, "max_steps": 4}), tmp_path / "a", progress=False
+    )
+    train(TrainConfig(**{**cfg.__dict__, "max_steps": 2}), tmp_path / "b", progress=False)
+    resumed = train(TrainConfig(**{**cfg.__dict__, "max_steps": 4}), tmp_path / "b", progress=False)
+    assert straight["checksums"] == resumed["checksums"]
+    ordinary = train(
+        TrainConfig(**{**cfg.__dict__, "max_steps": 4, "reverse_fraction": 0.0}),
+        tmp_path / "c",
+        progress=False,
+    )
+    assert ordinary["checksums"] != straight["checksums"]
 
 
 @pytest.mark.parametrize("mirror", [False, True])
