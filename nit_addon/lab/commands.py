@@ -213,6 +213,8 @@ def _export(a: argparse.Namespace) -> None:
         card["training"]["started_from"] = {
             "weights": cfg.init,
             **{k: before.get(k) for k in ("data", "training")},
+            # weights that were themselves an average say so
+            **({"averaged": before["averaged"]} if before.get("averaged") else {}),
         }
     if a.average_with:
         average_into(model, card, a.average_with, a.average_weight)
@@ -262,6 +264,7 @@ def average_into(model, card: dict, other: Path, weight: float) -> None:
         "their_share": weight,
         "their_training": before.get("training"),
         "their_data": before.get("data"),
+        **({"their_averaging": before["averaged"]} if before.get("averaged") else {}),
     }
 
 

@@ -205,11 +205,28 @@ def test_exported_weights_can_be_averaged_with_another_file(tiny_dataset, tmp_pa
         assert torch.allclose(v, 0.3 * mine[k] + 0.7 * theirs[k], atol=1e-7)
     assert card["averaged"]["their_share"] == 0.7
     assert card["averaged"]["their_training"] == model_card()["training"]
+    # the shipped weights are an average themselves: the card keeps that too
+    assert card["averaged"]["their_averaging"] == model_card()["averaged"]
     other = save_model(new_model(ModelConfig(latent=16)), tmp_path / "other.safetensors")
     with pytest.raises(ValueError, match="not the same network"):
         average_into(model, {}, other, 0.5)
     with pytest.raises(ValueError, match="share"):
         average_into(model, {}, WEIGHTS_PATH, 1.5)
+
+
+def test_a_run_from_averaged_weights_says_so_in_its_card(tiny_dataset, tmp_path):
+    """export-weights of a run that started from an average (as nit-v7 started from the shipped
+    0.7 nit-v6 + 0.3 nit-v5): the card's history keeps the average, not just one of its runs."""
+    from nit_addon import WEIGHTS_PATH, model_card
+    from nit_addon.cli import main
+
+    run = tmp_path / "run"
+    train(_cfg(tiny_dataset, init=str(WEIGHTS_PATH), max_steps=1), run, progress=False)
+    assert main(["export-weights", str(run), "-o", str(tmp_path / "w.safetensors")]) == 0
+    started = model_card(tmp_path / "w.safetensors")["training"]["started_from"]
+    shipped = model_card()
+    assert started["weights"] == str(WEIGHTS_PATH) and started["training"] == shipped["training"]
+    assert started["averaged"] == shipped["averaged"]
 
 
 def test_set_metrics_puts_new_figures_in_the_card_and_keeps_the_tensors(tmp_path):
