@@ -72,7 +72,7 @@ class TrainConfig:
     # question that the test-time refinement asks (``refine``): the template's neutral body as the
     # pose source, the target in any pose as the identity, and the target's own body at rest as the
     # truth. The rig route and the unposing of a posed identity read a body at rest this way, and
-    # its errors are what the result's placement is off by (the research log).
+    # that reading's errors carry into the result's articulation and placement (the research log).
     reverse_fraction: float = 0.0
     weights: LossWeights = field(default_factory=LossWeights)
     model: ModelConfig = field(default_factory=ModelConfig)
