@@ -6,8 +6,9 @@ mean over the validation sets, which share no body with any test set: the traini
 data/extanny in its held-out poses ("validation"), the extreme identities of a separate small
 ExtAnny, seed 11 ("data/extanny-val:extreme"), and the hard set's held-out and extreme identities
 in its hard poses (data/extanny-hard, seed 13; all made by ``make data``). Their identities are at
-rest, so this chooses GATE_REST_MM (the cycle's reverse question reads the neutral body) and
-RIG_WEIGHT. Test sets can be added as columns (to look after choosing, not to choose).
+rest, so this chooses GATE_REST_MM (the cycle's reverse question reads the neutral body),
+RIG_WEIGHT and RIG_REST_SHARE. Test sets can be added as columns (to look after choosing, not to
+choose).
 
     python benchmarks/refine_gate.py [--dataset data/extanny] [--max-triplets 200] [SET | PATH:SET
     ...]
@@ -33,6 +34,7 @@ GATES_MM = (8.0, 12.0, 20.0)
 POWERS = (1.0, 2.0)
 MOSTS = (0.5, 0.7, 1.0)  # the cycle's largest share
 RIG_WEIGHTS = (0.0, 1.0 / 3.0, 0.5, 0.6, 0.7, 0.8)  # the rig route's share (refine.RIG_WEIGHT)
+REST_SHARES = (0.0, 0.5, 0.7, 1.0)  # its share from anny's own rest (refine.RIG_REST_SHARE)
 
 
 def main() -> None:
@@ -44,7 +46,7 @@ def main() -> None:
     from nit_addon.lab.evaluate import triplets
     from nit_addon.placement import to_canonical
     from nit_addon.prior import RotationPrior
-    from nit_addon.refine import answers, cycle_weight
+    from nit_addon.refine import answers, cycle_weight, rig_route
 
     p = argparse.ArgumentParser()
     p.add_argument("sets", nargs="*", default=list(VALIDATION_SETS))
@@ -63,28 +65,32 @@ def main() -> None:
             r = answers(model, src, ident, prior, prior.pose_like(src[0])[None])
             if r.skinned is None or not r.rig_fitted[0]:
                 raise SystemExit(f"{name}: an identity not at rest, or a source the rig misses")
-            routes.append([r.direct[0], r.mirrored[0], r.cycle[0], r.skinned[0]])
+            rigs = [rig_route(r, share)[0] for share in REST_SHARES]
+            routes.append([r.direct[0], r.mirrored[0], r.cycle[0], np.stack(rigs)])
             truths.append(np.asarray(c.truth, dtype=np.float64))
-        direct, mirrored, cycle, rig = (np.stack(r) for r in zip(*routes, strict=True))
+        direct, mirrored, cycle, rigs = (np.stack(r) for r in zip(*routes, strict=True))
         answer, truth = 0.5 * (direct + mirrored), np.stack(truths)
 
-        def err(w, a_rig, answer=answer, cycle=cycle, rig=rig, truth=truth):
+        def err(w, a_rig, rig, answer=answer, cycle=cycle, truth=truth):
             w = np.broadcast_to(w, len(truth))[:, None, None]
             network = (1 - w) * answer + w * cycle
             out = (1 - a_rig) * network + a_rig * rig
             return float(mean_vertex_error_mm(out, truth).mean())
 
-        col = {"the rig route alone": err(0.0, 1.0)}
-        for a_rig in RIG_WEIGHTS:
-            rig_ = f", rig {a_rig:.2g}"
-            col[f"without the cycle{rig_}"] = err(0.0, a_rig)
-            for most in MOSTS:
-                col[f"ungated, w = {most:g}{rig_}"] = err(most, a_rig)
-                for g in GATES_MM:
-                    for pw in POWERS:
-                        col[f"gate {g:g} mm, power {pw:g}, at most {most:g}{rig_}"] = err(
-                            cycle_weight(answer, cycle, g, pw, most), a_rig
-                        )
+        col = {}
+        for k, share in enumerate(REST_SHARES):
+            rig, from_rest = rigs[:, k], f", {share:g} of it from anny's rest"
+            col[f"the rig route alone{from_rest}"] = err(0.0, 1.0, rig)
+            for a_rig in RIG_WEIGHTS:
+                rig_ = f", rig {a_rig:.2g}" + from_rest
+                col[f"without the cycle{rig_}"] = err(0.0, a_rig, rig)
+                for most in MOSTS:
+                    col[f"ungated, w = {most:g}{rig_}"] = err(most, a_rig, rig)
+                    for g in GATES_MM:
+                        for pw in POWERS:
+                            col[f"gate {g:g} mm, power {pw:g}, at most {most:g}{rig_}"] = err(
+                                cycle_weight(answer, cycle, g, pw, most), a_rig, rig
+                            )
         columns[name] = col
         print(f"{name}: {len(truth)} triplets", file=sys.stderr, flush=True)
     chosen_by = [n for n in columns if n in VALIDATION_SETS]

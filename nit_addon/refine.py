@@ -18,7 +18,8 @@ an identity I, both in the canonical frame (facing -Y, pelvis at the origin):
    for a posed identity P is the identity itself.
 4. **Rig** (an identity at rest only): S_I is then the source's body at rest; the shipped rig's
    bone turns that skin it onto S are fitted, and the identity is skinned with them about its own
-   joints (``skinning``).
+   joints (``skinning``); half of it (RIG_REST_SHARE) from both bodies taken to anny's own rest
+   first (``skinning.rest_route``).
 
 The network's result is ``(1 - w) (direct + mirrored) / 2 + w cycle``, with w = 1/2 min(1, (gate
 / d) ** GATE_POWER) and d the mean distance in mm between the network's answer (direct and
@@ -68,8 +69,14 @@ GATE_POWER = 1.0  # all chosen on validation sets (benchmarks/refine_gate.py)
 # their own vertices (2026-12-18; ``skinning.joints``): their mean 8.40 mm at the shares before
 # (gate 20 mm, rig 1/2), 8.19 with rig 0.7, 8.06 with the gate at 8 mm too (a change is taken
 # where it gains 0.1 mm or more, the noise of 160 triplets); then with the robust heads for the
-# source's rest 7.75 (rig 0.8: 7.81; the grid's best, 7.74, a power of 2)
-RIG_WEIGHT = 0.7
+# source's rest 7.75 (rig 0.8: 7.81; the grid's best, 7.74, a power of 2); on nit-v7's weights
+# 7.28 (rig 0.8: 7.23); with half the rig route from anny's own rest 6.92, and rig 0.8 6.77
+# (2026-12-21, 160 triplets; rest shares 0 / 0.5 / 0.7 / 1 at rig 0.8: 7.23 / 6.77 / 6.78 / 7.02)
+RIG_WEIGHT = 0.8
+# the share of the rig route taken from anny's own rest (``skinning.anny_rest``, ``rest_route``),
+# the rest from the bodies as read, in the reference pose: the two routes' errors differ (the
+# one from anny's rest is better on extreme identities, worse where the source's reading is)
+RIG_REST_SHARE = 0.5
 # a source that the rig skins no nearer than this (mean mm, from its body at rest as the network
 # reads it) is not a body the rig can carry: its rig route is left out (anny's: 2-3 mm)
 RIG_MAX_RESIDUAL_MM = 15.0
@@ -137,7 +144,8 @@ def consensus_parts(
     half = (1.0 - a) * 0.5 * (1.0 - w)
     others = half[:, None, None] * r.mirrored + ((1.0 - a) * w)[:, None, None] * r.cycle
     if r.skinned is not None:
-        others = others + a[:, None, None] * np.where(r.rig_fitted[:, None, None], r.skinned, 0.0)
+        rig = np.where(r.rig_fitted[:, None, None], rig_route(r), 0.0)
+        others = others + a[:, None, None] * rig
     return Parts(r.direct, others, half)
 
 
@@ -217,6 +225,19 @@ class Routes(NamedTuple):
     skinned: np.ndarray | None  # the rig route (``skinning``); None for a posed identity
     # (n,) whether the rig fitted each source (RIG_MAX_RESIDUAL_MM); None with skinned
     rig_fitted: np.ndarray | None = None
+    # the rig route from anny's own rest (``skinning.rest_route``), non-finite where a rest could
+    # not be unposed; None with skinned
+    from_rest: np.ndarray | None = None
+
+
+def rig_route(r: Routes, rest_share: float | None = None) -> np.ndarray:
+    """(n, V, 3): the rig route of ``answers``, ``rest_share`` (None: RIG_REST_SHARE) of it from
+    anny's own rest where that route is finite, the rest from the bodies as read."""
+    share = RIG_REST_SHARE if rest_share is None else rest_share
+    ok = np.isfinite(r.from_rest).all(axis=(1, 2))[:, None, None]
+    return np.where(
+        ok, (1.0 - share) * r.skinned + share * np.where(ok, r.from_rest, 0.0), r.skinned
+    )
 
 
 def _ask(
@@ -271,13 +292,21 @@ def answers(
     )
     if not resting:
         return Routes(direct, mirrored, cycle, None)
-    # the rig route: each source's bone turns from its body at rest (s_in_i), on the identity
+    # the rig route: each source's bone turns from its body at rest (s_in_i), on the identity,
+    # from the bodies as read (the reference pose) and from anny's own rest (``rig_route``)
     turns = [skinning.bone_turns(src, rest) for src, rest in zip(sources, s_in_i, strict=True)]
     heads = skinning.joints(identity)  # once for the chunk's sources
     skinned = np.stack([skinning.skinned(identity, tr, heads) for tr in turns])
     fitted = np.array([tr.residual_mm <= RIG_MAX_RESIDUAL_MM for tr in turns])
     fitted &= np.isfinite(skinned).all(axis=(1, 2))
-    return Routes(direct, mirrored, cycle, skinned, fitted)
+    own = skinning.anny_rest(identity)
+    from_rest = np.stack(
+        [
+            skinning.rest_route(src, skinning.anny_rest(rest), own)
+            for src, rest in zip(sources, s_in_i, strict=True)
+        ]
+    )
+    return Routes(direct, mirrored, cycle, skinned, fitted, from_rest)
 
 
 def read_at_rest(net: NIT, body: np.ndarray) -> np.ndarray:

@@ -23,6 +23,15 @@ own vertices (``joints``). So:
 4. **An identity given posed** is first taken back to its rest the other way round: turns fitted
    from the network's reading of it at rest, then its own vertices unskinned through them
    (``unposed``; ``refine.unposed_identity``).
+5. **From anny's own rest** (``anny_rest``, ``rest_route``): the bodies at rest that NIT reads
+   (the datasets', the network's, an MPFB character's) stand in anny's reference pose, which anny
+   makes by turning each bone from its own rest orientation. Skinning such a body again does not
+   give anny's body in the new pose (blend skinning does not compose): with the source's true rest
+   the route above was 3.1-7.5 mm off on the validation sets. Each bone's rest orientation is read
+   from the body's vertices (``rest_frames``, the shipped ``assets/rest_frames.npz``), the
+   reference turns it implies are undone, and the source's turns are carried to the identity
+   through both bodies' orientations: 2.3-4.4 mm with the true rest. The refinement takes half its
+   rig route from here (``refine.RIG_REST_SHARE``).
 
 Without the network's rest (the rig's shape fitted together with the turns) the turns absorb the
 build: a fit 2.4 mm from the source on pose-test, posed onto the source's own true rest body 8-17
@@ -41,6 +50,7 @@ from .prior import polar_rotation, rotation_from_vector, skew
 from .template import ASSETS
 
 HEADS_PATH = ASSETS / "head_regressor.npz"
+FRAMES_PATH = ASSETS / "rest_frames.npz"
 
 # body vertices the fit compares: on 40 hard, extreme and pose-test triplets the route was 10.38 /
 # 10.49 / 10.49 mm with 1,500 / 3,000 / 6,000 of them (0.11 / 0.13 / 0.22 s with the skinning)
@@ -51,6 +61,10 @@ FIT_STEPS = 3
 DAMPING = 1e-3  # Levenberg's: this share of the normal matrix's mean diagonal is added to it
 DOMINANT = 0.6  # a vertex belongs to a bone's Kabsch start where its weight is at least this
 MIN_DOMINATED = 12  # a bone with fewer such vertices starts with its parent's rotation
+# ``anny_rest``'s steps: posed back into the reference pose, a rest is 0.31 / 0.014 / 0.0005 mm off
+# after 1 / 2 / 3 for the neutral body, up to 0.73 / 0.12 / 0.02 (mean) for extreme and wide ones
+# after 2 / 3 / 4
+REST_STEPS = 3
 
 
 class _RigTables(NamedTuple):
@@ -188,14 +202,16 @@ def _cross_sum(u: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.stack([c[:, 1, 2] - c[:, 2, 1], c[:, 2, 0] - c[:, 0, 2], c[:, 0, 1] - c[:, 1, 0]], -1)
 
 
-def bone_turns(posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS) -> Turns:
+def bone_turns(
+    posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS, heads: np.ndarray | None = None
+) -> Turns:
     """The rig's bone turns that skin ``rest`` (V, 3, the same body at rest, about its robust
     ``joints``: it is the network's reading) onto ``posed`` (V, 3): ``steps`` damped Gauss-Newton
     steps from the Kabsch start."""
     t = _tables()
     posed = np.asarray(posed, dtype=np.float64)
     rest = np.asarray(rest, dtype=np.float64)
-    heads = joints(rest, robust=True)  # the rest is the network's reading
+    heads = joints(rest, robust=True) if heads is None else heads  # the network's reading
     x, target = rest[t.subset], posed[t.subset]
     w, below = t.fit_weights, t.fit_below
     nb = len(t.parents)
@@ -255,6 +271,75 @@ def unposed(posed: np.ndarray, turns: Turns, heads: np.ndarray) -> np.ndarray:
         out = np.full(y.shape, np.nan)
         out[ok] = np.linalg.solve(blend[ok], y[ok][..., None])[..., 0]
     return out
+
+
+@cache
+def _frames_arrays() -> dict:
+    with np.load(FRAMES_PATH) as z:
+        return {
+            "indices": z["indices"].astype(np.intp),
+            "weights": z["weights"].astype(np.float64),
+            "reference": z["reference"].astype(np.float64),
+        }
+
+
+def rest_frames(body: np.ndarray, arrays: dict | None = None) -> np.ndarray:
+    """(bones, 3, 3) float64: each bone's orientation at anny's rest for a (V, 3) body in the
+    reference pose (the datasets' and the network's rest; canonical axes), read from its own
+    vertices (``build_rig.fit_frames_regressor``; ``arrays``: the regressor's, None: shipped)."""
+    a = _frames_arrays() if arrays is None else arrays
+    body = np.asarray(body, dtype=np.float64)
+    near = (body - joints(body)[0])[a["indices"]]  # (bones, support, 3), about the root head
+    cov = np.einsum("bsc,bsi->bic", a["weights"], near, optimize=True)
+    return polar_rotation(cov)
+
+
+def reference_turns(frames: np.ndarray) -> np.ndarray:
+    """(bones, 3, 3) float64: each bone's world turn from anny's rest to its reference pose, for a
+    body in the canonical frame (anny's axes) whose bones' rest orientations are ``frames``
+    (``rest_frames``): U_0^T U_c R_c^T (U: anny's reference orientations). The body's own turn
+    from anny's axes is taken as none, not read from its root frame: read from the network's
+    reading of a source at rest, that frame put the route 2-11 mm further off."""
+    u = _frames_arrays()["reference"]
+    return u[0].T @ u @ np.swapaxes(frames, -1, -2)
+
+
+class AnnyRest(NamedTuple):
+    """A body taken from the reference pose to anny's own rest."""
+
+    body: np.ndarray  # (V, 3) float64
+    frames: np.ndarray  # (bones, 3, 3) float64, its bones' rest orientations (``rest_frames``)
+    heads: np.ndarray  # (bones, 3) float64, its ``joints`` there
+
+
+def anny_rest(ref: np.ndarray, steps: int = REST_STEPS) -> AnnyRest:
+    """A (V, 3) body in anny's reference pose taken to anny's rest, the pose its skinning starts
+    from. anny poses a body (local-ref) by turning each bone from its own rest orientation R_c
+    (``rest_frames``): the reference pose is bone c turned by U_0^T U_c R_c^T about its head (U:
+    anny's reference orientations), so a reference body posed again by the rig is not anny's
+    body in that pose (linear blend skinning does not compose; the research log's rig floor).
+    The reference turns are undone (``unposed``) about the rest's heads, ``steps`` times, each
+    with the heads of the last."""
+    ref = np.asarray(ref, dtype=np.float64)
+    frames = rest_frames(ref)
+    turn = reference_turns(frames)
+    body = ref
+    for _ in range(steps):
+        heads = joints(body)
+        body = unposed(ref, Turns(turn, heads[0], 0.0), heads)  # the root head stays put
+    return AnnyRest(body, frames, joints(body))
+
+
+def rest_route(source: np.ndarray, source_rest: AnnyRest, identity: AnnyRest) -> np.ndarray:
+    """(V, 3) float64: ``identity`` (at anny's rest) in the pose of ``source``, from the source's
+    own anny rest: each bone's turn from its rest orientation is the same for every identity, so
+    the source's turns R carry over as R R_s R_i^T (s, i: their ``rest_frames``). Non-finite
+    where a rest could not be unposed."""
+    if not (np.isfinite(source_rest.body).all() and np.isfinite(identity.body).all()):
+        return np.full(identity.body.shape, np.nan)
+    tu = bone_turns(source, source_rest.body, heads=source_rest.heads)
+    rotation = tu.rotation @ source_rest.frames @ np.swapaxes(identity.frames, -1, -2)
+    return skinned(identity.body, tu._replace(rotation=rotation), identity.heads)
 
 
 def transfer(source: np.ndarray, source_rest: np.ndarray, identity: np.ndarray) -> np.ndarray:

@@ -20,9 +20,11 @@ import numpy as np
 import torch
 
 from ..files import atomic_path
-from ..skinning import HEADS_PATH, head_weights
+from ..prior import polar_rotation
+from ..skinning import FRAMES_PATH, HEADS_PATH, head_weights, rest_frames
 from ..template import ASSETS
-from .synth import BodyModel, sample_extreme_identity, sample_identity
+from .poses import pose_matrices
+from .synth import BodyModel, sample_extreme_identity, sample_identity, sample_wide_identity
 
 RIG_PATH = ASSETS / "rig.npz"
 N_COMPONENTS = 32
@@ -38,6 +40,15 @@ HEAD_RIDGE = 1e-4
 # errors: the route alone on 60 validation triplets 9.20 mm with the shape space's heads, 8.49 /
 # 8.27 / 8.16 / 8.20 with ridges of 1e-3 / 3e-3 / 1e-2 / 3e-2
 HEAD_RIDGE_ROBUST = 1e-2
+# each bone's rest orientation (anny's, the Procrustes rotation of a covariance linear in the
+# identity's blendshape coefficients) from a body in the reference pose: the covariance as a free
+# linear map of the FRAMES_SUPPORT vertices nearest the bone (its own, then those nearest its head
+# and its children's), under a light ridge. A first try from anny's rest bodies (2,048 vertices):
+# 1.64 degrees off a bone's turn from its parent with weights summing to zero, 0.48 free at 1e-6;
+# from the reference pose at 1e-6, the rig route alone with the true source at rest 2.31 / 4.44 /
+# 2.86 / 4.14 mm on 8 triplets of each validation set against 3.08 / 6.65 / 4.58 / 7.51 without
+FRAMES_SUPPORT = 2048
+FRAMES_RIDGE = 1e-6
 
 
 def rest_bodies(bm: BodyModel, n_regular: int, n_extreme: int, seed: int):
@@ -58,6 +69,112 @@ def rest_bodies(bm: BodyModel, n_regular: int, n_extreme: int, seed: int):
             verts.append((rest["rest_vertices"] - root).numpy())
             heads.append((rest["rest_bone_heads"] - root).numpy())
     return np.concatenate(verts).astype(np.float64), np.concatenate(heads).astype(np.float64)
+
+
+def frames_identities(bm: BodyModel, n_regular: int, n_extreme: int, n_wide: int, seed: int):
+    """The identities the rest-orientation regressor is fitted and checked on."""
+    rng = np.random.default_rng(seed)
+    ids = [sample_identity(rng, bm.lc_labels, extreme_rate=0.35) for _ in range(n_regular)]
+    ids += [sample_extreme_identity(rng, bm.lc_labels) for _ in range(n_extreme)]
+    return ids + [sample_wide_identity(rng, bm.lc_labels) for _ in range(n_wide)]
+
+
+def reference_bodies(bm: BodyModel, ids: list):
+    """((N, V, 3) the identities' bodies in anny's reference pose, the root head at the origin, as
+    the datasets store a body at rest; (N, B, 3) their bone heads; (N, B, 3, 3) each bone's
+    orientation covariance, whose Procrustes rotation is its rest orientation; (N, V, 3) their
+    bodies at anny's rest, the root head at the origin)."""
+    m = bm.model
+    verts, heads, cov, rests = [], [], [], []
+    with torch.no_grad():
+        for s in range(0, len(ids), 64):
+            b = ids[s : s + 64]
+            ph, lc = bm._params(b)
+            pose = pose_matrices(
+                [{}] * len(b), list(m.bone_labels), m.reference_bone_orientations.numpy()
+            )
+            pose_t, ph_t, lc_t, fa_t = m.get_tensor_inputs(pose, ph, lc, None)
+            coeffs = m._get_phenotype_blendshape_coefficients(ph_t, lc_t, fa_t)
+            rest = m.get_rest_model(coeffs)
+            transforms, poses = m.get_bone_transforms(pose_t, rest["rest_bone_poses"])
+            ref = m.get_skinned_vertices(rest["rest_vertices"], bone_transforms=transforms)
+            root = poses[:, :1, :3, 3]
+            verts.append((ref - root).double().numpy())
+            rests.append((rest["rest_vertices"] - rest["rest_bone_heads"][:, :1]).double().numpy())
+            heads.append((poses[:, :, :3, 3] - root).double().numpy())
+            blend = torch.einsum(
+                "na,akij->nkij", coeffs.double(), m.bone_orientation_blendshapes.double()
+            )
+            cov.append((m.bone_template_orientation_matrices.double() + blend).numpy())
+    return tuple(np.concatenate(x) for x in (verts, heads, cov, rests))
+
+
+def fit_frames_regressor(verts, heads, cov, parents, weights, support=FRAMES_SUPPORT):
+    """(indices (B, support) int32, weights (B, support, 3) float32): each bone's orientation
+    covariance (``cov`` (N, B, 3, 3)) of (N, V, 3) bodies as a linear map of its support vertices
+    (``skinning.rest_frames``), by ridge regression (FRAMES_RIDGE)."""
+    mean_body, mean_heads = verts.mean(0), heads.mean(0)
+    idx, wts = [], []
+    for b in range(heads.shape[1]):
+        near = [mean_heads[b]] + [mean_heads[k] for k in np.flatnonzero(parents == b)]
+        d = np.min([np.linalg.norm(mean_body - p, axis=1) for p in near], axis=0)
+        d = np.where(weights[:, b] > 0, 0.0, d)  # the bone's own vertices first
+        sup = np.sort(np.argsort(d, kind="stable")[:support])
+        x = verts[:, sup, :].transpose(0, 2, 1).reshape(-1, support)  # rows: (body, axis)
+        xtx = x.T @ x
+        lam = FRAMES_RIDGE * np.trace(xtx) / support
+        idx.append(sup)
+        wts.append(np.linalg.solve(xtx + lam * np.eye(support), x.T @ cov[:, b].reshape(-1, 3)))
+    return np.asarray(idx, dtype=np.int32), np.asarray(wts, dtype=np.float32)
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    c = (np.trace(np.swapaxes(a, -1, -2) @ b, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def build_rest_frames(out: Path = FRAMES_PATH) -> dict:
+    """Fit and save the rest-orientation regressor (``fit_frames_regressor``) and anny's reference
+    bone orientations; returns its held-out errors (degrees, each bone's turn from its parent,
+    weighted by the bone's skinning mass)."""
+    from .. import fitting
+
+    t0 = time.time()
+    bm = BodyModel()
+    rig = fitting.load_rig()
+    parents, weights = np.asarray(rig.parents), rig.weights.double().numpy()
+    verts, heads, cov, _ = reference_bodies(bm, frames_identities(bm, 700, 150, 150, seed=0))
+    idx, wts = fit_frames_regressor(verts, heads, cov, parents, weights)
+    del verts
+    tv, _, tc, _ = reference_bodies(bm, frames_identities(bm, 120, 40, 40, seed=1))
+    reference = bm.model.reference_bone_orientations.double().numpy()
+    arrays = {"indices": idx.astype(np.int16), "weights": wts, "reference": reference}
+    true = polar_rotation(tc)
+    mass = weights.sum(0)[1:]
+
+    def err(bodies):
+        got = np.stack([rest_frames(b, arrays) for b in bodies])
+        rel = _angle_deg(
+            got[:, 1:] @ np.swapaxes(got[:, :-1], -1, -2),
+            true[:, 1:] @ np.swapaxes(true[:, :-1], -1, -2),
+        )
+        e = (rel * mass).sum(1) / mass.sum()
+        return [round(float(e[:120].mean()), 3), round(float(e[120:].mean()), 3)]
+
+    noisy = tv + np.random.default_rng(0).normal(size=tv.shape) * 0.001
+    stats = {
+        "support": FRAMES_SUPPORT,
+        "ridge": FRAMES_RIDGE,
+        "heldout_deg_regular_extreme_or_wide": err(tv),
+        "heldout_noisy_1mm_deg_regular_extreme_or_wide": err(noisy),
+    }
+    meta = {"anny_version": bm.anny_version, "stats": stats}
+    with atomic_path(out) as tmp:
+        np.savez_compressed(
+            tmp, **arrays, meta_json=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+        )
+    stats["seconds"] = round(time.time() - t0, 1)
+    return stats
 
 
 def fit_head_regressor(verts, heads, support: int = HEAD_SUPPORT, ridge: float = HEAD_RIDGE):
@@ -198,10 +315,17 @@ def main(argv=None) -> None:
         action="store_true",
         help="rebuild only the bone-head regressor (assets/head_regressor.npz)",
     )
+    p.add_argument(
+        "--frames-only",
+        action="store_true",
+        help="rebuild only the rest-orientation regressor (assets/rest_frames.npz)",
+    )
     a = p.parse_args(argv)
-    if not a.heads_only:
+    if not (a.heads_only or a.frames_only):
         print(json.dumps(build(a.out, a.components), indent=1))
-    print(json.dumps(build_head_regressor(), indent=1))
+    if not a.frames_only:
+        print(json.dumps(build_head_regressor(), indent=1))
+    print(json.dumps(build_rest_frames(), indent=1))
 
 
 if __name__ == "__main__":

@@ -122,13 +122,14 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
     answers (the source's body in the identity's pose: at rest, read with the neutral body as the
     pose source) to the source, the last weighted by the rest gate; those with the rig route
-    (the identity skinned with the bone turns read from the source and that reverse answer), half
-    and half; then stood where the source stands (``placement.Stance``)."""
+    (the identity skinned with the bone turns read from the source and that reverse answer, as
+    given and from both bodies at anny's rest), by RIG_WEIGHT; then stood where the source stands
+    (``placement.Stance``)."""
     from nit_addon import skinning
     from nit_addon.geometry import mean_vertex_error_mm
     from nit_addon.placement import Stance, to_canonical
     from nit_addon.prior import RotationPrior, deformation_transfer
-    from nit_addon.refine import GATE_POWER, GATE_REST_MM, RIG_WEIGHT, at_rest
+    from nit_addon.refine import GATE_POWER, GATE_REST_MM, RIG_REST_SHARE, RIG_WEIGHT, at_rest
     from nit_addon.template import load_template
     from nit_addon.tensors import to_numpy, to_tensor
 
@@ -157,7 +158,11 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
     # the cycle's share
     w = 0.5 * min(1.0, (GATE_REST_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
-    rig = skinning.transfer(src, src_in_ident, ident)
+    from_rest = skinning.rest_route(
+        src, skinning.anny_rest(src_in_ident), skinning.anny_rest(ident)
+    )
+    rig = (1 - RIG_REST_SHARE) * skinning.transfer(src, src_in_ident, ident)
+    rig = rig + RIG_REST_SHARE * from_rest
     network = (1 - w) * answer + w * cycle
     by_hand = Stance(ident).place((1 - RIG_WEIGHT) * network + RIG_WEIGHT * rig, src)
     refined = transfer(

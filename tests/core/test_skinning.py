@@ -179,3 +179,28 @@ def test_a_posed_identity_is_taken_back_to_its_rest(samples):
     assert mean_vertex_error_mm(back, bruno) < 15  # 10.4 (the network's reading alone: 11.0)
     noisy = posed + np.random.default_rng(0).normal(scale=0.04, size=posed.shape)
     assert unposed_identity(model, noisy) is None
+
+
+def test_rest_orientations_turn_with_the_body():
+    """``rest_frames`` reads each bone's orientation about the body's root head: a body turned and
+    moved has its frames turned alike. ``anny_rest`` works in the canonical frame (anny's axes):
+    a body moved there is taken to a rest moved alike."""
+    from nit_addon.template import load_template
+
+    ref = load_template().neutral.astype(np.float64)
+    turn = rotation_from_vector(np.array([0.2, -0.1, 0.7]))
+    moved = ref @ turn.T + [0.3, -0.5, 0.1]
+    assert np.abs(skinning.rest_frames(moved) - turn @ skinning.rest_frames(ref)).max() < 1e-9
+    a, b = skinning.anny_rest(ref), skinning.anny_rest(ref + [0.3, -0.5, 0.1])
+    assert np.abs(b.body - (a.body + [0.3, -0.5, 0.1])).max() < 1e-6
+    # anny's rest is not the reference pose: the arms come down from it by centimetres
+    assert np.linalg.norm(a.body - ref, axis=1).mean() > 3e-3
+
+
+def test_the_rest_route_gives_a_body_its_own_pose_back(samples):
+    """A body posed by the rig from its own anny rest, and asked back onto itself by the rest route
+    (source and identity one body), comes back as it was posed, within 0.5 mm."""
+    bruno = skinning.anny_rest(np.asarray(samples["rest"]["Bruno"], dtype=np.float64))
+    posed = skinning.skinned(bruno.body, _pose(3), bruno.heads)
+    got = skinning.rest_route(posed, bruno, bruno)
+    assert np.linalg.norm(got - posed, axis=1).mean() < 5e-4
