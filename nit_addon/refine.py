@@ -42,6 +42,7 @@ identity's, already factorised, and the rig's fit (0.1 s).
 
 from __future__ import annotations
 
+import hashlib
 from typing import NamedTuple
 
 import numpy as np
@@ -299,7 +300,7 @@ def answers(
     skinned = np.stack([skinning.skinned(identity, tr, heads) for tr in turns])
     fitted = np.array([tr.residual_mm <= RIG_MAX_RESIDUAL_MM for tr in turns])
     fitted &= np.isfinite(skinned).all(axis=(1, 2))
-    own = skinning.anny_rest(identity)
+    own = _identity_at_anny_rest(identity)
     from_rest = np.stack(
         [
             skinning.rest_route(src, skinning.anny_rest(rest), own)
@@ -307,6 +308,23 @@ def answers(
         ]
     )
     return Routes(direct, mirrored, cycle, skinned, fitted, from_rest)
+
+
+_ANNY_RESTS: LRUCache[skinning.AnnyRest] = LRUCache(4)  # identities at anny's rest, by their bytes
+
+
+def _identity_at_anny_rest(identity: np.ndarray) -> skinning.AnnyRest:
+    """``skinning.anny_rest`` of an identity, made once for its transfers (70 ms)."""
+    body = np.ascontiguousarray(identity, dtype=np.float64)
+    key = hashlib.blake2b(body.tobytes(), digest_size=16).digest()
+
+    def make() -> skinning.AnnyRest:
+        rest = skinning.anny_rest(body)
+        for a in rest:
+            a.setflags(write=False)  # shared by every transfer onto this identity
+        return rest
+
+    return _ANNY_RESTS.get(key, make)
 
 
 def read_at_rest(net: NIT, body: np.ndarray) -> np.ndarray:

@@ -262,7 +262,7 @@ def unposed(posed: np.ndarray, turns: Turns, heads: np.ndarray) -> np.ndarray:
     vertex's blend cannot be undone (bones turned against each other)."""
     t = _tables()
     ph = _posed_heads(turns.rotation, heads, turns.root)
-    blend = np.einsum("vk,kij->vij", t.weights, turns.rotation)
+    blend = (t.weights @ turns.rotation.reshape(-1, 9)).reshape(-1, 3, 3)
     moved = t.weights @ (ph - (turns.rotation @ heads[..., None])[..., 0])
     y = np.asarray(posed, dtype=np.float64) - moved
     with np.errstate(all="ignore"):
@@ -290,7 +290,7 @@ def rest_frames(body: np.ndarray, arrays: dict | None = None) -> np.ndarray:
     a = _frames_arrays() if arrays is None else arrays
     body = np.asarray(body, dtype=np.float64)
     near = (body - joints(body)[0])[a["indices"]]  # (bones, support, 3), about the root head
-    cov = np.einsum("bsc,bsi->bic", a["weights"], near, optimize=True)
+    cov = np.swapaxes(near, 1, 2) @ a["weights"]  # [b, i, c] = sum_s near[b, s, i] w[b, s, c]
     return polar_rotation(cov)
 
 

@@ -267,7 +267,9 @@ def cumulative_plot(results: dict, path, title: str = "") -> None:
 
 
 def markdown_table(results_by_set: dict[str, dict]) -> str:
-    methods = list(next(iter(results_by_set.values())))
+    """Every method of every set, a row each in the order first met; a set that did not run a
+    method (the posed-identity set has no oracle) gets a dash."""
+    methods = list(dict.fromkeys(m for res in results_by_set.values() for m in res))
     head = (
         "| method | " + " | ".join(f"{s} mean / median mm (PMD×1e4)" for s in results_by_set) + " |"
     )
@@ -275,6 +277,8 @@ def markdown_table(results_by_set: dict[str, dict]) -> str:
     for m in methods:
         cells = [
             f"{r[m]['mean_mm']:.1f} / {r[m]['median_mm']:.1f} ({r[m]['pmd_e4']:.1f})"
+            if m in r
+            else "–"
             for r in results_by_set.values()
         ]
         rows.append(f"| {m} | " + " | ".join(cells) + " |")

@@ -95,3 +95,17 @@ def test_the_self_set_asks_a_body_to_come_back_as_itself(tiny_dataset):
     assert cases and all(c.identity_key[0] == "self" for c in cases)
     for c in cases:
         assert np.array_equal(c.truth, c.source) and np.array_equal(c.identity, c.source_rest)
+
+
+def test_the_table_holds_sets_that_ran_different_methods():
+    """The posed-identity set has no oracle: beside a set that has one, its cell is a dash, and
+    every method of either set has its row (``nit evaluate --set self --set posed-identity``
+    crashed here)."""
+    row = {"mean_mm": 1.0, "median_mm": 1.0, "pmd_e4": 1.0}
+    table = markdown_table(
+        {"self": {"copy source": row, "oracle deformation transfer": row}, "posed": {"NIT": row}}
+    )
+    lines = table.splitlines()
+    assert len(lines) == 2 + 3
+    assert lines[3] == "| oracle deformation transfer | 1.0 / 1.0 (1.0) | – |"
+    assert lines[4] == "| NIT | – | 1.0 / 1.0 (1.0) |"
