@@ -37,7 +37,7 @@ the parts of an unusual body worst). The gates, the power and the rig's share we
 chosen on the validation sets, which share no body with any test set
 (``benchmarks/refine_gate.py``; the README has the table). Cost: four network passes, one
 factorisation of the source's mesh (for the reverse question's prior), one Poisson solve on the
-identity's, already factorised, and the rig's fit (0.1 s).
+identity's, already factorised, the rig's two fits and the source's anny rest (0.25 s).
 """
 
 from __future__ import annotations
