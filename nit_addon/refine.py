@@ -42,7 +42,6 @@ identity's, already factorised, the rig's two fits and the source's anny rest (0
 
 from __future__ import annotations
 
-import hashlib
 from typing import NamedTuple
 
 import numpy as np
@@ -56,7 +55,7 @@ from .placement import to_canonical
 from .prior import RotationPrior, neutral_frames_inv, polar_rotation, triangle_frames
 from .template import load_template
 from .tensors import device_of, to_numpy, to_tensor
-from .validate import checked_result
+from .validate import array_key, checked_result
 
 CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirrored split the rest
 # disagreement (mm) beyond which the cycle's share falls off as (gate / d)^GATE_POWER: GATE_MM for
@@ -236,9 +235,7 @@ def rig_route(r: Routes, rest_share: float | None = None) -> np.ndarray:
     anny's own rest where that route is finite, the rest from the bodies as read."""
     share = RIG_REST_SHARE if rest_share is None else rest_share
     ok = np.isfinite(r.from_rest).all(axis=(1, 2))[:, None, None]
-    return np.where(
-        ok, (1.0 - share) * r.skinned + share * np.where(ok, r.from_rest, 0.0), r.skinned
-    )
+    return np.where(ok, (1.0 - share) * r.skinned + share * r.from_rest, r.skinned)
 
 
 def _ask(
@@ -310,13 +307,12 @@ def answers(
     return Routes(direct, mirrored, cycle, skinned, fitted, from_rest)
 
 
-_ANNY_RESTS: LRUCache[skinning.AnnyRest] = LRUCache(4)  # identities at anny's rest, by their bytes
+_ANNY_RESTS: LRUCache[skinning.AnnyRest] = LRUCache(4)  # identities at anny's rest, by array_key
 
 
 def _identity_at_anny_rest(identity: np.ndarray) -> skinning.AnnyRest:
     """``skinning.anny_rest`` of an identity, made once for its transfers (70 ms)."""
-    body = np.ascontiguousarray(identity, dtype=np.float64)
-    key = hashlib.blake2b(body.tobytes(), digest_size=16).digest()
+    body = np.asarray(identity, dtype=np.float64)
 
     def make() -> skinning.AnnyRest:
         rest = skinning.anny_rest(body)
@@ -324,7 +320,7 @@ def _identity_at_anny_rest(identity: np.ndarray) -> skinning.AnnyRest:
             a.setflags(write=False)  # shared by every transfer onto this identity
         return rest
 
-    return _ANNY_RESTS.get(key, make)
+    return _ANNY_RESTS.get(array_key(body), make)
 
 
 def read_at_rest(net: NIT, body: np.ndarray) -> np.ndarray:

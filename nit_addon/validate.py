@@ -206,15 +206,15 @@ class Body:
 
     @cached_property
     def key(self) -> bytes:
-        return _digest(self.given)
+        return array_key(self.given)
 
     @property
     def is_base_mesh(self) -> bool:
         return len(self.given) == N_BASE_MESH_VERTICES
 
 
-def _digest(given: np.ndarray) -> bytes:
-    """Body.key of an array: its bytes' SHA-1 and its dtype."""
+def array_key(given: np.ndarray) -> bytes:
+    """Body.key of an array: its bytes' SHA-1 and its dtype (a cache key for any array)."""
     return hashlib.sha1(np.ascontiguousarray(given).tobytes()).digest() + str(given.dtype).encode()
 
 
@@ -234,7 +234,7 @@ def body(verts, name: str = "mesh", remember: bool = False) -> Body:
         verts = verts.detach().cpu().numpy()
     given = np.asarray(verts)
     if remember and given.dtype.kind == "f":
-        digest = _digest(given)
+        digest = array_key(given)
 
         def make() -> Body:
             made = body(given.copy(), name)  # a copy: the caller may change its array later

@@ -68,12 +68,11 @@ def test_the_rest_route_poses_an_identity_as_anny_does(bodies):
     true rest, orientations and heads it is 0.1-0.6 mm; the joints read from the vertices, about
     1 mm off, are most of the rest.)"""
     ref, _, _, posed = bodies
-    src = skinning.anny_rest(ref[0])
     rests = [skinning.anny_rest(r) for r in ref]
     got, before = [], []
     for p in posed:
         turns = skinning.bone_turns(p[0], ref[0])
         for k in range(1, len(ref)):
-            got.append(mean_vertex_error_mm(skinning.rest_route(p[0], src, rests[k]), p[k]))
+            got.append(mean_vertex_error_mm(skinning.rest_route(p[0], rests[0], rests[k]), p[k]))
             before.append(mean_vertex_error_mm(skinning.skinned(ref[k], turns), p[k]))
     assert np.mean(got) < 5.0 and np.mean(got) < 0.85 * np.mean(before), (got, before)
