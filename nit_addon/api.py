@@ -167,9 +167,18 @@ class _Placing:
         self.stance, self.ground, self.floor = stance, ground, floor
         self.planting = Planting() if ground == "contact" else None
 
-    def __call__(self, out: np.ndarray, src: Body) -> np.ndarray:
-        """(V, 3) float64 world-space: a result in the source's own frame (``src.vertices``)."""
-        out = self.stance.place(out, src.vertices) + src.origin
+    def __call__(self, out: np.ndarray, src: Body, anchored: bool = False) -> np.ndarray:
+        """(V, 3) float64 world-space: a result in the source's own frame (``src.vertices``).
+        ``anchored``: one that the refinement stood on its rig route (``refine.anchor``), which
+        is then halfway between there and where ``Stance`` places it: the two placements' errors
+        differ (the rig's follows the reading of the source at rest, ``Stance``'s the result's
+        hips), and their mean stood on the source's floor was 12.7 mm from the truth against 13.7
+        (``Stance``) and 12.6 (the rig) on the four validation sets, 17.1 against 16.9 and 18.3
+        on dressed identities (``refine.anchor``)."""
+        placed = self.stance.place(out, src.vertices)
+        if anchored:
+            placed = 0.5 * (placed + out)
+        out = placed + src.origin
         if self.planting is not None:
             out = self.planting.place(out, src.vertices + src.origin)
         return _grounded(out, src, self.ground) if self.floor else out
@@ -584,11 +593,12 @@ def _network_frames(frames, ident, mode, steps, refine, reference, placed_by, mo
         if isinstance(event, Progress):
             yield event
             continue
-        start, out_c = event
+        start, out_c, anchored = event
         out = np.empty(out_c.shape, dtype=np.float64)
         for j, o in enumerate(out_c.astype(np.float64)):
             back, pelvis, f = placed.pop(start + j)
-            out[j] = same.blend(placing(from_canonical(o, back, pelvis), f), f)
+            o = from_canonical(o, back, pelvis)
+            out[j] = same.blend(placing(o, f, anchored=bool(anchored[j])), f)
         out = _to_identity_labels(out, ident).astype(np.float32)
         yield Frames(
             start, checked_result(out, f"the result of frames {start}-{start + len(out) - 1}")

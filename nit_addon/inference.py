@@ -5,18 +5,29 @@ test-time fine-tuning per identity or per frame, and the consensus of ``refine``
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
+from typing import NamedTuple
 
 import numpy as np
 import torch
 
 from .defaults import KEYFRAMES_FOR_IDENTITY_FINETUNE
-from .events import Frames, Progress
+from .events import Progress
 from .finetune import FinetuneConfig, iter_finetune
 from .model import NIT
 from .prior import RotationPrior
-from .refine import combine, consensus, consensus_parts
+from .refine import anchored, combine, consensus, consensus_parts
 from .tensors import device_of, to_numpy, to_tensor
 from .validate import checked_result
+
+
+class Results(NamedTuple):
+    """Canonical results (n, V, 3) float32 of frames ``start`` to start + n - 1; ``anchored``
+    (n,) bool: those that stand where their source's pose puts them (``refine.anchored``), which
+    ``placement.Stance`` must leave where they are."""
+
+    start: int
+    vertices: np.ndarray
+    anchored: np.ndarray
 
 
 def run_chunks(
@@ -29,9 +40,9 @@ def run_chunks(
     cfg: FinetuneConfig,
     chunk: int = 16,
     refine: bool = False,
-) -> Iterator[Progress | Frames]:
+) -> Iterator[Progress | Results]:
     """Batch transfer of ``n_frames`` canonical sources onto one canonical identity (V, 3), as
-    events: ``Progress`` after every fine-tune step, ``Frames`` of (n, V, 3) float32 canonical
+    events: ``Progress`` after every fine-tune step, ``Results`` of (n, V, 3) float32 canonical
     results. ``frames_at(indices)`` gives those frames' canonical sources (n, V, 3) float64, asked
     for a chunk at a time (and for the fine-tune's keyframes), so that no more than a chunk is in
     memory. ``prior()`` gives the identity's factorised RotationPrior (asked for only when needed).
@@ -82,10 +93,11 @@ def run_chunks(
                 parts = consensus_parts(model, sources, identity, rp, b)
             tuned = yield from tune(sources, b, parts)
             out = direct(tuned, sources, b)
+            placed = np.zeros(1, dtype=bool)
             # the tuned copy answers the direct question; the other three stay as they were
             if refine:
-                out = combine(parts, out)
-            yield Frames(k, out.astype(np.float32))
+                out, placed = combine(parts, out), anchored(parts)
+            yield Results(k, out.astype(np.float32), placed)
         return
     net = model
     if mode == "identity" and steps > 0:
@@ -98,12 +110,14 @@ def run_chunks(
     for s in range(0, n_frames, chunk):
         sources = frames_at(range(s, min(s + chunk, n_frames)))
         b = bases(sources)
+        placed = np.zeros(len(sources), dtype=bool)
         if refine:
             parts = consensus_parts(model, sources, identity, rp, b)
             out = combine(parts, None if net is model else direct(net, sources, b, z))
+            placed = anchored(parts)
         else:
             out = direct(net, sources, b, z)
-        yield Frames(s, out.astype(np.float32))
+        yield Results(s, out.astype(np.float32), placed)
 
 
 def morph_codes(

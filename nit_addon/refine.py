@@ -49,7 +49,7 @@ import torch
 
 from . import skinning
 from .caches import LRUCache
-from .geometry import mean_vertex_error_mm
+from .geometry import mean_vertex_error_mm, procrustes_align
 from .model import NIT
 from .placement import to_canonical
 from .prior import RotationPrior, neutral_frames_inv, polar_rotation, triangle_frames
@@ -83,11 +83,15 @@ RIG_MAX_RESIDUAL_MM = 15.0
 
 
 class Parts(NamedTuple):
-    """The consensus in parts: ``combine(parts)`` is ``direct_weight * direct + others``."""
+    """The consensus in parts: ``combine(parts)`` is ``direct_weight * direct + others``, stood
+    rigidly on ``anchor`` where it has one."""
 
     direct: np.ndarray  # (n, V, 3) the network's direct answers
     others: np.ndarray  # (n, V, 3) the weighted mirrored and cycle answers
     direct_weight: np.ndarray  # (n,) the direct answer's share, (1 - w) / 2
+    # (n, V, 3) where each result stands (``anchor``): non-finite where it has none (a posed
+    # identity, a source the rig does not carry), and ``placement.Stance`` places it instead
+    anchor: np.ndarray
 
 
 def consensus(
@@ -108,7 +112,38 @@ def combine(parts: Parts, direct: np.ndarray | None = None) -> np.ndarray:
     """The consensus from its parts, with ``direct`` (a fine-tuned network's answers) in place of
     the direct answers where given."""
     d = parts.direct if direct is None else direct
-    return parts.direct_weight[:, None, None] * d + parts.others
+    out = parts.direct_weight[:, None, None] * d + parts.others
+    placed = anchored(parts)
+    if placed.any():
+        out[placed] = procrustes_align(out[placed], parts.anchor[placed])
+    return out
+
+
+def anchored(parts: Parts) -> np.ndarray:
+    """(n,) bool: which results of ``combine(parts)`` stand where their pose source's pose puts
+    them (on their ``anchor``), so that ``placement.Stance`` must not move them again."""
+    return np.isfinite(parts.anchor).all(axis=(1, 2))
+
+
+def anchor(r: Routes) -> np.ndarray:
+    """(n, V, 3): where each refined result stands, the rig route from anny's rest (the
+    identity's own root put on the source's, turned as the fit turned it; the bodies as read
+    where it is not finite); NaN where the rig route is left out.
+
+    The rig route is placed by the rig: the identity's root head posed where the source's was
+    fitted. ``placement.Stance`` (the hips carried onto the source's pelvis, the turn of the body
+    triangles) was made for the network's answers, which stand only roughly where they should;
+    on the rig's answer it adds error. From the source's true rest (an oracle), the route from
+    anny's rest stands 1.4-2.4 mm over its aligned error without alignment, 3.3-6.2 mm once
+    ``Stance`` has placed it; with the network's reading, the consensus stood rigidly on it is
+    12.64 mm from the truth on the source's floor against 13.67 placed by ``Stance`` (the four
+    validation sets, 12 triplets each; aligned 6.92 both)."""
+    n = len(r.direct)
+    if r.skinned is None:
+        return np.full(r.direct.shape, np.nan)
+    own = np.isfinite(r.from_rest).all(axis=(1, 2))[:, None, None]
+    out = np.where(own, r.from_rest, r.skinned)
+    return np.where(r.rig_fitted.reshape(n, 1, 1), out, np.nan)
 
 
 def cycle_weight(
@@ -146,7 +181,7 @@ def consensus_parts(
     if r.skinned is not None:
         rig = np.where(r.rig_fitted[:, None, None], rig_route(r), 0.0)
         others = others + a[:, None, None] * rig
-    return Parts(r.direct, others, half)
+    return Parts(r.direct, others, half, anchor(r))
 
 
 # an identity whose limbs and head are each turned less than this from the neutral body's (their

@@ -123,10 +123,10 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     answers (the source's body in the identity's pose: at rest, read with the neutral body as the
     pose source) to the source, the last weighted by the rest gate; those with the rig route
     (the identity skinned with the bone turns read from the source and that reverse answer, as
-    given and from both bodies at anny's rest), by RIG_WEIGHT; then stood where the source stands
-    (``placement.Stance``)."""
+    given and from both bodies at anny's rest), by RIG_WEIGHT; then stood rigidly on the route from
+    anny's rest and moved halfway to where ``placement.Stance`` stands it."""
     from nit_addon import skinning
-    from nit_addon.geometry import mean_vertex_error_mm
+    from nit_addon.geometry import mean_vertex_error_mm, procrustes_align
     from nit_addon.placement import Stance, to_canonical
     from nit_addon.prior import RotationPrior, deformation_transfer
     from nit_addon.refine import GATE_POWER, GATE_REST_MM, RIG_REST_SHARE, RIG_WEIGHT, at_rest
@@ -164,7 +164,9 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     rig = (1 - RIG_REST_SHARE) * skinning.transfer(src, src_in_ident, ident)
     rig = rig + RIG_REST_SHARE * from_rest
     network = (1 - w) * answer + w * cycle
-    by_hand = Stance(ident).place((1 - RIG_WEIGHT) * network + RIG_WEIGHT * rig, src)
+    # stood rigidly on the route from anny's rest, then halfway to where Stance places it
+    anchored = procrustes_align((1 - RIG_WEIGHT) * network + RIG_WEIGHT * rig, from_rest)
+    by_hand = 0.5 * (Stance(ident).place(anchored, src) + anchored)
     refined = transfer(
         src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True, ground="pelvis"
     )
