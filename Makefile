@@ -30,8 +30,8 @@ assets: $(STAMP)
 
 # The datasets (the default ExtAnny, whose test sets the README reports, the larger labelled set
 # nit-v4 and nit-v5 train on, a small one whose extreme identities validate the refinement's gate,
-# the set with wide identities and hard poses nit-v6 and nit-v7 train on, and the hard validation
-# set), and the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1
+# the set with wide identities and hard poses nit-v6 and nit-v7 train on, the hard validation
+# set, and a validation set of dressed identities that chose where refined results stand), and the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1
 # from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4, nit-v6 from nit-v5,
 # nit-v7 from 0.7 nit-v6 + 0.3 nit-v5 (the weights shipped until 2026-12-19); the shipped weights
 # are 0.5 nit-v7 + 0.5 that average (see the README).
@@ -47,6 +47,8 @@ data: $(STAMP)
 	$(BIN)/nit make-dataset data/extanny-hard --identities 8 --poses 14 --weak-identities 0 --test-identities 6 \
 		--test-poses 12 --extreme-identities 4 --dressed-identities 0 --motion-frames 0 --pose-set hard \
 		--seed 13 --overwrite
+	$(BIN)/nit make-dataset data/extanny-dval --identities 4 --poses 10 --weak-identities 0 --test-identities 2 \
+		--test-poses 4 --extreme-identities 0 --dressed-identities 6 --motion-frames 0 --seed 17 --overwrite
 
 V4_STEPS ?= 6678
 V5_STEPS ?= 9652

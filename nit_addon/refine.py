@@ -35,9 +35,16 @@ mostly not the network's (it turns each part as the source's own body at rest sa
 identity's joints, read from its own vertices, where the network and deformation transfer place
 the parts of an unusual body worst). The gates, the power and the rig's share were
 chosen on the validation sets, which share no body with any test set
-(``benchmarks/refine_gate.py``; the README has the table). Cost: four network passes, one
-factorisation of the source's mesh (for the reverse question's prior), one Poisson solve on the
-identity's, already factorised, the rig's two fits and the source's anny rest (0.25 s).
+(``benchmarks/refine_gate.py``; the README has the table).
+
+Where the consensus stands: rigidly on the rig route from anny's rest (``anchor``), which the rig
+places (the identity's root posed where the source's was fitted); the front door then moves it
+halfway to where ``placement.Stance`` places it (``api._Placing``). A consensus without a rig
+route (a posed identity, a source the rig does not carry) is placed by ``Stance`` alone.
+
+Cost: four network passes, one factorisation of the source's mesh (for the reverse question's
+prior), one Poisson solve on the identity's, already factorised, the rig's two fits and the
+source's anny rest (0.25 s).
 """
 
 from __future__ import annotations

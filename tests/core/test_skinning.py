@@ -131,12 +131,13 @@ def test_world_turns_skin_as_the_rigs_local_turns_do():
 
 def test_the_refinement_leaves_out_the_rig_route_where_the_rig_cannot_skin_the_source(samples):
     """A source the rig skins no nearer than RIG_MAX_RESIDUAL_MM (here a body under 4 cm of
-    noise, nothing a rig makes) gets the network's routes alone; a body of the template gets the
-    rig route."""
+    noise, nothing a rig makes) gets the network's routes alone, placed as they are; a body of the
+    template gets the rig route, and its result stands on it (``refine.anchor``)."""
     from nit_addon import load_model
+    from nit_addon.geometry import procrustes_align
     from nit_addon.placement import to_canonical
     from nit_addon.prior import RotationPrior
-    from nit_addon.refine import answers, consensus_parts
+    from nit_addon.refine import anchored, answers, combine, consensus_parts
 
     model = load_model()
     ident = to_canonical(np.asarray(samples["rest"]["Bruno"], dtype=np.float64))[0]
@@ -150,6 +151,13 @@ def test_the_refinement_leaves_out_the_rig_route_where_the_rig_cannot_skin_the_s
     parts = consensus_parts(model, sources, ident, prior, bases)
     # the noisy source's consensus is the network's alone: its direct share is that of no rig
     assert parts.direct_weight[1] > parts.direct_weight[0] > 0
+    # and it is not stood on the rig route: Stance places it alone
+    assert anchored(parts).tolist() == [True, False]
+    out = combine(parts)
+    assert np.isfinite(out).all()
+    # the walk's stands rigidly on the route from anny's rest: the best rigid motion onto it is none
+    moved = procrustes_align(out[0], r.from_rest[0])
+    assert np.abs(moved - out[0]).max() < 1e-6
 
 
 def test_unposing_undoes_the_skinning():
