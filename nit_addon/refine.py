@@ -195,6 +195,11 @@ def consensus_parts(
 # mean triangle rotation) stands in the neutral body's rest pose: anny's bodies at rest measure up
 # to 9.3 degrees (extreme and dressed ones included), posed ones 39 (a walk) and more
 REST_LIMB_DEG = 12.0
+# but the thighs up to this: a skirt flares their surface (dressed anny bodies at rest 7-14 degrees,
+# bare ones 5), and a thigh turned further moves the shin and foot with it, which the 12 degrees
+# hold (no posed body of the ExtAnny sets has its thighs alone over 12); a dressed identity at rest
+# taken for posed was unposed from the network's reading of it, 55-58 mm off its truth
+REST_THIGH_DEG = 20.0
 _REST_PARTS = ("upperarm", "forearm", "hand", "thigh", "shin", "foot")
 
 
@@ -205,6 +210,7 @@ class _RestReference(NamedTuple):
     group: np.ndarray  # (N,) each one's part, 0..12
     neutral_inv: np.ndarray  # (N, 3, 3) float32 inverses of the neutral body's frames
     neutral: np.ndarray  # (13718, 3) float64 the neutral body in the canonical frame
+    cos_bound: np.ndarray  # (groups,) the cosine of each part's bound (REST_LIMB_DEG, ...)
 
 
 _REST_REFERENCE: LRUCache[_RestReference] = LRUCache(2)  # by template, as prior's caches
@@ -220,11 +226,14 @@ def _rest_reference() -> _RestReference:
         tri = np.flatnonzero(np.isin(part, [t.part_names.index(n) for n in names]))[::8]
         neutral = to_canonical(t.neutral.astype(np.float64))[0]
         neutral.setflags(write=False)  # handed to every reverse question
+        groups = np.unique(part[tri])
+        thigh = np.isin(groups, [t.part_names.index(f"thigh.{side}") for side in "LR"])
         return _RestReference(
             t.faces[tri],
-            np.searchsorted(np.unique(part[tri]), part[tri]),
+            np.searchsorted(groups, part[tri]),
             neutral_frames_inv(t)[tri].astype(np.float32),
             neutral,
+            np.cos(np.radians(np.where(thigh, REST_THIGH_DEG, REST_LIMB_DEG))),
         )
 
     return _REST_REFERENCE.get(id(t), make)
@@ -232,7 +241,7 @@ def _rest_reference() -> _RestReference:
 
 def at_rest(identity: np.ndarray) -> bool:
     """Whether a (13718, 3) canonical body stands in the neutral body's rest pose
-    (REST_LIMB_DEG)."""
+    (REST_LIMB_DEG; the thighs REST_THIGH_DEG)."""
     ref = _rest_reference()
     frames = triangle_frames(np.asarray(identity, dtype=np.float32), ref.faces)
     turned = polar_rotation(frames @ ref.neutral_inv)
@@ -240,7 +249,7 @@ def at_rest(identity: np.ndarray) -> bool:
     np.add.at(sums, ref.group, turned)
     mean = polar_rotation(sums)  # each part's mean rotation
     cos = (np.trace(mean, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return bool((cos >= np.cos(np.radians(REST_LIMB_DEG))).all())
+    return bool((cos >= ref.cos_bound).all())
 
 
 def neutral_body() -> np.ndarray:

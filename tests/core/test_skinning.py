@@ -189,6 +189,33 @@ def test_a_posed_identity_is_taken_back_to_its_rest(samples):
     assert unposed_identity(model, noisy) is None
 
 
+def test_an_identity_at_rest_in_a_full_skirt_is_at_rest(samples):
+    """A skirt flares the thighs' surface (ExtAnny's dressed bodies at rest: 7-14 degrees from the
+    neutral body's, REST_THIGH_DEG): Bruno in one twice as full as ExtAnny's (16 degrees) is still
+    an identity at rest, not one to unpose, and his results are his bare body's but for the skirt:
+    the upper body, aligned on itself, within 2 mm (0.6; unposed as a posed identity: 10.6)."""
+    from nit_addon import load_model, transfer
+    from nit_addon.geometry import procrustes_align
+    from nit_addon.lab.synth import garment_displacement
+    from nit_addon.placement import to_canonical
+    from nit_addon.refine import at_rest
+    from nit_addon.template import load_template
+
+    t = load_template()
+    bruno = np.asarray(samples["rest"]["Bruno"], dtype=np.float64)
+    skirted = bruno + 2 * garment_displacement(bruno, ("skirt",), t)
+    assert at_rest(to_canonical(skirted)[0])
+    model = load_model()
+    walk = np.asarray(samples["walk"][2], dtype=np.float64)
+    bare, dressed = (transfer(walk, x, model=model).astype(np.float64) for x in (bruno, skirted))
+    upper = np.isin(
+        t.part_labels,
+        [t.part_names.index(n) for n in ("head", "neck", "chest", "upperarm.L", "upperarm.R")],
+    )
+    moved = procrustes_align(dressed[upper], bare[upper])
+    assert 1000 * np.linalg.norm(moved - bare[upper], axis=1).mean() < 2.0
+
+
 def test_rest_orientations_turn_with_the_body():
     """``rest_frames`` reads each bone's orientation about the body's root head: a body turned and
     moved has its frames turned alike. ``anny_rest`` works in the canonical frame (anny's axes):
