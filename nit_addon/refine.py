@@ -16,10 +16,12 @@ an identity I, both in the canonical frame (facing -Y, pelvis at the origin):
    identity at rest (``at_rest``), P is the neutral body, so that the network reads no body but
    the source and the neutral one, and the identity enters through deformation transfer alone;
    for a posed identity P is the identity itself.
-4. **Rig** (an identity at rest only): S_I is then the source's body at rest; the shipped rig's
-   bone turns that skin it onto S are fitted, and the identity is skinned with them about its own
-   joints (``skinning``); half of it (RIG_REST_SHARE) from both bodies taken to anny's own rest
-   first (``skinning.rest_route``).
+4. **Rig** (an identity at rest only): S_I is then the source's body at rest (half of it the
+   source's own surface taken back to rest through the turns fitted from the reading:
+   ``source_at_rest``, which the cycle reads too); the shipped rig's bone turns that skin it onto
+   S are fitted, and the identity is skinned with them about its own joints (``skinning``); half
+   of it (RIG_REST_SHARE) from both bodies taken to anny's own rest first
+   (``skinning.rest_route``).
 
 The network's result is ``(1 - w) (direct + mirrored) / 2 + w cycle``, with w = 1/2 min(1, (gate
 / d) ** GATE_POWER) and d the mean distance in mm between the network's answer (direct and
@@ -87,6 +89,9 @@ RIG_REST_SHARE = 0.5
 # a source that the rig skins no nearer than this (mean mm, from its body at rest as the network
 # reads it) is not a body the rig can carry: its rig route is left out (anny's: 2-3 mm)
 RIG_MAX_RESIDUAL_MM = 15.0
+# the share of a source's body at rest that is its own surface taken back to rest, the rest the
+# network's reading (``source_at_rest``): the mean of the two, fixed a priori and measured
+SOURCE_SURFACE_SHARE = 0.5
 
 
 class Parts(NamedTuple):
@@ -336,6 +341,10 @@ def answers(
     resting = at_rest(identity) if resting is None else resting
     # the reverse question: each source's body in the identity's pose (``posed_like``)
     s_in_i = _read_in(net, posed_like(identity, resting), sources)
+    if resting:  # the source's body at rest, with half its own surface (``source_at_rest``)
+        s_in_i = np.stack(
+            [source_at_rest(src, read) for src, read in zip(sources, s_in_i, strict=True)]
+        )
     cycle = np.stack(
         [prior.deformation_transfer(ref, src) for ref, src in zip(s_in_i, sources, strict=True)]
     )
@@ -356,6 +365,27 @@ def answers(
         ]
     )
     return Routes(direct, mirrored, cycle, skinned, fitted, from_rest)
+
+
+def source_at_rest(source: np.ndarray, reading: np.ndarray) -> np.ndarray:
+    """(V, 3) float64: a canonical source's body at rest, the mean of the network's ``reading`` of
+    it at rest and the source's own surface taken back through the rig's turns fitted from that
+    reading (``skinning.unposed``): the reading's articulation either way, half the shape the
+    source's own (its details, where the reading's are the network's). The reading alone where
+    the rig does not carry the source (RIG_MAX_RESIDUAL_MM) or the blend cannot be undone.
+
+    Each alone against the source's true rest (10 triplets of each validation set): the reading
+    5.37 / 5.56 / 5.77 / 5.21 mm, the source unposed 4.89 / 4.63 / 6.01 / 5.56. As the rest of
+    the cycle and both rig routes (30 triplets a set, the four validation sets): the default
+    transfer 6.71 -> 6.59 mm aligned, 12.19 -> 11.85 without alignment (the source's own
+    surface alone: 6.78 / 12.95 on 12 a set; 0.3 and 0.7 of it: 6.60 / 11.87, 6.63 / 11.96)."""
+    turns = skinning.bone_turns(source, reading)
+    if not turns.residual_mm <= RIG_MAX_RESIDUAL_MM:
+        return reading
+    own = skinning.unposed(source, turns, skinning.joints(reading, robust=True))
+    if not np.isfinite(own).all():
+        return reading
+    return SOURCE_SURFACE_SHARE * own + (1.0 - SOURCE_SURFACE_SHARE) * reading
 
 
 _ANNY_RESTS: LRUCache[skinning.AnnyRest] = LRUCache(4)  # identities at anny's rest, by array_key

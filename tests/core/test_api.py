@@ -154,7 +154,11 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     direct, mirrored = ff(src, ident), t.reflect(ff(t.reflect(src), t.reflect(ident)))
     assert at_rest(ident)
     rest = to_canonical(t.neutral.astype(np.float64))[0]
-    src_in_ident = 0.5 * (reverse(rest, src) + t.reflect(reverse(t.reflect(rest), t.reflect(src))))
+    reading = 0.5 * (reverse(rest, src) + t.reflect(reverse(t.reflect(rest), t.reflect(src))))
+    # half the source's own surface taken back to rest through the turns fitted from the reading
+    turns = skinning.bone_turns(src, reading)
+    own = skinning.unposed(src, turns, skinning.joints(reading, robust=True))
+    src_in_ident = 0.5 * (own + reading)
     answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
     # the cycle's share
     w = 0.5 * min(1.0, (GATE_REST_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
