@@ -45,8 +45,8 @@ halfway to where ``placement.Stance`` places it (``api._Placing``). A consensus 
 route (a posed identity, a source the rig does not carry) is placed by ``Stance`` alone.
 
 Cost: four network passes, one factorisation of the source's mesh (for the reverse question's
-prior), one Poisson solve on the identity's, already factorised, the rig's two fits and the
-source's anny rest (0.25 s).
+prior), one Poisson solve on the identity's, already factorised, the rig's three fits, an inverse
+skinning and the source's anny rest (about 0.35 s).
 """
 
 from __future__ import annotations
