@@ -31,7 +31,8 @@ assets: $(STAMP)
 # The datasets (the default ExtAnny, whose test sets the README reports, the larger labelled set
 # nit-v4 and nit-v5 train on, a small one whose extreme identities validate the refinement's gate,
 # the set with wide identities and hard poses nit-v6 and nit-v7 train on, the hard validation
-# set, and a validation set of dressed identities that chose where refined results stand), and the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1
+# set, and a validation set of dressed identities that chose where refined results stand), and
+# the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1
 # from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4, nit-v6 from nit-v5,
 # nit-v7 from 0.7 nit-v6 + 0.3 nit-v5 (the weights shipped until 2026-12-19); the shipped weights
 # are 0.5 nit-v7 + 0.5 that average (see the README).

@@ -176,8 +176,8 @@ class _Placing:
         (``Stance``) and 12.6 (the rig) on the four validation sets, 17.1 against 16.9 and 18.3
         on dressed identities (``refine.anchor``)."""
         placed = self.stance.place(out, src.vertices)
-        if anchored:
-            placed = 0.5 * (placed + out)
+        if anchored:  # two rigid motions of one body, a fraction of a degree apart: their mean
+            placed = 0.5 * (placed + out)  # is one too, to within 1 - cos(turn / 2) of its size
         out = placed + src.origin
         if self.planting is not None:
             out = self.planting.place(out, src.vertices + src.origin)

@@ -22,8 +22,9 @@ from .validate import checked_result
 
 class Results(NamedTuple):
     """Canonical results (n, V, 3) float32 of frames ``start`` to start + n - 1; ``anchored``
-    (n,) bool: those that stand where their source's pose puts them (``refine.anchored``), which
-    ``placement.Stance`` must leave where they are."""
+    (n,) bool: those that the refinement stood where their source's pose puts them
+    (``refine.anchored``), which the front door places halfway between there and where
+    ``placement.Stance`` places them (``api._Placing``); all False without ``refine``."""
 
     start: int
     vertices: np.ndarray
@@ -70,10 +71,11 @@ def run_chunks(
         """Fine-tune on ``sources``; returns the tuned copy (through ``yield from``)."""
         target = None
         if to_consensus:
+            # the consensus where the network places its answers, not stood on its anchor
             if parts is not None:
-                refined = combine(parts)
+                refined = combine(parts, stand=False)
             else:
-                refined = consensus(model, sources, identity, rp, b)
+                refined = consensus(model, sources, identity, rp, b, stand=False)
             target = to_tensor(refined, dev)
         src_t = to_tensor(sources, dev)
         tuning = iter_finetune(model, src_t, ident_t, to_tensor(b, dev), cfg, target)

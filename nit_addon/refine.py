@@ -112,28 +112,32 @@ def consensus(
     identity: np.ndarray,
     prior: RotationPrior | None,
     bases: np.ndarray | None,
+    stand: bool = True,
 ) -> np.ndarray:
     """Refined results (n, V, 3) float64 for canonical sources (n, V, 3) and one canonical identity
     (V, 3). ``prior`` is the identity's factorised RotationPrior (its solver does the deformation
     transfer), ``bases`` the sources' M_init from it (None for a network that rides on the
-    source)."""
-    return combine(consensus_parts(net, sources, identity, prior, bases))
+    source). ``stand``: as ``combine``'s."""
+    return combine(consensus_parts(net, sources, identity, prior, bases), stand=stand)
 
 
-def combine(parts: Parts, direct: np.ndarray | None = None) -> np.ndarray:
+def combine(parts: Parts, direct: np.ndarray | None = None, stand: bool = True) -> np.ndarray:
     """The consensus from its parts, with ``direct`` (a fine-tuned network's answers) in place of
-    the direct answers where given."""
+    the direct answers where given; stood on its ``anchor`` where it has one (``stand``; a
+    fine-tune's target is not: it teaches the network the consensus's shape where the network
+    places its answers, which ``placement.Stance`` places)."""
     d = parts.direct if direct is None else direct
     out = parts.direct_weight[:, None, None] * d + parts.others
-    placed = anchored(parts)
+    placed = anchored(parts) if stand else np.zeros(len(out), dtype=bool)
     if placed.any():
         out[placed] = procrustes_align(out[placed], parts.anchor[placed])
     return out
 
 
 def anchored(parts: Parts) -> np.ndarray:
-    """(n,) bool: which results of ``combine(parts)`` stand where their pose source's pose puts
-    them (on their ``anchor``), so that ``placement.Stance`` must not move them again."""
+    """(n,) bool: which results of ``combine(parts)`` stand on their ``anchor``, where their pose
+    source's pose puts them; the front door places them halfway between there and where
+    ``placement.Stance`` places them (``api._Placing``), the others where ``Stance`` does."""
     return np.isfinite(parts.anchor).all(axis=(1, 2))
 
 

@@ -131,8 +131,8 @@ def test_world_turns_skin_as_the_rigs_local_turns_do():
 
 def test_the_refinement_leaves_out_the_rig_route_where_the_rig_cannot_skin_the_source(samples):
     """A source the rig skins no nearer than RIG_MAX_RESIDUAL_MM (here a body under 4 cm of
-    noise, nothing a rig makes) gets the network's routes alone, placed as they are; a body of the
-    template gets the rig route, and its result stands on it (``refine.anchor``)."""
+    noise, nothing a rig makes) gets the network's routes alone, placed by ``Stance`` alone; a body
+    of the template gets the rig route, and its result stands on it (``refine.anchor``)."""
     from nit_addon import load_model
     from nit_addon.geometry import procrustes_align
     from nit_addon.placement import to_canonical
@@ -214,6 +214,26 @@ def test_an_identity_at_rest_in_a_full_skirt_is_at_rest(samples):
     )
     moved = procrustes_align(dressed[upper], bare[upper])
     assert 1000 * np.linalg.norm(moved - bare[upper], axis=1).mean() < 2.0
+
+
+def test_legs_turned_apart_are_a_pose_though_the_thighs_bound_is_wider(samples):
+    """REST_THIGH_DEG lets a skirt's flare pass; a thigh turned that far carries its shin and foot
+    with it, which keep REST_LIMB_DEG: Bruno with both legs turned 15 degrees at the hips is
+    posed, and unposed before the network reads him."""
+    from nit_addon.placement import to_canonical
+    from nit_addon.refine import REST_LIMB_DEG, REST_THIGH_DEG, at_rest
+
+    rig = load_rig()
+    below = skinning._tables().ancestry  # [k, j] = 1 where j is k or one of its ancestors
+    bruno = to_canonical(np.asarray(samples["rest"]["Bruno"], dtype=np.float64))[0]
+    rv = np.zeros((len(rig.bones), 3))
+    for side, sign in (("L", 1.0), ("R", -1.0)):
+        rv[below[:, rig.bone(f"upperleg01.{side}")] > 0] = [0.0, sign * np.radians(15.0), 0.0]
+    heads = skinning.joints(bruno)
+    turns = skinning.Turns(rotation_from_vector(rv), heads[0], 0.0)
+    apart = skinning.skinned(bruno, turns, heads)
+    assert REST_LIMB_DEG < 15.0 < REST_THIGH_DEG
+    assert at_rest(bruno) and not at_rest(apart)
 
 
 def test_rest_orientations_turn_with_the_body():
