@@ -154,12 +154,9 @@ def anchor(r: Routes) -> np.ndarray:
     ``Stance`` has placed it; with the network's reading, the consensus stood rigidly on it is
     12.64 mm from the truth on the source's floor against 13.67 placed by ``Stance`` (the four
     validation sets, 12 triplets each; aligned 6.92 both)."""
-    n = len(r.direct)
     if r.skinned is None:
         return np.full(r.direct.shape, np.nan)
-    own = np.isfinite(r.from_rest).all(axis=(1, 2))[:, None, None]
-    out = np.where(own, r.from_rest, r.skinned)
-    return np.where(r.rig_fitted.reshape(n, 1, 1), out, np.nan)
+    return np.where(r.rig_fitted[:, None, None], rig_route(r, rest_share=1.0), np.nan)
 
 
 def cycle_weight(
@@ -383,10 +380,11 @@ def source_at_rest(source: np.ndarray, reading: np.ndarray) -> np.ndarray:
     the cycle and both rig routes (30 triplets a set, the four validation sets): the default
     transfer 6.71 -> 6.59 mm aligned, 12.19 -> 11.85 without alignment (the source's own
     surface alone: 6.78 / 12.95 on 12 a set; 0.3 and 0.7 of it: 6.60 / 11.87, 6.63 / 11.96)."""
-    turns = skinning.bone_turns(source, reading)
+    heads = skinning.joints(reading, robust=True)  # the fit's heads for a network's reading
+    turns = skinning.bone_turns(source, reading, heads=heads)
     if not turns.residual_mm <= RIG_MAX_RESIDUAL_MM:
         return reading
-    own = skinning.unposed(source, turns, skinning.joints(reading, robust=True))
+    own = skinning.unposed(source, turns, heads)
     if not np.isfinite(own).all():
         return reading
     return SOURCE_SURFACE_SHARE * own + (1.0 - SOURCE_SURFACE_SHARE) * reading
