@@ -34,8 +34,9 @@ assets: $(STAMP)
 # set, and a validation set of dressed identities that chose where refined results stand), and
 # the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1
 # from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4, nit-v6 from nit-v5,
-# nit-v7 from 0.7 nit-v6 + 0.3 nit-v5 (the weights shipped until 2026-12-19); the shipped weights
-# are 0.5 nit-v7 + 0.5 that average (see the README).
+# nit-v7 from 0.7 nit-v6 + 0.3 nit-v5 (the weights shipped until 2026-12-19), nit-v8 from
+# 0.5 nit-v7 + 0.5 that average (the weights shipped until late on 2026-12-21, runs/nit-v7/shipped);
+# the shipped weights are 0.5 nit-v8 + 0.5 runs/nit-v7/shipped (see the README).
 data: $(STAMP)
 	$(BIN)/nit make-dataset data/extanny --seed 0 --overwrite
 	$(BIN)/nit make-dataset data/extanny-train --identities 64 --poses 96 --weak-identities 0 --test-identities 2 \
@@ -55,6 +56,7 @@ V4_STEPS ?= 6678
 V5_STEPS ?= 9652
 V6_STEPS ?= 7387
 V7_STEPS ?= 4966
+V8_STEPS ?= 3087
 train: $(STAMP)
 	$(BIN)/nit train --config configs/nit-v1.json --out runs/nit-v1 --max-steps 6301
 	$(BIN)/nit export-weights runs/nit-v1 -o runs/nit-v1/nit-v1.safetensors
@@ -72,11 +74,15 @@ train: $(STAMP)
 	$(BIN)/nit export-weights runs/nit-v7 -o runs/nit-v7/nit-v7.safetensors
 	$(BIN)/nit export-weights runs/nit-v7 -o runs/nit-v7/shipped.safetensors \
 		--average-with runs/nit-v6/shipped.safetensors --average-weight 0.5
-	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v7/shipped.safetensors --max-triplets 40 \
+	$(BIN)/nit train --config configs/nit-v8.json --out runs/nit-v8 --max-steps $(V8_STEPS)
+	$(BIN)/nit export-weights runs/nit-v8 -o runs/nit-v8/nit-v8.safetensors
+	$(BIN)/nit export-weights runs/nit-v8 -o runs/nit-v8/shipped.safetensors \
+		--average-with runs/nit-v7/shipped.safetensors --average-weight 0.5
+	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v8/shipped.safetensors --max-triplets 40 \
 		--json docs/eval.json --plot docs/curve.png --sheet docs/sheet.png
-	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v7/shipped.safetensors --set motion --json docs/eval.json
-	$(BIN)/nit export-weights runs/nit-v7 -o nit_addon/assets/nit_weights.safetensors --metrics docs/eval.json \
-		--average-with runs/nit-v6/shipped.safetensors --average-weight 0.5
+	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v8/shipped.safetensors --set motion --json docs/eval.json
+	$(BIN)/nit export-weights runs/nit-v8 -o nit_addon/assets/nit_weights.safetensors --metrics docs/eval.json \
+		--average-with runs/nit-v7/shipped.safetensors --average-weight 0.5
 
 # The ablations of the README (one core each; resumable like any run): the paper's base (offsets on the
 # source) at the shipped run's budget, and the supervision levels at 1,500 steps; then their errors.
