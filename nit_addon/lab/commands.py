@@ -174,7 +174,7 @@ def _export(a: argparse.Namespace) -> None:
     from ..weights import model_card, new_model, save_model
     from .bench import machine
     from .dataset import load_dataset
-    from .train import TrainConfig, Triplets
+    from .train import TrainConfig, Triplets, data_summary
 
     cfg = TrainConfig.from_dict(json.loads((a.run / "config.json").read_text()))
     ck = torch.load(a.run / "checkpoint.pt", weights_only=True)
@@ -186,19 +186,24 @@ def _export(a: argparse.Namespace) -> None:
         t = float(r["seconds"])
         secs += t - last if t >= last else t
         last = t
-    ds = load_dataset(cfg.dataset)
+    data_path = a.run / "data.json"
+    if data_path.is_file():  # written by the run: the dataset need not be here
+        data = json.loads(data_path.read_text())
+    else:  # a run from before data.json: its dataset must be here, where the config says
+        try:
+            ds = load_dataset(cfg.dataset)
+        except FileNotFoundError as e:
+            raise FileNotFoundError(
+                f"{e}; {a.run} has no data.json (runs before 2026-12-21 wrote none), so the model "
+                "card needs the dataset it trained on"
+            ) from None
+        data = data_summary(ds, Triplets(ds, cfg))
     card = {
         "method": "Basset et al., Neural Human Deformation Transfer (3DV 2021), offsets on the "
         "rotation prior"
         if cfg.model.base == "prior"
         else "Basset et al. 2021, offsets on the pose source (eq. 2)",
-        "data": {
-            "generator": ds.meta["generator"],
-            "seed": ds.meta["seed"],
-            "arguments": ds.meta["arguments"],
-            "train_meshes": len(ds.split("train")),
-            "train_targets": len(Triplets(ds, cfg).train),
-        },
+        "data": data,
         "config": cfg.to_dict(),
         "training": {
             "steps": int(ck["global_step"]),

@@ -239,9 +239,22 @@ def _truncate_log(path: Path, last_step: int) -> None:
         csv.writer(f).writerows(kept)
 
 
+def data_summary(ds, triplets: Triplets) -> dict:
+    """The model card's account of a run's data: the generator and its arguments, and how many
+    meshes and targets the train split holds."""
+    return {
+        "generator": ds.meta["generator"],
+        "seed": ds.meta["seed"],
+        "arguments": ds.meta["arguments"],
+        "train_meshes": len(ds.split("train")),
+        "train_targets": len(triplets.train),
+    }
+
+
 def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
-    """Train (or resume) into the folder ``out``: config.json, checkpoint.pt, log.csv, and at the
-    end replicas.json (per-process weight checksums under DDP). Returns a summary dict."""
+    """Train (or resume) into the folder ``out``: config.json, data.json (the card's account of the
+    data), checkpoint.pt, log.csv, and at the end replicas.json (per-process weight checksums
+    under DDP). Returns a summary dict."""
     out = Path(out)
     rank, world = _dist_info()
     own_group = world > 1 and not torch.distributed.is_initialized()
@@ -317,6 +330,8 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
         out.mkdir(parents=True, exist_ok=True)
         if not cfg_path.exists():
             cfg_path.write_text(json.dumps(cfg.to_dict(), indent=1))
+        # what the model card says of the data, so that weights export where the dataset is not
+        (out / "data.json").write_text(json.dumps(data_summary(ds, triplets), indent=1))
         if not log_path.exists():
             with log_path.open("w", newline="") as f:
                 csv.writer(f).writerow(log_fields)

@@ -229,6 +229,30 @@ def test_a_run_from_averaged_weights_says_so_in_its_card(tiny_dataset, tmp_path)
     assert started["averaged"] == shipped["averaged"]
 
 
+def test_weights_export_where_the_dataset_is_not(tiny_dataset, tmp_path):
+    """A run trained on one machine exports on another that lacks its dataset: the run's
+    data.json carries the card's account of the data. A run without it (from before data.json)
+    and without its dataset gets an error that says why, and no weights file."""
+    import shutil
+
+    from nit_addon import model_card
+    from nit_addon.cli import main
+    from nit_addon.lab.dataset import load_dataset
+    from nit_addon.lab.train import data_summary
+
+    moved = tmp_path / "ds"
+    shutil.copytree(tiny_dataset.path, moved)
+    run = tmp_path / "run"
+    train(_cfg(load_dataset(moved), max_steps=1), run, progress=False)
+    expected = data_summary(tiny_dataset, Triplets(tiny_dataset, _cfg(tiny_dataset)))
+    shutil.rmtree(moved)
+    assert main(["export-weights", str(run), "-o", str(tmp_path / "w.safetensors")]) == 0
+    assert model_card(tmp_path / "w.safetensors")["data"] == expected
+    (run / "data.json").unlink()
+    assert main(["export-weights", str(run), "-o", str(tmp_path / "x.safetensors")]) == 2
+    assert not (tmp_path / "x.safetensors").exists()
+
+
 def test_set_metrics_puts_new_figures_in_the_card_and_keeps_the_tensors(tmp_path):
     """nit set-metrics: the card's figures (and its clips', beside them) replaced, with the note
     of when they were measured; the rest of the card and every tensor as they were."""
