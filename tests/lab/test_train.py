@@ -229,7 +229,7 @@ def test_a_run_from_averaged_weights_says_so_in_its_card(tiny_dataset, tmp_path)
     assert started["averaged"] == shipped["averaged"]
 
 
-def test_weights_export_where_the_dataset_is_not(tiny_dataset, tmp_path):
+def test_weights_export_where_the_dataset_is_not(tiny_dataset, tmp_path, capsys):
     """A run trained on one machine exports on another that lacks its dataset: the run's
     data.json carries the card's account of the data. A run without it (from before data.json)
     and without its dataset gets an error that says why, and no weights file."""
@@ -249,7 +249,10 @@ def test_weights_export_where_the_dataset_is_not(tiny_dataset, tmp_path):
     assert main(["export-weights", str(run), "-o", str(tmp_path / "w.safetensors")]) == 0
     assert model_card(tmp_path / "w.safetensors")["data"] == expected
     (run / "data.json").unlink()
+    capsys.readouterr()
     assert main(["export-weights", str(run), "-o", str(tmp_path / "x.safetensors")]) == 2
+    err = capsys.readouterr().err
+    assert "not an ExtAnny dataset" in err and "has no data.json" in err
     assert not (tmp_path / "x.safetensors").exists()
 
 
