@@ -46,8 +46,8 @@ data: $(STAMP)
 	$(BIN)/nit make-dataset data/extanny-wide --identities 64 --poses 80 --weak-identities 0 --test-identities 2 \
 		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
 		--wide-identities 0.4 --seed 2 --overwrite
-	$(BIN)/nit make-dataset data/extanny-hard --identities 8 --poses 14 --weak-identities 0 --test-identities 6 \
-		--test-poses 12 --extreme-identities 4 --dressed-identities 0 --motion-frames 0 --pose-set hard \
+	$(BIN)/nit make-dataset data/extanny-hard --identities 8 --poses 18 --weak-identities 0 --test-identities 6 \
+		--test-poses 16 --extreme-identities 4 --dressed-identities 0 --motion-frames 0 --pose-set hard \
 		--seed 13 --overwrite
 	$(BIN)/nit make-dataset data/extanny-dval --identities 4 --poses 10 --weak-identities 0 --test-identities 2 \
 		--test-poses 4 --extreme-identities 0 --dressed-identities 6 --motion-frames 0 --seed 17 --overwrite

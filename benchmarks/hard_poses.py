@@ -7,10 +7,13 @@ families.
     python benchmarks/hard_poses.py --run runs/nit-v6      # a run's latest checkpoint
     python benchmarks/hard_poses.py --sheet docs/sheet_hard.png --json docs/eval_hard.json
 
-The set is `data/extanny-hard` (`make data`): 8 regular identities (6 held out), 4 extreme ones, 13
-poses of `poses.HARD_FAMILIES` (overhead, deep squat, seiza, cross-legged, high kick, twist with a
-side bend, stride, sprint, ...), seed 13. No training run reads it: the training sets are seeds 0, 1
-and 2. Choices are made on it; the README's test sets stay the judges.
+The set is `data/extanny-hard` (`make data`): 8 regular identities (6 held out), 4 extreme ones, and
+16 held-out poses: each of `poses.VALIDATION_FAMILIES` once (arms overhead by abduction and by
+flexion, deep squat, kneeling upright, seiza, cross-legged, high kick, twist with a side bend, arms
+folded, stride, sprint, lean back), the T-poses of MPFB's pose library (three rigs) and one random
+pose; seed 13. The triplets are drawn evenly over the poses (4 of each for the held-out identities,
+3 for the extreme ones). No training run reads it: the training sets are seeds 0, 1 and 2. Choices
+are made on it; the README's test sets stay the judges.
 """
 
 import argparse
@@ -51,12 +54,30 @@ def per_part(cases, out_errors, names) -> dict:
     }
 
 
+def even(cases: list, n_poses: int, per_pose: int, seed: int = 0) -> list:
+    """per_pose cases of each of the n_poses held-out poses, drawn with a fixed seed: a family of
+    m poses (the set's cases come in equal numbers per pose) gets m * per_pose."""
+    fam = np.array([c.family for c in cases])
+    rng = np.random.default_rng(seed)
+    keep = []
+    for f in dict.fromkeys(fam):
+        idx = np.flatnonzero(fam == f)
+        m = max(1, round(len(idx) * n_poses / len(cases)))
+        keep += rng.choice(idx, min(len(idx), per_pose * m), replace=False).tolist()
+    return [cases[i] for i in sorted(keep)]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--dataset", default="data/extanny-hard")
     p.add_argument("--weights", help="NIT safetensors (default: the shipped weights)")
     p.add_argument("--run", help="a training run folder: its latest checkpoint")
-    p.add_argument("--max-triplets", type=int, default=60)
+    p.add_argument(
+        "--per-pose",
+        type=int,
+        default=4,
+        help="triplets of each held-out pose (extreme: 3/4 of it)",
+    )
     p.add_argument(
         "--methods",
         default="prior,ff,refined",
@@ -85,8 +106,8 @@ def main() -> None:
     methods = {m: every[m] for m in a.methods.split(",")}
     ds = load_dataset(a.dataset)
     report = {}
-    for which, n in (("pose-test", a.max_triplets), ("extreme", a.max_triplets * 2 // 3)):
-        cases = triplets(ds, which, n)
+    for which, k in (("pose-test", a.per_pose), ("extreme", max(1, a.per_pose * 3 // 4))):
+        cases = even(triplets(ds, which, 10**9), len(ds.meta["test_poses"]), k)
         report[which] = {}
         for name, factory in methods.items():
             errs, cache = [], {}

@@ -27,6 +27,7 @@ def _make_dataset(a: argparse.Namespace) -> None:
         motion_frames=a.motion_frames,
         pose_set=a.pose_set,
         wide_identities=a.wide_identities,
+        girdle=a.girdle,
         overwrite=a.overwrite,
         progress=not a.quiet,
     )
@@ -323,7 +324,16 @@ def add_commands(sub) -> None:
         "--pose-set",
         choices=("families", "hard", "mixed"),
         default="families",
-        help="labelled poses: the families, the hard families at the joint limits, or both",
+        help="labelled poses: the families; the hard validation set (each hard family at the joint "
+        "limits once, MPFB's pose library, then random poses; the first --test-poses held out); "
+        "or families and hard families mixed",
+    )
+    p.add_argument(
+        "--girdle",
+        type=float,
+        default=0.0,
+        help="share of the labelled poses whose shoulder girdle (clavicles, shoulder blades) moves "
+        "with the arms, as real bodies and MPFB's T-poses move it",
     )
     p.add_argument(
         "--wide-identities",

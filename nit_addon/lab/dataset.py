@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from . import poses as P
+from .mpfb_poses import FAMILY as MPFB_FAMILY
+from .mpfb_poses import library_poses
 
 GENERATOR = "nit-extanny 1"
 MAX_PENETRATION_M = 0.015  # deeper self-intersections than this are rejected and re-sampled
@@ -75,14 +77,25 @@ def _round_pose(p: dict[str, float]) -> dict[str, float]:
 POSE_SETS = ("families", "hard", "mixed")
 
 
-def _labelled_poses(rng: np.random.Generator, n: int, pose_set: str = "families") -> list:
+def _labelled_poses(
+    rng: np.random.Generator, n: int, pose_set: str = "families", bone_labels=None
+) -> list:
     """Pose 0 is the reference A-pose. "families": the rest cycle through the families, every
-    third one random; "hard": through the hard families (``poses.HARD_FAMILIES``); "mixed": every
-    third one random, every third one hard, the others families."""
+    third one random; "mixed": every third one random, every third one hard
+    (``poses.HARD_FAMILIES``), the others families; "hard", the hard validation set: each of
+    ``poses.VALIDATION_FAMILIES`` once, then MPFB's pose library (``mpfb_poses``, which needs
+    anny's ``bone_labels``), then random poses; the first test-poses of them are held out."""
     out = [("rest", dict(REST_POSE))]
+    if pose_set == "hard":
+        out += [(f, _round_pose(P.hard_pose(f, rng))) for f in P.VALIDATION_FAMILIES]
+        out += library_poses(bone_labels)
+        out += [("random", _round_pose(P.random_pose(rng))) for _ in range(n - len(out))]
+        if len(out) != n:
+            raise ValueError(f"the hard pose set needs at least {len(out)} poses, got {n}")
+        return out
     fam_i = hard_i = 0
     for k in range(1, n):
-        if pose_set == "hard" or (pose_set == "mixed" and k % 3 == 2):
+        if pose_set == "mixed" and k % 3 == 2:
             fam = P.HARD_FAMILIES[hard_i % len(P.HARD_FAMILIES)]
             hard_i += 1
             out.append((fam, _round_pose(P.hard_pose(fam, rng))))
@@ -95,10 +108,20 @@ def _labelled_poses(rng: np.random.Generator, n: int, pose_set: str = "families"
     return out
 
 
+def _pose_json(family: str, pose) -> dict:
+    """A pose as meta.json records it: its degrees of freedom, or a bone-by-bone pose's source and
+    angles (``poses.BonePose``)."""
+    if isinstance(pose, P.BonePose):
+        return {"family": family} | pose.to_json()
+    return {"family": family, "dofs": pose}
+
+
 def _resample(rng: np.random.Generator, family: str, attempt: int) -> tuple[str, dict]:
+    if family == MPFB_FAMILY:
+        raise RuntimeError("a pose of MPFB's library intersects itself; it has no re-sampling")
     if family == "random" or attempt >= MAX_TRIES // 2:
         return "random", _round_pose(P.random_pose(rng))
-    if family in P.HARD_FAMILIES:
+    if family in P.HARD_FAMILIES + P.VALIDATION_FAMILIES:
         return family, _round_pose(P.hard_pose(family, rng))
     return family, _round_pose(P.family_pose(family, rng))
 
@@ -125,9 +148,15 @@ class _Progress:
             self.bar.close()
 
 
-def _grid(body, check, ids, poses, rng, progress, stats) -> tuple[np.ndarray, list]:
+def _girdled(pose: tuple[str, dict], rng: np.random.Generator | None) -> tuple[str, dict]:
+    """The pose with its shoulder girdle moved (``poses.with_girdle``) when ``rng`` is given."""
+    return pose if rng is None else (pose[0], _round_pose(P.with_girdle(pose[1], rng)))
+
+
+def _grid(body, check, ids, poses, rng, progress, stats, girdle_rng=None) -> tuple:
     """Every identity in every pose, (len(ids) * len(poses), V, 3) identity-major. A pose that makes
-    any identity intersect itself is re-sampled from its family for all of them."""
+    any identity intersect itself is re-sampled from its family for all of them (its shoulder
+    girdle moved again from ``girdle_rng`` where it had been)."""
     poses = list(poses)
     n_i, n_p = len(ids), len(poses)
     verts = body.generate([i for i in ids for _ in poses], [p for _ in ids for _, p in poses])
@@ -139,7 +168,8 @@ def _grid(body, check, ids, poses, rng, progress, stats) -> tuple[np.ndarray, li
             break
         stats["rejected_labelled_poses"] += len(bad)
         for k in bad:
-            poses[k] = _resample(rng, poses[k][0], attempt)
+            had = P.GIRDLE_DOFS[0] in poses[k][1]
+            poses[k] = _girdled(_resample(rng, poses[k][0], attempt), girdle_rng if had else None)
         new = body.generate([i for i in ids for _ in bad], [poses[k][1] for _ in ids for k in bad])
         rows = np.array([a * n_p + k for a in range(n_i) for k in bad])
         verts[rows] = new
@@ -194,6 +224,7 @@ def make_dataset(
     progress: bool = True,
     pose_set: str = "families",
     wide_identities: float = 0.0,
+    girdle: float = 0.0,
 ) -> Path:
     """Generate ExtAnny into the folder ``out``, atomically: it is built beside ``out`` under a
     hidden temporary name and renamed into place only once complete, so a failure or Ctrl-C leaves
@@ -201,7 +232,9 @@ def make_dataset(
 
     pose_set: the labelled poses (see ``_labelled_poses``). wide_identities: the share of the
     labelled identities drawn by ``synth.sample_wide_identity`` (the first ones; which are held out
-    is drawn later, as for the others).
+    is drawn later, as for the others). girdle: the share of the labelled poses (not the rest
+    pose) whose shoulder girdle moves (``poses.with_girdle``), drawn from a generator of its own
+    so that the other draws are those of girdle=0.
 
     The same arguments give byte-identical files. Returns ``out``.
     """
@@ -227,6 +260,8 @@ def make_dataset(
         raise ValueError(f"unknown pose set {pose_set!r}; known: {', '.join(POSE_SETS)}")
     if not 0.0 <= wide_identities <= 1.0:
         raise ValueError(f"wide_identities is a share, in [0, 1]: got {wide_identities}")
+    if not 0.0 <= girdle <= 1.0:
+        raise ValueError(f"girdle is a share, in [0, 1]: got {girdle}")
     if out.exists() and not overwrite:
         raise FileExistsError(
             f"{out} already exists; pass overwrite=True (--overwrite) to replace it"
@@ -259,8 +294,14 @@ def make_dataset(
             else synth.sample_identity(rng, labels)
             for k in range(identities)
         ]
-        lab_poses = _labelled_poses(rng, poses, pose_set)
-        lab_verts, lab_poses = _grid(body, check, lab_ids, lab_poses, rng, bar, stats)
+        lab_poses = _labelled_poses(rng, poses, pose_set, list(body.model.bone_labels))
+        girdle_rng = np.random.default_rng([seed, 15]) if girdle > 0 else None
+        if girdle_rng is not None:
+            lab_poses = [lab_poses[0]] + [
+                _girdled(fp, girdle_rng) if girdle_rng.random() < girdle else fp
+                for fp in lab_poses[1:]
+            ]
+        lab_verts, lab_poses = _grid(body, check, lab_ids, lab_poses, rng, bar, stats, girdle_rng)
         lab_identity = np.repeat(np.arange(identities), poses)
         lab_pose = np.tile(np.arange(poses), identities)
 
@@ -289,6 +330,8 @@ def make_dataset(
         perm = rng.permutation(identities)
         test_id = np.sort(perm[:n_ti])
         test_pose = np.sort(1 + rng.permutation(poses - 1)[:n_tp])
+        if pose_set == "hard":  # every validation family and MPFB's poses held out
+            test_pose = np.arange(1, n_tp + 1)
         is_tid = np.isin(lab_identity, test_id)
         is_tpose = np.isin(lab_pose, test_pose)
         n_lab = len(lab_verts)
@@ -318,12 +361,13 @@ def make_dataset(
                 "motion_frames": motion_frames,
                 "pose_set": pose_set,
                 "wide_identities": wide_identities,
-            },
+            }
+            | ({"girdle": girdle} if girdle else {}),
             "units": "metres; Z up, facing -Y, pelvis (root bone head) at the origin",
             "pose_dofs": "anatomical joint angles in degrees, see nit_addon/poses.py",
             "identities": [i.to_json() for i in lab_ids + weak_ids],
             "labelled_identities": identities,
-            "poses": [{"family": f, "dofs": p} for f, p in lab_poses],
+            "poses": [_pose_json(f, p) for f, p in lab_poses],
             "weak_poses": [
                 {"identity": identities + n // weak_poses_per_identity, "family": f, "dofs": p}
                 for n, (f, p) in enumerate(flat_poses)
@@ -368,7 +412,7 @@ def make_dataset(
                 "set": name,
                 "identities": [i.to_json() for i in ids],
                 "poses": [
-                    {"family": f, "dofs": p, "parent_pose": int(k)}
+                    _pose_json(f, p) | {"parent_pose": int(k)}
                     for (f, p), k in zip(ood_poses, [0, *test_pose.tolist()], strict=True)
                 ],
                 "note": "pose 0 is the rest pose; the others are the parent dataset's test poses",

@@ -16,6 +16,8 @@ body facing -Y, +X the body's left):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -79,17 +81,80 @@ def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * (kx @ kx)
 
 
+# The shoulder girdle (clavicle and shoulder blade), apart from DOFS so that the poses drawn
+# without it stay as they were: a pose holds these keys only where ``with_girdle`` gave them.
+# Elevation lifts the shoulder joint, protraction brings it forward; each is shared between the
+# clavicle and shoulder01 bones (GIRDLE_SHARE), as MPFB's T-poses turn them (10 and 8 degrees).
+GIRDLE_LIMITS: dict[str, tuple[float, float]] = {}
+for _s in SIDES:
+    GIRDLE_LIMITS.update({f"girdle.{_s}.elev": (-10, 35), f"girdle.{_s}.protract": (-20, 25)})
+GIRDLE_DOFS = tuple(GIRDLE_LIMITS)
+GIRDLE_SHARE = (("clavicle", 0.55), ("shoulder01", 0.45))
+
+
 def clip_to_limits(pose: dict[str, float]) -> dict[str, float]:
-    return {k: float(np.clip(pose.get(k, 0.0), *LIMITS[k])) for k in DOFS}
+    out = {k: float(np.clip(pose.get(k, 0.0), *LIMITS[k])) for k in DOFS}
+    return out | {k: float(np.clip(pose[k], *GIRDLE_LIMITS[k])) for k in GIRDLE_DOFS if k in pose}
+
+
+def arm_elevation(pose: dict[str, float], side: str) -> float:
+    """Degrees the upper arm is raised from hanging at the side (90: level, 180: straight up),
+    roughly, from its abduction (-45 hangs, 45 is level) and flexion (90 is level forward)."""
+    return max(pose.get(f"shoulder.{side}.abd", 0.0) + 45.0, pose.get(f"shoulder.{side}.flex", 0.0))
+
+
+def with_girdle(pose: dict[str, float], rng: np.random.Generator) -> dict[str, float]:
+    """The pose with its shoulder girdle moved as a body moves it: raised with the arm (a third
+    of the arm's elevation above 30 degrees: 20 at level, as MPFB's T-pose; the shoulder-blade
+    rhythm), brought forward as the arm crosses the chest, and a shrug or a brace of its own
+    (about 7 degrees either way). Draws from ``rng`` only."""
+    out = dict(pose)
+    for s in SIDES:
+        up = max(0.0, arm_elevation(pose, s) - 30.0) / 3.0
+        across = 0.25 * pose.get(f"shoulder.{s}.horiz", 0.0) + 0.1 * pose.get(
+            f"shoulder.{s}.flex", 0.0
+        )
+        out[f"girdle.{s}.elev"] = up + rng.normal(0.0, 7.0)
+        out[f"girdle.{s}.protract"] = across + rng.normal(0.0, 7.0)
+    return clip_to_limits(out)
+
+
+@dataclass(frozen=True)
+class BonePose:
+    """A pose given bone by bone, as MPFB's pose library stores one (``mpfb_poses``): XYZ Euler
+    angles in radians in each anny bone's own rest frame, the other bones at rest. It has no
+    anatomical degrees of freedom; ``pose_matrices`` poses it exactly."""
+
+    source: str
+    euler: dict[str, tuple[float, float, float]]
+
+    def to_json(self) -> dict:
+        return {
+            "source": self.source,
+            "bone_euler_xyz": {k: list(v) for k, v in self.euler.items()},
+        }
+
+
+def euler_xyz(angles) -> np.ndarray:
+    """Blender's XYZ Euler (radians) -> (3, 3): X applied first, then Y, then Z."""
+    out = np.eye(3)
+    for k, a in enumerate(angles):
+        c, s = np.cos(a), np.sin(a)
+        r = np.eye(3)
+        i, j = ((1, 2), (2, 0), (0, 1))[k]
+        r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+        out = r @ out
+    return out
 
 
 def pose_matrices(
-    poses: list[dict[str, float]], bone_labels: list[str], reference_orientations
+    poses: list[dict[str, float] | BonePose], bone_labels: list[str], reference_orientations
 ) -> torch.Tensor:
     """Anatomical poses -> anny 'local-ref' pose tensor (B, n_bones, 4, 4) float32.
 
     reference_orientations: anny's (n_bones, 3, 3) reference bone orientations (columns are the
-    bone's axes in world space), which give the elbow hinge and the twist axes.
+    bone's axes in world space), which give the elbow hinge and the twist axes. A ``BonePose``'s
+    rotation R in a bone's rest frame B is B R B^T in the world axes that 'local-ref' takes.
     """
     ref = np.asarray(reference_orientations, dtype=np.float64)
     idx = {b: i for i, b in enumerate(bone_labels)}
@@ -100,6 +165,11 @@ def pose_matrices(
         return ref[idx[bone]][:, k]
 
     for n, pose in enumerate(poses):
+        if isinstance(pose, BonePose):
+            for bone, angles in pose.euler.items():
+                b = ref[idx[bone]]
+                out[n, idx[bone], :3, :3] = b @ euler_xyz(angles) @ b.T
+            continue
         p = clip_to_limits(pose)
         rot: dict[
             str, list[np.ndarray]
@@ -136,6 +206,15 @@ def pose_matrices(
             for v in vecs:
                 r = r @ _rotvec_to_matrix(v)
             out[n, idx[bone], :3, :3] = r
+        for s in SIDES:
+            if f"girdle.{s}.elev" not in p:
+                continue
+            up = 1.0 if s == "L" else -1.0  # elevation about each bone's own Z, protraction X
+            for bone, share in GIRDLE_SHARE:
+                b = ref[idx[f"{bone}.{s}"]]
+                angles = np.radians(share * np.array([p[f"girdle.{s}.protract"], 0.0, 0.0]))
+                angles[2] = np.radians(share * up * p[f"girdle.{s}.elev"])
+                out[n, idx[f"{bone}.{s}"], :3, :3] = b @ euler_xyz(angles) @ b.T
     return torch.from_numpy(out.astype(np.float32))
 
 
@@ -326,8 +405,11 @@ def planted_walk(cycle: np.ndarray, repeats: int = 3) -> np.ndarray:
     return clip
 
 
-# Poses at the edges of the joint ranges, harder than the families at full strength: the hard
-# validation set (issue 15) and a share of the training poses. Each is near its limits on purpose.
+# Poses at the edges of the joint ranges, harder than the families at full strength: a share of
+# the training poses (pose set "mixed"). Each is near its limits on purpose. Frozen in this order,
+# so that `make data` rebuilds the sets that the shipped weights trained on: "hands_to_head" was
+# called arms_folded until 2026-12-21 (it lifts the hands to the ears; it intersects most bodies
+# and was always re-sampled).
 HARD_FAMILIES = (
     "overhead",
     "overhead_forward",
@@ -337,16 +419,19 @@ HARD_FAMILIES = (
     "cross_legged",
     "kick_high",
     "twist_bend",
-    "arms_folded",
+    "hands_to_head",
     "stride",
     "sprint",
     "lean_back",
 )
+# The hard validation set's families (pose set "hard"), each once and all held out: the hard
+# families with the forearms folded across the chest in place of hands to the head.
+VALIDATION_FAMILIES = tuple("arms_folded" if f == "hands_to_head" else f for f in HARD_FAMILIES)
 
 
 def hard_pose(family: str, rng: np.random.Generator) -> dict[str, float]:
-    """A pose of a hard family (``HARD_FAMILIES``) at a random strength in [0.8, 1], with 4 degrees
-    of jitter on every joint."""
+    """A pose of a hard family (``HARD_FAMILIES`` or ``VALIDATION_FAMILIES``) at a random
+    strength in [0.8, 1], with 4 degrees of jitter on every joint."""
     s = rng.uniform(0.8, 1.0)
     side, other = ("L", "R") if rng.random() < 0.5 else ("R", "L")
     d = 1.0 if rng.random() < 0.5 else -1.0
@@ -430,8 +515,19 @@ def hard_pose(family: str, rng: np.random.Generator) -> dict[str, float]:
         p |= {f"shoulder.{x}.abd": rng.uniform(-40, 90) for x in SIDES}
         p |= {f"shoulder.{x}.flex": rng.uniform(-30, 90) for x in SIDES}
         p |= {f"elbow.{x}.flex": rng.uniform(0, 120) for x in SIDES}
-    elif family == "arms_folded":  # forearms crossed in front of the chest, elbows up
-        # (hands any nearer the opposite shoulders go through the chest: 20-48 mm on anny bodies)
+    elif family == "arms_folded":  # the forearms level and crossed in front of the chest
+        # (held a hand's breadth off it: any nearer, the hands go through the chest, 20-49 mm on
+        # anny bodies; this clears the widest bodies of the hard set)
+        for x in SIDES:
+            front = 20.0 if x == side else 0.0  # this forearm crosses over the other one
+            p |= {
+                f"shoulder.{x}.abd": -13,
+                f"shoulder.{x}.flex": 36 + 15 * s + front,
+                f"shoulder.{x}.horiz": 14 + 8 * s,
+                f"shoulder.{x}.twist": -(50 + 10 * s),
+                f"elbow.{x}.flex": 69 + 8 * s - front / 3,
+            }
+    elif family == "hands_to_head":  # the hands lifted to the ears, elbows up
         for x in SIDES:
             front = 15.0 if x == side else 0.0
             p |= {
@@ -477,6 +573,7 @@ def hard_pose(family: str, rng: np.random.Generator) -> dict[str, float]:
                 f"shoulder.{x}.abd": rng.uniform(-20, 60),
             }
     else:
-        raise ValueError(f"unknown hard pose family {family!r}; known: {', '.join(HARD_FAMILIES)}")
+        known = ", ".join(dict.fromkeys(HARD_FAMILIES + VALIDATION_FAMILIES))
+        raise ValueError(f"unknown hard pose family {family!r}; known: {known}")
     jitter = {k: rng.normal(0.0, 4.0) for k in DOFS}
     return clip_to_limits({k: p.get(k, 0.0) + jitter[k] for k in DOFS})

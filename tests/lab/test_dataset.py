@@ -212,6 +212,7 @@ def test_hard_poses_and_wide_identities_are_asked_for_and_recorded(tmp_path):
     the identities comes from the wide sampler; meta.json says so."""
     pytest.importorskip("anny")
     from nit_addon.lab import poses as P
+    from nit_addon.lab.mpfb_poses import RIGS
 
     kw = dict(weak_identities=0, extreme_identities=0, dressed_identities=0, motion_frames=0)
     kw |= dict(test_identities=1, test_poses=1, seed=3, progress=False)
@@ -220,16 +221,41 @@ def test_hard_poses_and_wide_identities_are_asked_for_and_recorded(tmp_path):
     )
     fams = [p["family"] for p in ds.meta["poses"]]
     assert any(f in P.HARD_FAMILIES for f in fams) and any(f in P.FAMILIES for f in fams)
+    n_hard = 1 + len(P.VALIDATION_FAMILIES) + len(RIGS) + 1
     hard = load_dataset(
         make_dataset(
-            tmp_path / "hard", identities=4, poses=5, pose_set="hard", wide_identities=0.5, **kw
+            tmp_path / "hard",
+            identities=4,
+            poses=n_hard,
+            pose_set="hard",
+            wide_identities=0.5,
+            **kw | {"test_poses": n_hard - 2},
         )
     )
-    assert all(p["family"] in (*P.HARD_FAMILIES, "random") for p in hard.meta["poses"][1:])
+    fams = [p["family"] for p in hard.meta["poses"]]
+    # each validation family once, then MPFB's library exactly as it is, all held out; one random
+    # pose left to train on
+    assert fams[1 : 1 + len(P.VALIDATION_FAMILIES)] == list(P.VALIDATION_FAMILIES)
+    mpfb = hard.meta["poses"][1 + len(P.VALIDATION_FAMILIES) : -1]
+    assert [p["family"] for p in mpfb] == ["mpfb_t_pose"] * len(RIGS)
+    assert [p["source"] for p in mpfb] == [f"mpfb2/poses/{r}/t-pose.json" for r in RIGS]
+    assert fams[-1] == "random" and hard.meta["test_poses"] == list(range(1, n_hard - 1))
+    with pytest.raises(ValueError, match="the hard pose set needs at least"):
+        make_dataset(tmp_path / "short", identities=4, poses=5, pose_set="hard", **kw)
+    assert not (tmp_path / "short").exists()
     kinds = [i["kind"] for i in hard.meta["identities"]]
     assert kinds[:2] == ["wide", "wide"] and "wide" not in kinds[2:]
     assert hard.meta["arguments"]["pose_set"] == "hard"
+    assert "girdle" not in hard.meta["arguments"]  # a set without it records what it did before
     assert hard.meta["arguments"]["wide_identities"] == 0.5
+    girdled = load_dataset(
+        make_dataset(tmp_path / "girdle", identities=4, poses=7, pose_set="mixed", girdle=1.0, **kw)
+    )
+    assert girdled.meta["arguments"]["girdle"] == 1.0
+    assert all("girdle.L.elev" in p["dofs"] for p in girdled.meta["poses"][1:])
+    assert "girdle.L.elev" not in girdled.meta["poses"][0]["dofs"]  # the rest pose stays at rest
+    with pytest.raises(ValueError, match="girdle is a share"):
+        make_dataset(tmp_path / "g", identities=4, poses=7, girdle=1.5, **kw)
     with pytest.raises(ValueError, match="unknown pose set 'yoga'"):
         make_dataset(tmp_path / "x", identities=4, poses=5, pose_set="yoga", **kw)
     assert not (tmp_path / "x").exists()

@@ -66,7 +66,7 @@ def test_joint_angles_bend_the_anny_skeleton_the_anatomical_way():
     assert bent[1] < joint(rest, "wrist.L")[1]  # the hand comes forward, not backward
 
 
-@pytest.mark.parametrize("family", P.HARD_FAMILIES)
+@pytest.mark.parametrize("family", dict.fromkeys(P.HARD_FAMILIES + P.VALIDATION_FAMILIES))
 def test_hard_poses_reach_the_joint_limits_and_stay_within_them(family):
     for pose in _poses(P.hard_pose, family, seed=1):
         # some joint within a fifth of its range from a limit: at an edge, not a mild pose
@@ -80,3 +80,76 @@ def test_hard_poses_reach_the_joint_limits_and_stay_within_them(family):
 def test_unknown_hard_family_is_named():
     with pytest.raises(ValueError, match="unknown hard pose family 'moonwalk'"):
         P.hard_pose("moonwalk", np.random.default_rng(0))
+
+
+def test_euler_angles_follow_blenders_xyz_order():
+    """MPFB's poses are Blender XYZ Euler angles: X applied first, then Y, then Z (as scipy's
+    extrinsic "xyz")."""
+    from scipy.spatial.transform import Rotation
+
+    a = (0.3, -0.7, 1.1)
+    assert np.allclose(P.euler_xyz(a), Rotation.from_euler("xyz", a).as_matrix())
+
+
+def test_validation_poses_look_like_their_names_on_anny():
+    """On the average anny body: arms folded crosses each hand past the midline with the forearms
+    level in front of the chest, and neither it nor MPFB's T-poses go through the body; each
+    T-pose (default, game-engine and CMU rigs) holds the hands out level with the shoulders."""
+    pytest.importorskip("anny")
+    from nit_addon.lab.mpfb_poses import RIGS, library_poses
+    from nit_addon.lab.synth import BodyModel, CollisionCheck, Identity
+
+    body = BodyModel()
+    check = CollisionCheck(body.template)
+    part = np.array(body.template.part_names)[body.template.part_labels]
+    rng = np.random.default_rng(0)
+    folded = [P.hard_pose("arms_folded", rng) for _ in range(3)]
+    tposes = [p for _, p in library_poses(list(body.model.bone_labels))]
+    assert len(tposes) == len(RIGS)
+    v = body.generate([Identity({}, {})] * 6, folded + tposes)
+    assert check.depth(v).max() < 0.015
+    hand = {s: v[:, part == f"hand.{s}"].mean(axis=1) for s in "LR"}  # (6, 3) each
+    upper = {s: v[:, part == f"upperarm.{s}"].mean(axis=1) for s in "LR"}
+    chest = v[:, part == "chest"].mean(axis=1)
+    f = slice(0, 3)
+    assert (hand["L"][f, 0] < 0).all() and (hand["R"][f, 0] > 0).all()  # past the midline
+    assert (np.abs(hand["L"][f, 2] - chest[f, 2]) < 0.12).all()  # at the chest's height
+    assert (hand["L"][f, 1] < chest[f, 1] - 0.1).all()  # in front of it (the body faces -Y)
+    t = slice(3, 6)
+    for s, out in (("L", 1), ("R", -1)):
+        assert (out * hand[s][t, 0] > 0.6).all()  # the arms spread: hands 0.6 m out or more
+        assert (np.abs(hand[s][t, 2] - upper[s][t, 2]) < 0.06).all()  # level with the upper arm
+
+
+def test_the_shoulder_girdle_moves_only_where_asked_and_lifts_with_the_arm():
+    """A pose without girdle keys leaves the clavicles and shoulder blades at rest (the sets drawn
+    before them are unchanged); with_girdle raises them more as the arm rises, within limits, and
+    its elevation lifts the shoulder joint (checked on anny's joints)."""
+    anny = pytest.importorskip("anny")
+    import torch
+
+    m = anny.Anny().to(torch.float32)
+    labels = list(m.bone_labels)
+    ref = m.reference_bone_orientations.numpy()
+    rest = dict.fromkeys(P.DOFS, 0.0)
+    girdle = [labels.index(f"{b}.{s}") for b, _ in P.GIRDLE_SHARE for s in P.SIDES]
+    plain = P.pose_matrices([rest | {"shoulder.L.abd": 120.0}], labels, ref)[0]
+    assert torch.equal(plain[girdle], torch.eye(4).expand(len(girdle), 4, 4))
+    rng = np.random.default_rng(0)
+    low = [P.with_girdle(rest, rng)["girdle.L.elev"] for _ in range(200)]
+    high = [
+        P.with_girdle(rest | {"shoulder.L.abd": 130.0}, rng)["girdle.L.elev"] for _ in range(200)
+    ]
+    assert np.mean(high) > np.mean(low) + 20
+    for pose in (P.with_girdle(P.random_pose(rng), rng) for _ in range(50)):
+        for k in P.GIRDLE_DOFS:
+            assert P.GIRDLE_LIMITS[k][0] <= pose[k] <= P.GIRDLE_LIMITS[k][1]
+
+    def shoulder(pose, s):
+        mats = P.pose_matrices([pose], labels, ref)
+        with torch.no_grad():
+            return m(pose_parameters=mats)["bone_poses"][0, labels.index(f"upperarm01.{s}"), :3, 3]
+
+    lifted = rest | {k: 0.0 for k in P.GIRDLE_DOFS} | {"girdle.L.elev": 20.0, "girdle.R.elev": 20.0}
+    for s in P.SIDES:
+        assert float(shoulder(lifted, s)[2] - shoulder(rest, s)[2]) > 0.02
