@@ -31,12 +31,15 @@ assets: $(STAMP)
 # The datasets (the default ExtAnny, whose test sets the README reports, the larger labelled set
 # nit-v4 and nit-v5 train on, a small one whose extreme identities validate the refinement's gate,
 # the set with wide identities and hard poses nit-v6 and nit-v7 train on, the hard validation
-# set, and a validation set of dressed identities that chose where refined results stand), and
+# set, a validation set of dressed identities that chose where refined results stand, and the set
+# like the wide one whose poses move the shoulder girdle, nit-v10's), and
 # the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1
 # from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4, nit-v6 from nit-v5,
 # nit-v7 from 0.7 nit-v6 + 0.3 nit-v5 (the weights shipped until 2026-12-19), nit-v8 from
-# 0.5 nit-v7 + 0.5 that average (the weights shipped until late on 2026-12-21, runs/nit-v7/shipped);
-# the shipped weights are 0.5 nit-v8 + 0.5 runs/nit-v7/shipped (see the README).
+# 0.5 nit-v7 + 0.5 that average (the weights shipped until late on 2026-12-21, runs/nit-v7/shipped),
+# nit-v10 from 0.5 nit-v8 + 0.5 runs/nit-v7/shipped (shipped until the evening of 2026-12-21,
+# runs/nit-v8/shipped) on the set whose shoulder girdles move; the shipped weights are 0.5 nit-v10 +
+# 0.5 runs/nit-v8/shipped (see the README).
 data: $(STAMP)
 	$(BIN)/nit make-dataset data/extanny --seed 0 --overwrite
 	$(BIN)/nit make-dataset data/extanny-train --identities 64 --poses 96 --weak-identities 0 --test-identities 2 \
@@ -51,12 +54,16 @@ data: $(STAMP)
 		--seed 13 --overwrite
 	$(BIN)/nit make-dataset data/extanny-dval --identities 4 --poses 10 --weak-identities 0 --test-identities 2 \
 		--test-poses 4 --extreme-identities 0 --dressed-identities 6 --motion-frames 0 --seed 17 --overwrite
+	$(BIN)/nit make-dataset data/extanny-girdle --identities 64 --poses 80 --weak-identities 0 --test-identities 2 \
+		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
+		--wide-identities 0.4 --girdle 0.6 --seed 3 --overwrite
 
 V4_STEPS ?= 6678
 V5_STEPS ?= 9652
 V6_STEPS ?= 7387
 V7_STEPS ?= 4966
 V8_STEPS ?= 3087
+V10_STEPS ?= 2200
 train: $(STAMP)
 	$(BIN)/nit train --config configs/nit-v1.json --out runs/nit-v1 --max-steps 6301
 	$(BIN)/nit export-weights runs/nit-v1 -o runs/nit-v1/nit-v1.safetensors
@@ -78,11 +85,15 @@ train: $(STAMP)
 	$(BIN)/nit export-weights runs/nit-v8 -o runs/nit-v8/nit-v8.safetensors
 	$(BIN)/nit export-weights runs/nit-v8 -o runs/nit-v8/shipped.safetensors \
 		--average-with runs/nit-v7/shipped.safetensors --average-weight 0.5
-	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v8/shipped.safetensors --max-triplets 40 \
+	$(BIN)/nit train --config configs/nit-v10.json --out runs/nit-v10 --max-steps $(V10_STEPS)
+	$(BIN)/nit export-weights runs/nit-v10 -o runs/nit-v10/nit-v10.safetensors
+	$(BIN)/nit export-weights runs/nit-v10 -o runs/nit-v10/shipped.safetensors \
+		--average-with runs/nit-v8/shipped.safetensors --average-weight 0.5
+	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v10/shipped.safetensors --max-triplets 40 \
 		--json docs/eval.json --plot docs/curve.png --sheet docs/sheet.png
-	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v8/shipped.safetensors --set motion --json docs/eval.json
-	$(BIN)/nit export-weights runs/nit-v8 -o nit_addon/assets/nit_weights.safetensors --metrics docs/eval.json \
-		--average-with runs/nit-v7/shipped.safetensors --average-weight 0.5
+	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v10/shipped.safetensors --set motion --json docs/eval.json
+	$(BIN)/nit export-weights runs/nit-v10 -o nit_addon/assets/nit_weights.safetensors --metrics docs/eval.json \
+		--average-with runs/nit-v8/shipped.safetensors --average-weight 0.5
 
 # The ablations of the README (one core each; resumable like any run): the paper's base (offsets on the
 # source) at the shipped run's budget, and the supervision levels at 1,500 steps; then their errors.
