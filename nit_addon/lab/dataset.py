@@ -168,8 +168,9 @@ def _grid(body, check, ids, poses, rng, progress, stats, girdle_rng=None) -> tup
             break
         stats["rejected_labelled_poses"] += len(bad)
         for k in bad:
+            new_pose = _resample(rng, poses[k][0], attempt)  # (refuses MPFB's, first)
             had = P.GIRDLE_DOFS[0] in poses[k][1]
-            poses[k] = _girdled(_resample(rng, poses[k][0], attempt), girdle_rng if had else None)
+            poses[k] = _girdled(new_pose, girdle_rng if had else None)
         new = body.generate([i for i in ids for _ in bad], [poses[k][1] for _ in ids for k in bad])
         rows = np.array([a * n_p + k for a in range(n_i) for k in bad])
         verts[rows] = new
@@ -234,7 +235,8 @@ def make_dataset(
     labelled identities drawn by ``synth.sample_wide_identity`` (the first ones; which are held out
     is drawn later, as for the others). girdle: the share of the labelled poses (not the rest
     pose) whose shoulder girdle moves (``poses.with_girdle``), drawn from a generator of its own
-    so that the other draws are those of girdle=0.
+    (a set with girdle=0 is the set made before the girdle existed; a girdle that makes a pose
+    intersect re-samples it from the main generator, so the draws after it differ).
 
     The same arguments give byte-identical files. Returns ``out``.
     """

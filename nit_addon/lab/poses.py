@@ -147,6 +147,12 @@ def euler_xyz(angles) -> np.ndarray:
     return out
 
 
+def _in_world(frame: np.ndarray, angles) -> np.ndarray:
+    """(3, 3): an XYZ Euler turn in a bone's rest frame (columns: its axes in world space) as the
+    world-axis rotation that anny's 'local-ref' pose takes, B R B^T."""
+    return frame @ euler_xyz(angles) @ frame.T
+
+
 def pose_matrices(
     poses: list[dict[str, float] | BonePose], bone_labels: list[str], reference_orientations
 ) -> torch.Tensor:
@@ -167,8 +173,7 @@ def pose_matrices(
     for n, pose in enumerate(poses):
         if isinstance(pose, BonePose):
             for bone, angles in pose.euler.items():
-                b = ref[idx[bone]]
-                out[n, idx[bone], :3, :3] = b @ euler_xyz(angles) @ b.T
+                out[n, idx[bone], :3, :3] = _in_world(ref[idx[bone]], angles)
             continue
         p = clip_to_limits(pose)
         rot: dict[
@@ -210,11 +215,11 @@ def pose_matrices(
             if f"girdle.{s}.elev" not in p:
                 continue
             up = 1.0 if s == "L" else -1.0  # elevation about each bone's own Z, protraction X
+            protract, elev = p[f"girdle.{s}.protract"], p[f"girdle.{s}.elev"]
             for bone, share in GIRDLE_SHARE:
-                b = ref[idx[f"{bone}.{s}"]]
-                angles = np.radians(share * np.array([p[f"girdle.{s}.protract"], 0.0, 0.0]))
-                angles[2] = np.radians(share * up * p[f"girdle.{s}.elev"])
-                out[n, idx[f"{bone}.{s}"], :3, :3] = b @ euler_xyz(angles) @ b.T
+                k = idx[f"{bone}.{s}"]
+                turn = np.radians([share * protract, 0.0, share * up * elev])
+                out[n, k, :3, :3] = _in_world(ref[k], turn)
     return torch.from_numpy(out.astype(np.float32))
 
 
