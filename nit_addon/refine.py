@@ -21,7 +21,9 @@ an identity I, both in the canonical frame (facing -Y, pelvis at the origin):
    ``source_at_rest``, which the cycle reads too); the shipped rig's bone turns that skin it onto
    S are fitted, and the identity is skinned with them about its own joints (``skinning``); half
    of it (RIG_REST_SHARE) from both bodies taken to anny's own rest first
-   (``skinning.rest_route``).
+   (``skinning.rest_route``). The rig's rest of the source is S_I settled into the space of
+   anny's bodies (``skinning.settled_rest``), which takes out an articulation no body has at rest;
+   the cycle keeps S_I as read.
 
 The network's result is ``(1 - w) (direct + mirrored) / 2 + w cycle``, with w = 1/2 min(1, (gate
 / d) ** GATE_POWER) and d the mean distance in mm between the network's answer (direct and
@@ -46,7 +48,8 @@ route (a posed identity, a source the rig does not carry) is placed by ``Stance`
 
 Cost: four network passes, one factorisation of the source's mesh (for the reverse question's
 prior), one Poisson solve on the identity's, already factorised, the rig's three fits, an inverse
-skinning and the source's anny rest (about 0.35 s).
+skinning, the source's rest settled (five fits and inverse skinnings, 0.19 s) and its anny rest
+(about 0.55 s).
 """
 
 from __future__ import annotations
@@ -351,9 +354,12 @@ def answers(
     )
     if not resting:
         return Routes(direct, mirrored, cycle, None)
-    # the rig route: each source's bone turns from its body at rest (s_in_i), on the identity,
-    # from the bodies as read (the reference pose) and from anny's own rest (``rig_route``)
-    turns = [skinning.bone_turns(src, rest) for src, rest in zip(sources, s_in_i, strict=True)]
+    # the rig route: each source's bone turns from its body at rest settled into the space of
+    # bodies (``skinning.settled_rest``; the cycle keeps s_in_i, its surface as read), on the
+    # identity, from the bodies as read (the reference pose) and from anny's own rest
+    # (``rig_route``)
+    settled = [skinning.settled_rest(src, rest) for src, rest in zip(sources, s_in_i, strict=True)]
+    turns = [skinning.bone_turns(src, rest) for src, rest in zip(sources, settled, strict=True)]
     heads = skinning.joints(identity)  # once for the chunk's sources
     skinned = np.stack([skinning.skinned(identity, tr, heads) for tr in turns])
     fitted = np.array([tr.residual_mm <= RIG_MAX_RESIDUAL_MM for tr in turns])
@@ -362,7 +368,7 @@ def answers(
     from_rest = np.stack(
         [
             skinning.rest_route(src, skinning.anny_rest(rest), own)
-            for src, rest in zip(sources, s_in_i, strict=True)
+            for src, rest in zip(sources, settled, strict=True)
         ]
     )
     return Routes(direct, mirrored, cycle, skinned, fitted, from_rest)

@@ -32,6 +32,10 @@ own vertices (``joints``). So:
    reference turns it implies are undone, and the source's turns are carried to the identity
    through both bodies' orientations: 2.3-4.4 mm with the true rest. The refinement takes half its
    rig route from here (``refine.RIG_REST_SHARE``).
+6. **The source's rest, settled** (``settled_rest``): the network's reading of a source at rest
+   carries an articulation error (each bone's fitted turn 1.9 degrees off the true rest's), which
+   both rig routes carry to the identity. Taken into the space of anny's bodies in the reference
+   pose (``assets/body_space.npz``) a few times, with its own surface, it is 1.0 degree off.
 
 Without the network's rest (the rig's shape fitted together with the turns) the turns absorb the
 build: a fit 2.4 mm from the source on pose-test, posed onto the source's own true rest body 8-17
@@ -51,6 +55,7 @@ from .template import ASSETS
 
 HEADS_PATH = ASSETS / "head_regressor.npz"
 FRAMES_PATH = ASSETS / "rest_frames.npz"
+BODY_SPACE_PATH = ASSETS / "body_space.npz"
 
 # body vertices the fit compares: on 40 hard, extreme and pose-test triplets the route was 10.38 /
 # 10.49 / 10.49 mm with 1,500 / 3,000 / 6,000 of them (0.11 / 0.13 / 0.22 s with the skinning)
@@ -65,6 +70,16 @@ MIN_DOMINATED = 12  # a bone with fewer such vertices starts with its parent's r
 # after 1 / 2 / 3 for the neutral body, up to 0.73 / 0.12 / 0.02 (mean) for extreme and wide ones
 # after 2 / 3 / 4
 REST_STEPS = 3
+# ``settled_rest``'s steps: on the four validation sets (20 triplets each; the rig route from anny's
+# rest alone, mm) 7.13 as read, 6.06 / 5.97 / 5.94 / 5.99 after 3 / 5 / 8 / 12 (the skinned route
+# 7.74 -> 7.25 / 7.14 / 7.05 / 7.00); 0.13 / 0.19 / 0.27 s for 3 / 5 / 8
+SETTLE_STEPS = 5
+# a body whose own surface at rest lies further than this (mean mm over the space's vertices) from
+# the space of bodies is not one it holds, and its rest is left as read: bare regular anny bodies
+# 1.1-3.0 mm, extreme ones 5.6-11.1, dressed ones 7.8-14.2. Settling gains on extreme sources (the
+# default transfer 16.7 -> 15.2 mm, 24 triplets) and loses a little on dressed ones (21.9 -> 22.3,
+# 12), so the bound only keeps out bodies further than both
+BODY_SPACE_MAX_MM = 12.0
 
 
 class _RigTables(NamedTuple):
@@ -203,11 +218,15 @@ def _cross_sum(u: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 def bone_turns(
-    posed: np.ndarray, rest: np.ndarray, steps: int = FIT_STEPS, heads: np.ndarray | None = None
+    posed: np.ndarray,
+    rest: np.ndarray,
+    steps: int = FIT_STEPS,
+    heads: np.ndarray | None = None,
+    start: Turns | None = None,
 ) -> Turns:
     """The rig's bone turns that skin ``rest`` (V, 3, the same body at rest, about its robust
     ``joints``: it is the network's reading) onto ``posed`` (V, 3): ``steps`` damped Gauss-Newton
-    steps from the Kabsch start."""
+    steps from the Kabsch start, or from ``start`` (turns fitted to a rest near this one)."""
     t = _tables()
     posed = np.asarray(posed, dtype=np.float64)
     rest = np.asarray(rest, dtype=np.float64)
@@ -215,10 +234,13 @@ def bone_turns(
     x, target = rest[t.subset], posed[t.subset]
     w, below = t.fit_weights, t.fit_below
     nb = len(t.parents)
-    rotation, root = _start(posed, rest), heads[0]
-    root = root + (
-        target - _skin(x, w, rotation, _posed_heads(rotation, heads, root), heads)[0]
-    ).mean(0)
+    if start is not None:
+        rotation, root = start.rotation, start.root
+    else:
+        rotation, root = _start(posed, rest), heads[0]
+        root = root + (
+            target - _skin(x, w, rotation, _posed_heads(rotation, heads, root), heads)[0]
+        ).mean(0)
     for _ in range(steps):
         ph = _posed_heads(rotation, heads, root)
         v, arm = _skin(x, w, rotation, ph, heads)
@@ -302,6 +324,59 @@ def reference_turns(frames: np.ndarray) -> np.ndarray:
     reading of a source at rest, that frame put the route 2-11 mm further off."""
     u = _frames_arrays()["reference"]
     return u[0].T @ u @ np.swapaxes(frames, -1, -2)
+
+
+class _BodySpace(NamedTuple):
+    kept: np.ndarray  # (k,) the template's vertices that the space is on (its first coarser level)
+    mean: np.ndarray  # (k, 3) float64
+    q: np.ndarray  # (3k, c) float64 orthonormal: the components, and a small move and turn
+    up: object  # (V, k) scipy sparse: the template's up-sampling from those vertices
+
+
+@cache
+def _body_space() -> _BodySpace:
+    from .template import load_template
+
+    with np.load(BODY_SPACE_PATH) as z:
+        mean = z["mean"].astype(np.float64)
+        basis = z["basis"].astype(np.float64)
+    t = load_template()
+    axes = np.eye(3)
+    rigid = [np.broadcast_to(e, mean.shape) for e in axes] + [np.cross(e, mean) for e in axes]
+    q, _ = np.linalg.qr(np.stack([b.ravel() for b in [*basis, *rigid]], 1))
+    return _BodySpace(np.asarray(t.arrays["kept_1"], dtype=np.intp), mean, q, t.levels[1].up)
+
+
+def settled_rest(posed: np.ndarray, rest: np.ndarray, steps: int = SETTLE_STEPS) -> np.ndarray:
+    """(V, 3) float64: a (V, 3) body's rest as read (``rest``: the refinement's reading of it at
+    rest, for the ``posed`` body), settled into the space of anny's bodies in the reference pose
+    (``assets/body_space.npz``; ``build_rig.build_body_space``).
+
+    The reading's error is an articulation as much as a shape: each bone's turn fitted from it is
+    1.9 degrees off the turn fitted from the true rest (four validation sets). Each step fits the
+    turns from the rest so far, takes the posed body's own surface back to rest through them
+    (``unposed``), and moves it by the smooth field (the template's up-sampling) that puts its
+    coarse vertices on their nearest body of the space (with any small move and turn): an
+    articulation that no anny body has at rest is taken out, and the body's own surface kept.
+    After SETTLE_STEPS the turns are 1.0 degree off. ``rest`` comes back as it is where the
+    posed body is not one the space holds (BODY_SPACE_MAX_MM) or a blend cannot be undone."""
+    space = _body_space()
+    posed = np.asarray(posed, dtype=np.float64)
+    out = np.asarray(rest, dtype=np.float64)
+    turns = None
+    for _ in range(steps):
+        heads = joints(out, robust=True)
+        # after the first fit, one step from the last turns (the rest has moved little)
+        turns = bone_turns(posed, out, FIT_STEPS if turns is None else 1, heads, turns)
+        own = unposed(posed, turns, heads)
+        if not np.isfinite(own).all():
+            return np.asarray(rest, dtype=np.float64)
+        coarse = own[space.kept] - space.mean
+        move = (space.q @ (space.q.T @ coarse.ravel())).reshape(coarse.shape) - coarse
+        if 1000.0 * np.linalg.norm(move, axis=1).mean() > BODY_SPACE_MAX_MM:
+            return np.asarray(rest, dtype=np.float64)
+        out = own + space.up @ move
+    return out
 
 
 class AnnyRest(NamedTuple):

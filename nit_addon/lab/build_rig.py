@@ -21,8 +21,8 @@ import torch
 
 from ..files import atomic_path
 from ..prior import polar_rotation
-from ..skinning import FRAMES_PATH, HEADS_PATH, head_weights, rest_frames
-from ..template import ASSETS
+from ..skinning import BODY_SPACE_PATH, FRAMES_PATH, HEADS_PATH, head_weights, rest_frames
+from ..template import ASSETS, load_template
 from .poses import pose_matrices
 from .synth import BodyModel, sample_extreme_identity, sample_identity, sample_wide_identity
 
@@ -49,6 +49,14 @@ HEAD_RIDGE_ROBUST = 1e-2
 # 2.86 / 4.14 mm on 8 triplets of each validation set against 3.08 / 6.65 / 4.58 / 7.51 without
 FRAMES_SUPPORT = 2048
 FRAMES_RIDGE = 1e-6
+# the space of bodies in the reference pose that settles a source's rest (``skinning.settled_rest``):
+# principal components of that many anny bodies, on the template's first coarser level. On the four
+# validation sets (20 triplets each, the rig route from anny's rest alone; a scratch space of
+# 3,000 bodies, 2026-12-22): 16 / 24 / 32 / 48 / 64 / 128 components 6.80 / - / 6.44 / - / 6.52 /
+# 6.64 mm after one settling step, and 6.11 / 6.07 / 6.17 with 24 / 32 / 48 after five (the source
+# as read: 7.13); at full resolution 32 and 64 components did no better (6.20, 6.43)
+BODY_SPACE_BODIES = 3000
+BODY_SPACE_COMPONENTS = 32
 
 
 def rest_bodies(bm: BodyModel, n_regular: int, n_extreme: int, seed: int):
@@ -306,6 +314,52 @@ def build(out: Path, n_components: int = N_COMPONENTS) -> dict:
     return stats
 
 
+def build_body_space(
+    out: Path = BODY_SPACE_PATH, n: int = BODY_SPACE_BODIES, k: int = BODY_SPACE_COMPONENTS
+) -> dict:
+    """Fit and save the space of bodies in the reference pose (``skinning.settled_rest``): the
+    mean and the first ``k`` principal components of ``n`` anny bodies there (regular, extreme
+    and wide identities; the datasets' rest, the root head at the origin), on the vertices the
+    template keeps at its first coarser level. Returns how well it holds bodies it was not built
+    from, and how far it puts a posed body (the gate, ``skinning.BODY_SPACE_MAX_MM``)."""
+    t0 = time.time()
+    bm = BodyModel()
+    kept = np.asarray(load_template().arrays["kept_1"], dtype=np.int64)
+
+    def coarse(ids):
+        return np.concatenate(
+            [reference_bodies(bm, ids[s : s + 256])[0][:, kept] for s in range(0, len(ids), 256)]
+        )
+
+    x = coarse(frames_identities(bm, n * 6 // 10, n // 10, n - n * 7 // 10, seed=2))
+    mean = x.mean(0)
+    _, s, vt = np.linalg.svd((x - mean).reshape(len(x), -1), full_matrices=False)
+    scale = s[:k] / np.sqrt(len(x))  # each component's standard deviation, metres
+    held = coarse(frames_identities(bm, 120, 40, 40, seed=3)) - mean
+    flat = held.reshape(len(held), -1)
+    res = np.linalg.norm((flat - (flat @ vt[:k].T) @ vt[:k]).reshape(held.shape), axis=2)
+    stats = {
+        "bodies": len(x),
+        "components": k,
+        "vertices": len(kept),
+        "variance_kept": round(float((s[:k] ** 2).sum() / (s**2).sum()), 6),
+        "heldout_mm_regular_extreme_or_wide": [
+            round(float(1000 * res[:120].mean()), 3),
+            round(float(1000 * res[120:].mean()), 3),
+        ],
+    }
+    meta = {"anny_version": bm.anny_version, "stats": stats}
+    with atomic_path(out) as tmp:
+        np.savez_compressed(
+            tmp,
+            mean=mean.astype(np.float32),
+            basis=(vt[:k].reshape(k, -1, 3) * scale[:, None, None]).astype(np.float16),
+            meta_json=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+        )
+    stats["seconds"] = round(time.time() - t0, 1)
+    return stats
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=RIG_PATH)
@@ -320,12 +374,21 @@ def main(argv=None) -> None:
         action="store_true",
         help="rebuild only the rest-orientation regressor (assets/rest_frames.npz)",
     )
+    p.add_argument(
+        "--body-space-only",
+        action="store_true",
+        help="rebuild only the space of bodies in the reference pose (assets/body_space.npz)",
+    )
     a = p.parse_args(argv)
+    if a.body_space_only:
+        print(json.dumps(build_body_space(), indent=1))
+        return
     if not (a.heads_only or a.frames_only):
         print(json.dumps(build(a.out, a.components), indent=1))
     if not a.frames_only:
         print(json.dumps(build_head_regressor(), indent=1))
     print(json.dumps(build_rest_frames(), indent=1))
+    print(json.dumps(build_body_space(), indent=1))
 
 
 if __name__ == "__main__":

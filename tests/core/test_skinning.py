@@ -259,3 +259,67 @@ def test_the_rest_route_gives_a_body_its_own_pose_back(samples):
     posed = skinning.skinned(bruno.body, _pose(3), bruno.heads)
     got = skinning.rest_route(posed, bruno, bruno)
     assert np.linalg.norm(got - posed, axis=1).mean() < 5e-4
+
+
+def _turn_error_deg(a: skinning.Turns, b: skinning.Turns) -> float:
+    """Mean angle in degrees between two fits' bone turns."""
+    r = a.rotation @ np.swapaxes(b.rotation, 1, 2)
+    return float(np.degrees(np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1, 1))).mean())
+
+
+def _sample_posed(samples, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(a sample identity at rest, canonical; the same body skinned into a frame of Ada's walk)."""
+    from nit_addon.placement import to_canonical
+
+    rest = to_canonical(np.asarray(samples["rest"][name], dtype=np.float64))[0]
+    walk = np.asarray(samples["walk"][12], dtype=np.float64)
+    turns = skinning.bone_turns(walk, np.asarray(samples["rest"]["Ada"], dtype=np.float64))
+    return rest, to_canonical(skinning.skinned(rest, turns))[0]
+
+
+def test_settling_takes_out_an_articulation_that_no_body_has_at_rest(samples):
+    """A rest body leant by a random 3-degree turn of every bone, settled into the space of bodies
+    for its posed body, comes back nearer its own articulation: the turns fitted from it 4.4 ->
+    2.7-3.0 degrees off the true rest's, the body 16-17 -> 10-11 mm off it (the three samples)."""
+    from nit_addon.prior import rotation_from_vector
+
+    for name in samples["rest"]:
+        rest, posed = _sample_posed(samples, name)
+        true = skinning.bone_turns(posed, rest)
+        rng = np.random.default_rng(0)
+        lean = rotation_from_vector(rng.normal(scale=np.radians(3), size=true.rotation.shape[:2]))
+        leant = skinning.skinned(rest, skinning.Turns(lean, skinning.joints(rest)[0], 0.0))
+        settled = skinning.settled_rest(posed, leant)
+        before = _turn_error_deg(skinning.bone_turns(posed, leant), true)
+        after = _turn_error_deg(skinning.bone_turns(posed, settled), true)
+        assert after < 0.75 * before, (name, before, after)
+        far, near = mean_vertex_error_mm(leant, rest), mean_vertex_error_mm(settled, rest)
+        assert near < 0.7 * far, (name, far, near)
+
+
+def test_settling_the_networks_reading_of_a_source_brings_its_turns_nearer(samples):
+    """The use it is made for: the refinement's rest of a posed source (``refine.source_at_rest``),
+    settled, gives turns nearer the true rest's (1.5-2.2 -> 1.0-1.1 degrees on the samples)."""
+    from nit_addon import load_model
+    from nit_addon.refine import read_at_rest, source_at_rest
+
+    model = load_model()
+    for name in samples["rest"]:
+        rest, posed = _sample_posed(samples, name)
+        true = skinning.bone_turns(posed, rest)
+        read = source_at_rest(posed, read_at_rest(model, posed))
+        settled = skinning.settled_rest(posed, read)
+        before = _turn_error_deg(skinning.bone_turns(posed, read), true)
+        after = _turn_error_deg(skinning.bone_turns(posed, settled), true)
+        assert after < 0.8 * before, (name, before, after)
+
+
+def test_a_rest_the_space_holds_stays_nearly_where_it_is(samples):
+    """Settling the true rest changes it little (0.9-1.4 mm on the samples: the space's own
+    residual, smoothed), and a body the space does not hold (under 4 cm of noise, over
+    BODY_SPACE_MAX_MM from it) keeps the rest it was given, exactly."""
+    for name in samples["rest"]:
+        rest, posed = _sample_posed(samples, name)
+        assert mean_vertex_error_mm(skinning.settled_rest(posed, rest), rest) < 2.0
+        noisy = posed + np.random.default_rng(0).normal(scale=0.04, size=posed.shape)
+        assert np.array_equal(skinning.settled_rest(noisy, rest), rest)
