@@ -428,9 +428,11 @@ def unposed_identity(net: NIT, identity: np.ndarray) -> np.ndarray | None:
     that the network and the rig route read best. On 15 validation cases (an ExtAnny identity in
     a training pose, a source in a held-out one) the default transfer was 10.4 mm from the truth
     from the posed identity, 7.7 from it unposed, 7.9 from the network's reading itself, and 6.3
-    from the identity's true rest body."""
+    from the identity's true rest body. The reading is settled into the space of bodies first
+    (``skinning.settled_rest``), as a source's is: on the posed-identity triplets of two
+    validation sets (16 each) 10.08 -> 8.75 and 7.08 -> 6.03 mm."""
     body = np.asarray(identity, dtype=np.float64)
-    rest = read_at_rest(net, body)
+    rest = skinning.settled_rest(body, read_at_rest(net, body))
     turns = skinning.bone_turns(body, rest)
     if not turns.residual_mm <= RIG_MAX_RESIDUAL_MM:
         return None
