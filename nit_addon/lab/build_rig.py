@@ -49,12 +49,13 @@ HEAD_RIDGE_ROBUST = 1e-2
 # 2.86 / 4.14 mm on 8 triplets of each validation set against 3.08 / 6.65 / 4.58 / 7.51 without
 FRAMES_SUPPORT = 2048
 FRAMES_RIDGE = 1e-6
-# the space of bodies in the reference pose that settles a source's rest (``skinning.settled_rest``):
-# principal components of that many anny bodies, on the template's first coarser level. On the four
-# validation sets (20 triplets each, the rig route from anny's rest alone; a scratch space of
-# 3,000 bodies, 2026-12-22): 16 / 24 / 32 / 48 / 64 / 128 components 6.80 / - / 6.44 / - / 6.52 /
-# 6.64 mm after one settling step, and 6.11 / 6.07 / 6.17 with 24 / 32 / 48 after five (the source
-# as read: 7.13); at full resolution 32 and 64 components did no better (6.20, 6.43)
+# the space of bodies in the reference pose that settles a source's rest
+# (``skinning.settled_rest``): principal components of that many anny bodies, on the template's
+# first coarser level. On the four validation sets (20 triplets each, the rig route from anny's
+# rest alone, mm; a scratch space of 3,000 bodies made the same way, 2026-12-22): 16 / 32 / 64 /
+# 128 components 6.80 / 6.44 / 6.52 / 6.64 after one settling step, and 24 / 32 / 48 components
+# 6.11 / 6.07 / 6.17 after five (the source as read: 7.13); at full resolution 64 and 128 did no
+# better (6.43, 6.51) at 14 MB and more
 BODY_SPACE_BODIES = 3000
 BODY_SPACE_COMPONENTS = 32
 
