@@ -122,8 +122,9 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     """By hand: the direct answer, the mirrored one, and deformation transfer from the reverse
     answers (the source's body in the identity's pose: at rest, read with the neutral body as the
     pose source) to the source, the last weighted by the rest gate; those with the rig route
-    (the identity skinned with the bone turns read from the source and that reverse answer, as
-    given and from both bodies at anny's rest), by RIG_WEIGHT; then stood rigidly on the route from
+    (the identity skinned with the bone turns read from the source and that reverse answer
+    settled into the space of bodies, as given and from both bodies at anny's rest), by
+    RIG_WEIGHT; then stood rigidly on the route from
     anny's rest and moved halfway to where ``placement.Stance`` stands it."""
     from nit_addon import skinning
     from nit_addon.geometry import mean_vertex_error_mm, procrustes_align
@@ -162,10 +163,10 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     answer, cycle = 0.5 * (direct + mirrored), deformation_transfer(src_in_ident, src, ident)
     # the cycle's share
     w = 0.5 * min(1.0, (GATE_REST_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
-    from_rest = skinning.rest_route(
-        src, skinning.anny_rest(src_in_ident), skinning.anny_rest(ident)
-    )
-    rig = (1 - RIG_REST_SHARE) * skinning.transfer(src, src_in_ident, ident)
+    # the rig routes start from that rest settled into the space of bodies; the cycle from it
+    settled = skinning.settled_rest(src, src_in_ident)
+    from_rest = skinning.rest_route(src, skinning.anny_rest(settled), skinning.anny_rest(ident))
+    rig = (1 - RIG_REST_SHARE) * skinning.transfer(src, settled, ident)
     rig = rig + RIG_REST_SHARE * from_rest
     network = (1 - w) * answer + w * cycle
     # stood rigidly on the route from anny's rest, then halfway to where Stance places it
