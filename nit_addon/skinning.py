@@ -362,7 +362,7 @@ def settled_rest(posed: np.ndarray, rest: np.ndarray, steps: int = SETTLE_STEPS)
     posed body is not one the space holds (BODY_SPACE_MAX_MM) or a blend cannot be undone."""
     space = _body_space()
     posed = np.asarray(posed, dtype=np.float64)
-    out = np.asarray(rest, dtype=np.float64)
+    given = out = np.asarray(rest, dtype=np.float64)
     turns = None
     for _ in range(steps):
         heads = joints(out, robust=True)
@@ -370,11 +370,11 @@ def settled_rest(posed: np.ndarray, rest: np.ndarray, steps: int = SETTLE_STEPS)
         turns = bone_turns(posed, out, FIT_STEPS if turns is None else 1, heads, turns)
         own = unposed(posed, turns, heads)
         if not np.isfinite(own).all():
-            return np.asarray(rest, dtype=np.float64)
+            return given
         coarse = own[space.kept] - space.mean
         move = (space.q @ (space.q.T @ coarse.ravel())).reshape(coarse.shape) - coarse
         if 1000.0 * np.linalg.norm(move, axis=1).mean() > BODY_SPACE_MAX_MM:
-            return np.asarray(rest, dtype=np.float64)
+            return given
         out = own + space.up @ move
     return out
 

@@ -322,7 +322,7 @@ def build_body_space(
     mean and the first ``k`` principal components of ``n`` anny bodies there (regular, extreme
     and wide identities; the datasets' rest, the root head at the origin), on the vertices the
     template keeps at its first coarser level. Returns how well it holds bodies it was not built
-    from, and how far it puts a posed body (the gate, ``skinning.BODY_SPACE_MAX_MM``)."""
+    from (mean mm from their nearest body of the space)."""
     t0 = time.time()
     bm = BodyModel()
     kept = np.asarray(load_template().arrays["kept_1"], dtype=np.int64)

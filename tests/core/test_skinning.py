@@ -263,10 +263,9 @@ def test_the_rest_route_gives_a_body_its_own_pose_back(samples):
 
 def _turn_error_deg(a: skinning.Turns, b: skinning.Turns) -> float:
     """Mean angle in degrees between two fits' bone turns."""
-    r = a.rotation @ np.swapaxes(b.rotation, 1, 2)
-    return float(
-        np.degrees(np.arccos(np.clip((np.trace(r, axis1=1, axis2=2) - 1) / 2, -1, 1))).mean()
-    )
+    from nit_addon.lab.build_rig import _angle_deg
+
+    return float(_angle_deg(a.rotation, b.rotation).mean())
 
 
 def _sample_posed(samples, name: str) -> tuple[np.ndarray, np.ndarray]:
