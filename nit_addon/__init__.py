@@ -19,8 +19,8 @@ register it once a process; ``register(vertices, faces)`` -> ``Registration`` (`
 Inputs and files: ``body`` (a checked body, so that nothing checks it twice), ``read_mesh``,
 ``read_template_mesh``, ``write_mesh``, ``write_pc2``, ``atomic_path``, ``load_template``,
 ``load_samples``. Weights: ``load_model``, ``save_model``, ``new_model``, ``model_card``.
-Errors: ``TopologyError``, ``UnitsError``, ``WeightsError`` (all ValueError). Constants:
-``nit_addon.defaults``, re-exported here.
+Errors: ``TopologyError``, ``UnitsError``, ``WeightsError``, ``AssetError`` (all ValueError).
+Constants: ``nit_addon.defaults``, re-exported here.
 
 Importing this package needs nothing beyond the standard library; numpy is imported on first use of
 a function, torch on first use of the network, and nothing here ever imports bpy, anny, matplotlib
@@ -86,6 +86,7 @@ _LAZY = {
     "atomic_path": "files",
     "cannot_write_in": "files",
     "load_template": "template",
+    "AssetError": "template",
     "load_samples": "samples",
 }
 
@@ -107,6 +108,7 @@ def __dir__():
 __all__ = [
     "ACCEPTED_COUNTS_TEXT",
     "ACCEPTED_VERTEX_COUNTS",
+    "AssetError",
     "Body",
     "DEFAULT_FINETUNE_MODE",
     "DEFAULT_FINETUNE_STEPS",

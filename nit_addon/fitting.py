@@ -32,7 +32,7 @@ import torch
 
 from . import landmarks
 from .surface import Surface, face_normals, vertex_normals
-from .template import ASSETS, load_template
+from .template import ASSETS, load_template, read_asset
 
 RIG_PATH = ASSETS / "rig.npz"
 PLANE_SIGMA = 0.06  # steps with a smaller Geman-McClure scale measure point-to-plane
@@ -82,8 +82,9 @@ class Rig:
     """The shipped rig as torch tensors; ``pose`` gives its vertices (all, or ``subset``)."""
 
     def __init__(self, path=RIG_PATH):
-        with np.load(path) as z:
-            a = {k: z[k] for k in z.files}
+        a = read_asset(
+            path, ("mean", "basis", "heads_mean", "heads_basis", "parents", "skin_indices")
+        )
         self.mean = torch.from_numpy(a["mean"].astype(np.float32))
         self.basis = torch.from_numpy(a["basis"].astype(np.float32))
         self.heads_mean = torch.from_numpy(a["heads_mean"].astype(np.float32))

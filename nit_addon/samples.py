@@ -6,9 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
-from .template import ASSETS
+from .template import ASSETS, read_asset
 
 SAMPLES_PATH = ASSETS / "samples.npz"
 
@@ -18,10 +16,10 @@ def load_samples(path: Path = SAMPLES_PATH) -> dict:
     a source checkout and the Python package, not in the Blender extension."""
     if not Path(path).is_file():
         raise FileNotFoundError(f"no sample characters at {path}: they come with a source checkout")
-    with np.load(path) as z:
-        meta = json.loads(z["meta_json"].tobytes().decode())
-        return {
-            "rest": {n: z[f"rest_{n}"] for n in meta["characters"]},
-            "walk": z["walk"],
-            "meta": meta,
-        }
+    z = read_asset(path, ("meta_json", "walk"))
+    meta = json.loads(z["meta_json"].tobytes().decode())
+    return {
+        "rest": {n: z[f"rest_{n}"] for n in meta["characters"]},
+        "walk": z["walk"],
+        "meta": meta,
+    }

@@ -51,7 +51,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .prior import polar_rotation, rotation_from_vector, skew
-from .template import ASSETS
+from .template import ASSETS, read_asset
 
 HEADS_PATH = ASSETS / "head_regressor.npz"
 FRAMES_PATH = ASSETS / "rest_frames.npz"
@@ -114,9 +114,9 @@ def _tables() -> _RigTables:
     from .fitting import load_rig
 
     rig = load_rig()
-    with np.load(HEADS_PATH) as z:
-        heads = [head_weights(z[k]) for k in ("weights", "weights_robust")]
-        head_indices = z["indices"].astype(np.intp)
+    z = read_asset(HEADS_PATH, ("weights", "weights_robust", "indices"))
+    heads = [head_weights(z[k]) for k in ("weights", "weights_robust")]
+    head_indices = z["indices"].astype(np.intp)
     weights = rig.weights.double().numpy()
     parents = np.asarray(rig.parents)
     nb = len(parents)
@@ -297,12 +297,12 @@ def unposed(posed: np.ndarray, turns: Turns, heads: np.ndarray) -> np.ndarray:
 
 @cache
 def _frames_arrays() -> dict:
-    with np.load(FRAMES_PATH) as z:
-        return {
-            "indices": z["indices"].astype(np.intp),
-            "weights": z["weights"].astype(np.float64),
-            "reference": z["reference"].astype(np.float64),
-        }
+    z = read_asset(FRAMES_PATH, ("indices", "weights", "reference"))
+    return {
+        "indices": z["indices"].astype(np.intp),
+        "weights": z["weights"].astype(np.float64),
+        "reference": z["reference"].astype(np.float64),
+    }
 
 
 def rest_frames(body: np.ndarray, arrays: dict | None = None) -> np.ndarray:
@@ -337,9 +337,9 @@ class _BodySpace(NamedTuple):
 def _body_space() -> _BodySpace:
     from .template import load_template
 
-    with np.load(BODY_SPACE_PATH) as z:
-        mean = z["mean"].astype(np.float64)
-        basis = z["basis"].astype(np.float64)
+    z = read_asset(BODY_SPACE_PATH, ("mean", "basis"))
+    mean = z["mean"].astype(np.float64)
+    basis = z["basis"].astype(np.float64)
     t = load_template()
     axes = np.eye(3)
     rigid = [np.broadcast_to(e, mean.shape) for e in axes] + [np.cross(e, mean) for e in axes]

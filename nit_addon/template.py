@@ -22,7 +22,56 @@ ASSETS = Path(__file__).parent / "assets"
 TEMPLATE_PATH = ASSETS / "template.npz"
 N_VERTICES = N_TEMPLATE_VERTICES
 N_FACES = 27420
-__all__ = ["N_BASE_MESH_VERTICES", "N_FACES", "N_VERTICES", "Level", "Template", "load_template"]
+__all__ = [
+    "N_BASE_MESH_VERTICES",
+    "N_FACES",
+    "N_VERTICES",
+    "AssetError",
+    "Level",
+    "Template",
+    "load_template",
+    "read_asset",
+]
+
+# what rebuilds each shipped .npz asset (they are committed, so normally nothing does)
+_BUILDS = {
+    "template.npz": "python -m nit_addon.lab.build_assets",
+    "rig.npz": "python -m nit_addon.lab.build_rig",
+    "head_regressor.npz": "python -m nit_addon.lab.build_rig --heads-only",
+    "rest_frames.npz": "python -m nit_addon.lab.build_rig --frames-only",
+    "body_space.npz": "python -m nit_addon.lab.build_rig --body-space-only",
+    "samples.npz": "python -m nit_addon.lab.samples",
+}
+
+
+class AssetError(ValueError):
+    """A shipped asset that is missing, damaged or of another version: the install is incomplete."""
+
+
+def read_asset(path: str | Path, keys: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Every array of an .npz asset, read whole (so a damaged file fails here, on its checksums,
+    and not halfway through a transfer) and never unpickled. Raises AssetError that names the file,
+    what is wrong with it (missing, unreadable, or without one of ``keys``) and what mends it."""
+    import zipfile
+
+    path = Path(path)
+    mend = "reinstall NIT"
+    if path.name in _BUILDS:
+        mend += f", or rebuild it with `{_BUILDS[path.name]}`"
+    if not path.is_file():
+        raise AssetError(f"NIT's asset {path.name} is missing (no file at {path}); {mend}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            a = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise AssetError(f"NIT's asset {path} is damaged and cannot be read ({e}); {mend}") from e
+    missing = [k for k in keys if k not in a]
+    if missing:
+        raise AssetError(
+            f"NIT's asset {path} is not the one this version reads (it lacks "
+            f"{', '.join(missing)}); {mend}"
+        )
+    return a
 
 
 @dataclass(frozen=True)
@@ -76,16 +125,9 @@ class Template:
 
 @cache
 def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
-    """Load and cache the template assets. Raises FileNotFoundError with the command that builds
-    them."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(
-            f"template assets not found at {path}; build them with "
-            "`python -m nit_addon.lab.build_assets` (needs `pip install .[train]`)"
-        )
-    with np.load(path) as z:
-        a = {k: z[k] for k in z.files}
+    """Load and cache the template assets. Raises AssetError (a ValueError) that says what is
+    wrong with a missing or damaged file and the command that builds it."""
+    a = read_asset(path, ("meta_json", "neutral_vertices", "faces"))
     meta = json.loads(a["meta_json"].tobytes().decode())
     neutral = a["neutral_vertices"]
     parts = a["part_labels"].astype(np.int64)

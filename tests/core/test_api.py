@@ -4,6 +4,7 @@ import torch
 from core_kit import posed_bruno
 
 from nit_addon import (
+    AssetError,
     WeightsError,
     load_model,
     model_card,
@@ -49,6 +50,68 @@ def test_missing_corrupt_and_foreign_weights_are_named(tmp_path, shipped_model):
     (tmp_path / "mismatch.safetensors").write_bytes(bytes(data))
     with pytest.raises(WeightsError, match="does not match"):
         load_model(tmp_path / "mismatch.safetensors")
+
+
+@pytest.fixture
+def shipped_asset(tmp_path, monkeypatch):
+    """A copy of one of the rig route's shipped assets that a test may damage, read in place of the
+    shipped one (its cache emptied before and after)."""
+    from nit_addon import skinning
+
+    caches = (skinning._tables, skinning._frames_arrays, skinning._body_space)
+
+    def use(attribute: str):
+        copy = tmp_path / getattr(skinning, attribute).name
+        copy.write_bytes(getattr(skinning, attribute).read_bytes())
+        monkeypatch.setattr(skinning, attribute, copy)
+        for c in caches:
+            c.cache_clear()
+        return copy
+
+    yield use
+    monkeypatch.undo()
+    for c in caches:
+        c.cache_clear()
+
+
+@pytest.mark.parametrize(
+    "attribute, damage, message",
+    [
+        ("BODY_SPACE_PATH", "flip", "body_space.npz is damaged"),
+        ("HEADS_PATH", "truncate", "head_regressor.npz is damaged"),
+        ("FRAMES_PATH", "remove", "rest_frames.npz is missing"),
+    ],
+)
+def test_a_damaged_asset_is_named_and_the_inputs_are_kept(
+    samples, shipped_model, shipped_asset, attribute, damage, message
+):
+    model, _ = shipped_model
+    src, ident = _pair(samples)
+    src_before, ident_before = src.copy(), ident.copy()
+    path = shipped_asset(attribute)
+    data = bytearray(path.read_bytes())
+    if damage == "flip":  # inside a stored array: its checksum no longer holds
+        data[len(data) // 2 : len(data) // 2 + 64] = bytes(64)
+        path.write_bytes(bytes(data))
+    elif damage == "truncate":
+        path.write_bytes(bytes(data[: len(data) // 3]))
+    else:
+        path.unlink()
+    with pytest.raises(AssetError, match=message) as e:
+        transfer(src, ident, model=model)
+    assert "reinstall NIT, or rebuild it with `python -m nit_addon.lab.build_rig" in str(e.value)
+    assert np.array_equal(src, src_before) and np.array_equal(ident, ident_before)
+
+
+def test_an_asset_of_another_version_is_named(tmp_path):
+    from nit_addon.template import read_asset
+
+    np.savez(tmp_path / "body_space.npz", mean=np.zeros((3, 3)))
+    with pytest.raises(AssetError, match="lacks basis.*--body-space-only"):
+        read_asset(tmp_path / "body_space.npz", ("mean", "basis"))
+    (tmp_path / "pickled.npz").write_bytes(b"PK\x03\x04 not really a zip")
+    with pytest.raises(AssetError, match="pickled.npz is damaged.*reinstall NIT$"):
+        read_asset(tmp_path / "pickled.npz")
 
 
 @pytest.mark.parametrize("refine", [False, True])
