@@ -164,6 +164,13 @@ def _train(a: argparse.Namespace) -> None:
         d.setdefault("model", {})["base"] = a.base
     summary = train(TrainConfig.from_dict(d), a.out, progress=not a.quiet)
     print(json.dumps({k: v for k, v in summary.items() if k != "checksums"}))
+    if summary["out_of_time"] and d.get("max_steps") is not None:
+        # a chain of runs (make train) must not go on from a run cut short by its clock
+        raise RuntimeError(
+            f"{a.out} stopped at its time limit ({d['max_minutes']} minutes) at step "
+            f"{summary['global_step']} of {d['max_steps']}; run the same command again to resume "
+            "it from its checkpoint"
+        )
 
 
 def _export(a: argparse.Namespace) -> None:

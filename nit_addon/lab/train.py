@@ -362,6 +362,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
 
     # already there: nothing to do
     stopped = cfg.max_steps is not None and global_step >= cfg.max_steps
+    timed_out = False
     epoch = start_epoch
     while epoch < cfg.epochs and not stopped:
         rows = triplets.at_epoch(epoch)
@@ -435,7 +436,7 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
             if out_of_time or out_of_steps or global_step % cfg.checkpoint_every == 0 or done_epoch:
                 save(epoch + 1 if done_epoch else epoch, 0 if done_epoch else b + 1)
             if out_of_time or out_of_steps:
-                stopped = True
+                stopped, timed_out = True, out_of_time and not out_of_steps
                 break
         epoch += 1
     if bar is not None:
@@ -454,4 +455,10 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
         gc.collect()
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()
-    return {"global_step": global_step, "epoch": epoch, "checksums": sums, "stopped_early": stopped}
+    return {
+        "global_step": global_step,
+        "epoch": epoch,
+        "checksums": sums,
+        "stopped_early": stopped,
+        "out_of_time": timed_out,  # stopped by max_minutes before max_steps and the last epoch
+    }

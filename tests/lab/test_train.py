@@ -278,3 +278,21 @@ def test_set_metrics_puts_new_figures_in_the_card_and_keeps_the_tensors(tmp_path
         k: v for k, v in before.items() if not k.startswith("metrics")
     }
     assert _checksum(load_model(out)) == _checksum(load_model())
+
+
+def test_a_run_cut_short_by_its_clock_fails_and_resumes(tiny_dataset, tmp_path, capsys):
+    """`nit train --max-steps N` stopped by max_minutes before step N exits with an error that says
+    so (a chain of runs, as `make train`, must not go on from it); the same command resumes it."""
+    from nit_addon.cli import main
+
+    run = tmp_path / "run"
+    args = ["train", "--dataset", str(tiny_dataset.path), "--out", str(run), "--batch-size", "4"]
+    args += ["--max-steps", "3", "--quiet"]
+    assert main([*args, "--max-minutes", "1e-9"]) == 2  # one step, then out of time
+    err = capsys.readouterr().err
+    assert "stopped at its time limit (1e-09 minutes) at step 1 of 3" in err
+    assert "run the same command again" in err
+    assert main([*args, "--max-minutes", "1e-9"]) == 2
+    assert "at step 2 of 3" in capsys.readouterr().err
+    assert main(args) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["global_step"] == 3
