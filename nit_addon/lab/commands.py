@@ -28,6 +28,7 @@ def _make_dataset(a: argparse.Namespace) -> None:
         pose_set=a.pose_set,
         wide_identities=a.wide_identities,
         girdle=a.girdle,
+        dressed=a.dressed,
         overwrite=a.overwrite,
         progress=not a.quiet,
     )
@@ -341,6 +342,13 @@ def add_commands(sub) -> None:
         default=0.0,
         help="share of the labelled poses whose shoulder girdle (clavicles, shoulder blades) moves "
         "with the arms, as real bodies and MPFB's T-poses move it",
+    )
+    p.add_argument(
+        "--dressed",
+        type=float,
+        default=0.0,
+        help="share of the labelled identities that wear garments (skirt, backpack, hat, jacket), "
+        "so that training sees clothed pose sources",
     )
     p.add_argument(
         "--wide-identities",

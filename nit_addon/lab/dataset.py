@@ -153,15 +153,34 @@ def _girdled(pose: tuple[str, dict], rng: np.random.Generator | None) -> tuple[s
     return pose if rng is None else (pose[0], _round_pose(P.with_girdle(pose[1], rng)))
 
 
+def _dress(ids: list, share: float, rng: np.random.Generator) -> None:
+    """Put a garment layer on ``share`` of the identities (in place): one garment, or two half the
+    time, of ``synth.GARMENTS``."""
+    from .synth import GARMENTS
+
+    for ident in ids:
+        if rng.random() < share:
+            picks = {GARMENTS[rng.integers(len(GARMENTS))]}
+            if rng.random() < 0.5:
+                picks.add(GARMENTS[rng.integers(len(GARMENTS))])
+            ident.garments = tuple(sorted(picks))
+
+
 def _grid(body, check, ids, poses, rng, progress, stats, girdle_rng=None) -> tuple:
     """Every identity in every pose, (len(ids) * len(poses), V, 3) identity-major. A pose that makes
     any identity intersect itself is re-sampled from its family for all of them (its shoulder
-    girdle moved again from ``girdle_rng`` where it had been)."""
+    girdle moved again from ``girdle_rng`` where it had been). Only the bare identities are
+    checked where some are dressed: a garment is a layer over the body, and a skirt between the
+    thighs or a backpack under a raised arm is not a body intersecting itself."""
     poses = list(poses)
     n_i, n_p = len(ids), len(poses)
     verts = body.generate([i for i in ids for _ in poses], [p for _ in ids for _, p in poses])
     progress.update(len(verts))
-    depth = check.depth(verts).reshape(n_i, n_p).max(axis=0)
+    bare = np.array([not i.garments for i in ids])
+    checked = bare if bare.any() else np.ones(n_i, dtype=bool)
+    grid = verts.reshape(n_i, n_p, *verts.shape[1:])
+    depth = check.depth(grid[checked].reshape(-1, *verts.shape[1:]))
+    depth = depth.reshape(-1, n_p).max(axis=0)
     bad = [k for k in np.flatnonzero(depth > MAX_PENETRATION_M) if poses[k][0] != "rest"]
     for attempt in range(MAX_TRIES):
         if not bad:
@@ -174,7 +193,10 @@ def _grid(body, check, ids, poses, rng, progress, stats, girdle_rng=None) -> tup
         new = body.generate([i for i in ids for _ in bad], [poses[k][1] for _ in ids for k in bad])
         rows = np.array([a * n_p + k for a in range(n_i) for k in bad])
         verts[rows] = new
-        d = check.depth(new).reshape(n_i, len(bad)).max(axis=0)
+        d = check.depth(
+            new.reshape(n_i, len(bad), *new.shape[1:])[checked].reshape(-1, *new.shape[1:])
+        )
+        d = d.reshape(-1, len(bad)).max(axis=0)
         bad = [k for k, dk in zip(bad, d, strict=True) if dk > MAX_PENETRATION_M]
     _still_bad(len(bad), "labelled poses")
     return verts, poses
@@ -226,6 +248,7 @@ def make_dataset(
     pose_set: str = "families",
     wide_identities: float = 0.0,
     girdle: float = 0.0,
+    dressed: float = 0.0,
 ) -> Path:
     """Generate ExtAnny into the folder ``out``, atomically: it is built beside ``out`` under a
     hidden temporary name and renamed into place only once complete, so a failure or Ctrl-C leaves
@@ -236,7 +259,10 @@ def make_dataset(
     is drawn later, as for the others). girdle: the share of the labelled poses (not the rest
     pose) whose shoulder girdle moves (``poses.with_girdle``), drawn from a generator of its own
     (a set with girdle=0 is the set made before the girdle existed; a girdle that makes a pose
-    intersect re-samples it from the main generator, so the draws after it differ).
+    intersect re-samples it from the main generator, so the draws after it differ). dressed: the
+    share of the labelled identities that wear a garment layer (one of ``synth.GARMENTS``, or two),
+    drawn from a generator of its own (dressed=0 is the set made before), so that a network
+    trains on clothed bodies as pose sources, targets and truths.
 
     The same arguments give byte-identical files. Returns ``out``.
     """
@@ -264,6 +290,8 @@ def make_dataset(
         raise ValueError(f"wide_identities is a share, in [0, 1]: got {wide_identities}")
     if not 0.0 <= girdle <= 1.0:
         raise ValueError(f"girdle is a share, in [0, 1]: got {girdle}")
+    if not 0.0 <= dressed <= 1.0:
+        raise ValueError(f"dressed is a share, in [0, 1]: got {dressed}")
     if out.exists() and not overwrite:
         raise FileExistsError(
             f"{out} already exists; pass overwrite=True (--overwrite) to replace it"
@@ -296,6 +324,8 @@ def make_dataset(
             else synth.sample_identity(rng, labels)
             for k in range(identities)
         ]
+        if dressed > 0:
+            _dress(lab_ids, dressed, np.random.default_rng([seed, 19]))
         lab_poses = _labelled_poses(rng, poses, pose_set, list(body.model.bone_labels))
         girdle_rng = np.random.default_rng([seed, 15]) if girdle > 0 else None
         if girdle_rng is not None:
@@ -364,7 +394,8 @@ def make_dataset(
                 "pose_set": pose_set,
                 "wide_identities": wide_identities,
             }
-            | ({"girdle": girdle} if girdle else {}),
+            | ({"girdle": girdle} if girdle else {})
+            | ({"dressed": dressed} if dressed else {}),
             "units": "metres; Z up, facing -Y, pelvis (root bone head) at the origin",
             "pose_dofs": "anatomical joint angles in degrees, see nit_addon/poses.py",
             "identities": [i.to_json() for i in lab_ids + weak_ids],

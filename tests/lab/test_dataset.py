@@ -259,3 +259,27 @@ def test_hard_poses_and_wide_identities_are_asked_for_and_recorded(tmp_path):
     with pytest.raises(ValueError, match="unknown pose set 'yoga'"):
         make_dataset(tmp_path / "x", identities=4, poses=5, pose_set="yoga", **kw)
     assert not (tmp_path / "x").exists()
+
+
+def test_dressed_training_identities_change_only_their_own_bodies(tmp_path):
+    """dressed=SHARE puts garments on that share of the labelled identities from a generator of its
+    own: the undressed identities' bodies, the poses and the identities' shapes are those of the set
+    made without it, and a dressed identity's bodies differ only where its garments are."""
+    pytest.importorskip("anny")
+    kw = dict(identities=6, poses=4, weak_identities=0, extreme_identities=0, dressed_identities=0)
+    kw |= dict(motion_frames=0, test_identities=1, test_poses=1, seed=5, progress=False)
+    bare = load_dataset(make_dataset(tmp_path / "bare", **kw))
+    worn = load_dataset(make_dataset(tmp_path / "worn", dressed=0.5, **kw))
+    assert worn.meta["arguments"]["dressed"] == 0.5 and "dressed" not in bare.meta["arguments"]
+    assert worn.meta["poses"] == bare.meta["poses"]
+    garments = [i.get("garments", []) for i in worn.meta["identities"]]
+    assert any(garments) and not all(garments)
+    for k, (a, b) in enumerate(zip(bare.meta["identities"], worn.meta["identities"], strict=True)):
+        assert a["phenotypes"] == b["phenotypes"] and a["local_changes"] == b["local_changes"]
+        moved = np.abs(bare.vertices[bare.identity == k] - worn.vertices[worn.identity == k])
+        if garments[k]:
+            assert moved.max() > 0.005 and (moved.max(axis=(0, 2)) < 1e-6).mean() > 0.3
+        else:
+            assert moved.max() == 0.0
+    with pytest.raises(ValueError, match="dressed is a share"):
+        make_dataset(tmp_path / "d", dressed=-0.1, **kw)
