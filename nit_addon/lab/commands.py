@@ -432,7 +432,16 @@ def add_commands(sub) -> None:
     p.add_argument(
         "--set",
         action="append",
-        choices=["pose-test", "id-test", "extreme", "dressed", "self", "posed-identity", "motion"],
+        choices=[
+            "pose-test",
+            "id-test",
+            "extreme",
+            "dressed",
+            "dressed-source",
+            "self",
+            "posed-identity",
+            "motion",
+        ],
         help="repeat for several; default all",
     )
     p.add_argument("--max-triplets", type=int, default=200)

@@ -41,6 +41,7 @@ SETS = ("pose-test", "id-test", "extreme", "dressed")
 VALIDATION = "validation"  # for choosing test-time settings; shares no body with SETS
 SELF = "self"  # self-consistency: a body as both its own pose source and identity
 POSED_IDENTITY = "posed-identity"  # the identity given in another pose than its rest
+DRESSED_SOURCE = "dressed-source"  # a clothed body as the pose source, a bare identity the target
 
 
 @dataclass
@@ -69,7 +70,10 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
     identity, so the truth is the source itself (issue 15: it should come back within 1-2 mm).
     posed-identity: pose-test's triplets with the identity given in a training pose instead of
     its rest (one per triplet, in turn), as a character is often given (``nit evaluate`` leaves
-    the oracle out of it: its deformation transfer needs the identity at rest).
+    the oracle out of it: its deformation transfer needs the identity at rest). dressed-source:
+    the dressed set's roles swapped, a clothed body in a held-out pose as the pose source and a
+    held-out bare identity at rest as the target (a scan or a capture of a clothed actor is
+    such a source).
     """
     meta = ds.meta
     tids, tposes = meta["test_identities"], meta["test_poses"]
@@ -133,30 +137,34 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
                         meta["poses"][p]["family"],
                     )
                 )
-    elif which in ("extreme", "dressed"):
+    elif which in ("extreme", "dressed", DRESSED_SOURCE):
         from .dataset import load_dataset
 
-        sub = load_dataset(ds.path / which)
+        swapped = which == DRESSED_SOURCE
+        sub = load_dataset(ds.path / ("dressed" if swapped else which))
         for b in range(len(sub.meta["identities"])):
             for j, pose in enumerate(sub.meta["poses"]):
                 if j == 0:
                     continue
                 for a in tids:
                     k = pose["parent_pose"]
+                    ood = sub.vertices[sub.find(b, j)], sub.vertices[sub.find(b, 0)]
+                    bare = v[ds.find(a, k)], v[ds.find(a, 0)]
+                    src, ident = (ood, bare) if swapped else (bare, ood)
                     out.append(
                         Triplet(
-                            v[ds.find(a, k)],
-                            v[ds.find(a, 0)],
-                            sub.vertices[sub.find(b, 0)],
-                            sub.vertices[sub.find(b, j)],
-                            (which, b),
+                            src[0],
+                            src[1],
+                            ident[1],
+                            ident[0],
+                            ("main", a) if swapped else (which, b),
                             pose["family"],
                         )
                     )
     else:
         raise ValueError(
             f"unknown evaluation set {which!r}; known: "
-            f"{', '.join((*SETS, VALIDATION, SELF, POSED_IDENTITY))}"
+            f"{', '.join((*SETS, VALIDATION, SELF, POSED_IDENTITY, DRESSED_SOURCE))}"
         )
     if not out:
         raise ValueError(

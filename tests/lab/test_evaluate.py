@@ -109,3 +109,16 @@ def test_the_table_holds_sets_that_ran_different_methods():
     assert len(lines) == 2 + 3
     assert lines[3] == "| oracle deformation transfer | 1.0 / 1.0 (1.0) | – |"
     assert lines[4] == "| NIT | – | 1.0 / 1.0 (1.0) |"
+
+
+def test_the_dressed_source_set_swaps_the_dressed_sets_roles(tiny_dataset):
+    """dressed-source: a clothed body posed is the pose source, a bare held-out identity the target;
+    the same bodies as the dressed set's, roles swapped."""
+    from nit_addon.lab.evaluate import triplets
+
+    dressed, swapped = triplets(tiny_dataset, "dressed"), triplets(tiny_dataset, "dressed-source")
+    assert swapped and len(swapped) == len(dressed)
+    for d, s in zip(dressed, swapped, strict=True):
+        assert np.array_equal(s.source, d.truth) and np.array_equal(s.source_rest, d.identity)
+        assert np.array_equal(s.identity, d.source_rest) and np.array_equal(s.truth, d.source)
+        assert s.identity_key[0] == "main" and s.family == d.family
