@@ -189,13 +189,22 @@ def load_registration(path) -> Registration:
     a file that is not one (nothing in it runs: arrays only, no pickles)."""
     import io
     import zipfile
+    import zlib
 
     src = io.BytesIO(path) if isinstance(path, bytes | bytearray) else path
     try:
         with np.load(src, allow_pickle=False) as z:
             a = {k: z[k] for k in z.files}
         meta = json.loads(a["meta_json"].tobytes().decode())
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as e:
+    except (
+        OSError,
+        ValueError,
+        KeyError,
+        EOFError,
+        NotImplementedError,
+        zipfile.BadZipFile,
+        zlib.error,
+    ) as e:
         raise ValueError(
             f"{path if not isinstance(path, bytes) else 'data'} is not a NIT "
             f"registration file ({e})"

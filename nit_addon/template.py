@@ -48,29 +48,42 @@ class AssetError(ValueError):
     """A shipped asset that is missing, damaged or of another version: the install is incomplete."""
 
 
+class _Asset(dict):
+    """An asset's arrays by name; a name it lacks raises AssetError, not KeyError."""
+
+    def __init__(self, arrays: dict, path: Path, mend: str):
+        super().__init__(arrays)
+        self._path, self._mend = path, mend
+
+    def lacks(self, *keys: str) -> AssetError:
+        return AssetError(
+            f"NIT's asset {self._path} is not the one this version reads (it lacks "
+            f"{', '.join(keys)}); {self._mend}"
+        )
+
+    def __missing__(self, key):
+        raise self.lacks(key)
+
+
 def read_asset(path: str | Path, keys: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
     """Every array of an .npz asset, read whole (so a damaged file fails here, on its checksums,
     and not halfway through a transfer) and never unpickled. Raises AssetError that names the file,
-    what is wrong with it (missing, unreadable, or without one of ``keys``) and what mends it."""
-    import zipfile
-
+    what is wrong with it (missing, unreadable, or without one of ``keys``, or later without any
+    name asked of it) and what mends it."""
     path = Path(path)
     mend = "reinstall NIT"
     if path.name in _BUILDS:
-        mend += f", or rebuild it with `{_BUILDS[path.name]}`"
+        mend += f", or rebuild it with `{_BUILDS[path.name]}` (needs `pip install .[train]`)"
     if not path.is_file():
         raise AssetError(f"NIT's asset {path.name} is missing (no file at {path}); {mend}")
     try:
         with np.load(path, allow_pickle=False) as z:
-            a = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+            a = _Asset({k: z[k] for k in z.files}, path, mend)
+    except Exception as e:  # a damaged zip raises from zipfile, zlib or numpy's format reader
         raise AssetError(f"NIT's asset {path} is damaged and cannot be read ({e}); {mend}") from e
     missing = [k for k in keys if k not in a]
     if missing:
-        raise AssetError(
-            f"NIT's asset {path} is not the one this version reads (it lacks "
-            f"{', '.join(missing)}); {mend}"
-        )
+        raise a.lacks(*missing)
     return a
 
 

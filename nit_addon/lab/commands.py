@@ -442,7 +442,7 @@ def add_commands(sub) -> None:
             "posed-identity",
             "motion",
         ],
-        help="repeat for several; default all",
+        help="repeat for several; default: pose-test, id-test, extreme and dressed",
     )
     p.add_argument("--max-triplets", type=int, default=200)
     p.add_argument("--plot", type=Path, help="cumulative error curve PNG (one per set)")

@@ -154,8 +154,8 @@ def _girdled(pose: tuple[str, dict], rng: np.random.Generator | None) -> tuple[s
 
 
 def _dress(ids: list, share: float, rng: np.random.Generator) -> None:
-    """Put a garment layer on ``share`` of the identities (in place): one garment, or two half the
-    time, of ``synth.GARMENTS``."""
+    """Put a garment layer on ``share`` of the identities (in place): one of ``synth.GARMENTS``, or
+    (three times in eight) two."""
     from .synth import GARMENTS
 
     for ident in ids:
@@ -166,21 +166,34 @@ def _dress(ids: list, share: float, rng: np.random.Generator) -> None:
             ident.garments = tuple(sorted(picks))
 
 
+def _pose_depth(body, check, ids, dofs: list, verts: np.ndarray) -> np.ndarray:
+    """(len(dofs),) each pose's deepest self-intersection over the identities' bodies, ``verts``
+    (len(ids) * len(dofs), V, 3) identity-major. A dressed identity's body is checked without its
+    garments, made again for it: a garment is a layer over the body, and a skirt between the
+    thighs or a backpack under a raised arm is not the body intersecting itself. So a set with
+    garments keeps the poses of the same set without them."""
+    from dataclasses import replace
+
+    n_p = len(dofs)
+    if not any(i.garments for i in ids):
+        return check.depth(verts).reshape(len(ids), n_p).max(axis=0)
+    grid = verts.reshape(len(ids), n_p, *verts.shape[1:])
+    depth = [check.depth(grid[a]) for a, i in enumerate(ids) if not i.garments]
+    worn = [replace(i, garments=()) for i in ids if i.garments]
+    bare = body.generate([i for i in worn for _ in dofs], [p for _ in worn for p in dofs])
+    depth += list(check.depth(bare).reshape(len(worn), n_p))
+    return np.max(depth, axis=0)
+
+
 def _grid(body, check, ids, poses, rng, progress, stats, girdle_rng=None) -> tuple:
     """Every identity in every pose, (len(ids) * len(poses), V, 3) identity-major. A pose that makes
     any identity intersect itself is re-sampled from its family for all of them (its shoulder
-    girdle moved again from ``girdle_rng`` where it had been). Only the bare identities are
-    checked where some are dressed: a garment is a layer over the body, and a skirt between the
-    thighs or a backpack under a raised arm is not a body intersecting itself."""
+    girdle moved again from ``girdle_rng`` where it had been; ``_pose_depth``)."""
     poses = list(poses)
     n_i, n_p = len(ids), len(poses)
     verts = body.generate([i for i in ids for _ in poses], [p for _ in ids for _, p in poses])
     progress.update(len(verts))
-    bare = np.array([not i.garments for i in ids])
-    checked = bare if bare.any() else np.ones(n_i, dtype=bool)
-    grid = verts.reshape(n_i, n_p, *verts.shape[1:])
-    depth = check.depth(grid[checked].reshape(-1, *verts.shape[1:]))
-    depth = depth.reshape(-1, n_p).max(axis=0)
+    depth = _pose_depth(body, check, ids, [p for _, p in poses], verts)
     bad = [k for k in np.flatnonzero(depth > MAX_PENETRATION_M) if poses[k][0] != "rest"]
     for attempt in range(MAX_TRIES):
         if not bad:
@@ -193,10 +206,7 @@ def _grid(body, check, ids, poses, rng, progress, stats, girdle_rng=None) -> tup
         new = body.generate([i for i in ids for _ in bad], [poses[k][1] for _ in ids for k in bad])
         rows = np.array([a * n_p + k for a in range(n_i) for k in bad])
         verts[rows] = new
-        d = check.depth(
-            new.reshape(n_i, len(bad), *new.shape[1:])[checked].reshape(-1, *new.shape[1:])
-        )
-        d = d.reshape(-1, len(bad)).max(axis=0)
+        d = _pose_depth(body, check, ids, [poses[k][1] for k in bad], new)
         bad = [k for k, dk in zip(bad, d, strict=True) if dk > MAX_PENETRATION_M]
     _still_bad(len(bad), "labelled poses")
     return verts, poses
@@ -261,8 +271,10 @@ def make_dataset(
     (a set with girdle=0 is the set made before the girdle existed; a girdle that makes a pose
     intersect re-samples it from the main generator, so the draws after it differ). dressed: the
     share of the labelled identities that wear a garment layer (one of ``synth.GARMENTS``, or two),
-    drawn from a generator of its own (dressed=0 is the set made before), so that a network
-    trains on clothed bodies as pose sources, targets and truths.
+    drawn from a generator of its own (dressed=0 is the set made before; the poses are those of
+    the set without garments, whose bodies are checked for self-intersection), so that a network
+    trains on clothed bodies as pose sources, targets and truths. The held-out identities are
+    among those dressed: such a set is for training.
 
     The same arguments give byte-identical files. Returns ``out``.
     """

@@ -142,25 +142,22 @@ def triplets(ds: Dataset, which: str, max_triplets: int = 200, seed: int = 0) ->
 
         swapped = which == DRESSED_SOURCE
         sub = load_dataset(ds.path / ("dressed" if swapped else which))
-        for b in range(len(sub.meta["identities"])):
-            for j, pose in enumerate(sub.meta["poses"]):
-                if j == 0:
-                    continue
-                for a in tids:
-                    k = pose["parent_pose"]
-                    ood = sub.vertices[sub.find(b, j)], sub.vertices[sub.find(b, 0)]
-                    bare = v[ds.find(a, k)], v[ds.find(a, 0)]
-                    src, ident = (ood, bare) if swapped else (bare, ood)
-                    out.append(
-                        Triplet(
-                            src[0],
-                            src[1],
-                            ident[1],
-                            ident[0],
-                            ("main", a) if swapped else (which, b),
-                            pose["family"],
-                        )
-                    )
+        cases = [
+            (b, j, a)
+            for b in range(len(sub.meta["identities"]))
+            for j in range(1, len(sub.meta["poses"]))
+            for a in tids
+        ]
+        if swapped:  # the target's cases together: its per-identity work is done once
+            cases.sort(key=lambda c: tids.index(c[2]))
+        for b, j, a in cases:
+            pose = sub.meta["poses"][j]
+            k = pose["parent_pose"]
+            ood = sub.vertices[sub.find(b, j)], sub.vertices[sub.find(b, 0)]
+            bare = v[ds.find(a, k)], v[ds.find(a, 0)]
+            src, ident = (ood, bare) if swapped else (bare, ood)
+            key = ("main", a) if swapped else (which, b)
+            out.append(Triplet(src[0], src[1], ident[1], ident[0], key, pose["family"]))
     else:
         raise ValueError(
             f"unknown evaluation set {which!r}; known: "

@@ -436,7 +436,8 @@ def train(cfg: TrainConfig, out: str | Path, progress: bool = True) -> dict:
             if out_of_time or out_of_steps or global_step % cfg.checkpoint_every == 0 or done_epoch:
                 save(epoch + 1 if done_epoch else epoch, 0 if done_epoch else b + 1)
             if out_of_time or out_of_steps:
-                stopped, timed_out = True, out_of_time and not out_of_steps
+                last = done_epoch and epoch + 1 >= cfg.epochs  # the run is over anyway
+                stopped, timed_out = True, out_of_time and not out_of_steps and not last
                 break
         epoch += 1
     if bar is not None:

@@ -56,7 +56,8 @@ def test_missing_corrupt_and_foreign_weights_are_named(tmp_path, shipped_model):
 def shipped_asset(tmp_path, monkeypatch):
     """A copy of one of the rig route's shipped assets that a test may damage, read in place of the
     shipped one (its cache emptied before and after)."""
-    from nit_addon import skinning
+    from nit_addon import api, refine, skinning
+    from nit_addon.caches import LRUCache
 
     caches = (skinning._tables, skinning._frames_arrays, skinning._body_space)
 
@@ -64,6 +65,9 @@ def shipped_asset(tmp_path, monkeypatch):
         copy = tmp_path / getattr(skinning, attribute).name
         copy.write_bytes(getattr(skinning, attribute).read_bytes())
         monkeypatch.setattr(skinning, attribute, copy)
+        # and no identity's rig work kept from an earlier test: the damaged asset is read
+        monkeypatch.setattr(refine, "_ANNY_RESTS", LRUCache(4))
+        monkeypatch.setattr(api, "_DERIVED", LRUCache(4))
         for c in caches:
             c.cache_clear()
         return copy
@@ -112,6 +116,16 @@ def test_an_asset_of_another_version_is_named(tmp_path):
     (tmp_path / "pickled.npz").write_bytes(b"PK\x03\x04 not really a zip")
     with pytest.raises(AssetError, match="pickled.npz is damaged.*reinstall NIT$"):
         read_asset(tmp_path / "pickled.npz")
+    # a name asked of it later, not in ``keys``, is an AssetError too (not a KeyError)
+    with pytest.raises(AssetError, match="lacks basis"):
+        read_asset(tmp_path / "body_space.npz")["basis"]
+    # damage inside a compressed array that zlib, not the checksum, finds
+    np.savez_compressed(tmp_path / "rig.npz", a=np.arange(20000.0))
+    data = bytearray((tmp_path / "rig.npz").read_bytes())
+    data[60:76] = b"\xff" * 16
+    (tmp_path / "rig.npz").write_bytes(bytes(data))
+    with pytest.raises(AssetError, match="rig.npz is damaged.*Error -3"):
+        read_asset(tmp_path / "rig.npz")
 
 
 @pytest.mark.parametrize("refine", [False, True])

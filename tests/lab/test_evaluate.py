@@ -118,7 +118,14 @@ def test_the_dressed_source_set_swaps_the_dressed_sets_roles(tiny_dataset):
 
     dressed, swapped = triplets(tiny_dataset, "dressed"), triplets(tiny_dataset, "dressed-source")
     assert swapped and len(swapped) == len(dressed)
-    for d, s in zip(dressed, swapped, strict=True):
-        assert np.array_equal(s.source, d.truth) and np.array_equal(s.source_rest, d.identity)
-        assert np.array_equal(s.identity, d.source_rest) and np.array_equal(s.truth, d.source)
+    for s in swapped:
+        (d,) = [
+            d
+            for d in dressed
+            if np.array_equal(s.source, d.truth) and np.array_equal(s.truth, d.source)
+        ]
+        assert np.array_equal(s.source_rest, d.identity)
+        assert np.array_equal(s.identity, d.source_rest)
         assert s.identity_key[0] == "main" and s.family == d.family
+    keys = [s.identity_key for s in swapped]  # each target's cases together
+    assert keys == sorted(keys, key=keys.index)
