@@ -82,9 +82,7 @@ class Rig:
     """The shipped rig as torch tensors; ``pose`` gives its vertices (all, or ``subset``)."""
 
     def __init__(self, path=RIG_PATH):
-        a = read_asset(
-            path, ("mean", "basis", "heads_mean", "heads_basis", "parents", "skin_indices")
-        )
+        a = read_asset(path)
         self.mean = torch.from_numpy(a["mean"].astype(np.float32))
         self.basis = torch.from_numpy(a["basis"].astype(np.float32))
         self.heads_mean = torch.from_numpy(a["heads_mean"].astype(np.float32))

@@ -16,7 +16,7 @@ def load_samples(path: Path = SAMPLES_PATH) -> dict:
     a source checkout and the Python package, not in the Blender extension."""
     if not Path(path).is_file():
         raise FileNotFoundError(f"no sample characters at {path}: they come with a source checkout")
-    z = read_asset(path, ("meta_json", "walk"))
+    z = read_asset(path)
     meta = json.loads(z["meta_json"].tobytes().decode())
     return {
         "rest": {n: z[f"rest_{n}"] for n in meta["characters"]},

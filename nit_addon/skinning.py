@@ -114,7 +114,7 @@ def _tables() -> _RigTables:
     from .fitting import load_rig
 
     rig = load_rig()
-    z = read_asset(HEADS_PATH, ("weights", "weights_robust", "indices"))
+    z = read_asset(HEADS_PATH)
     heads = [head_weights(z[k]) for k in ("weights", "weights_robust")]
     head_indices = z["indices"].astype(np.intp)
     weights = rig.weights.double().numpy()
@@ -297,7 +297,7 @@ def unposed(posed: np.ndarray, turns: Turns, heads: np.ndarray) -> np.ndarray:
 
 @cache
 def _frames_arrays() -> dict:
-    z = read_asset(FRAMES_PATH, ("indices", "weights", "reference"))
+    z = read_asset(FRAMES_PATH)
     return {
         "indices": z["indices"].astype(np.intp),
         "weights": z["weights"].astype(np.float64),
@@ -337,7 +337,7 @@ class _BodySpace(NamedTuple):
 def _body_space() -> _BodySpace:
     from .template import load_template
 
-    z = read_asset(BODY_SPACE_PATH, ("mean", "basis"))
+    z = read_asset(BODY_SPACE_PATH)
     mean = z["mean"].astype(np.float64)
     basis = z["basis"].astype(np.float64)
     t = load_template()

@@ -55,21 +55,18 @@ class _Asset(dict):
         super().__init__(arrays)
         self._path, self._mend = path, mend
 
-    def lacks(self, *keys: str) -> AssetError:
-        return AssetError(
-            f"NIT's asset {self._path} is not the one this version reads (it lacks "
-            f"{', '.join(keys)}); {self._mend}"
+    def __missing__(self, key):
+        raise AssetError(
+            f"NIT's asset {self._path} is not the one this version reads (it lacks {key}); "
+            f"{self._mend}"
         )
 
-    def __missing__(self, key):
-        raise self.lacks(key)
 
-
-def read_asset(path: str | Path, keys: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+def read_asset(path: str | Path) -> dict[str, np.ndarray]:
     """Every array of an .npz asset, read whole (so a damaged file fails here, on its checksums,
     and not halfway through a transfer) and never unpickled. Raises AssetError that names the file,
-    what is wrong with it (missing, unreadable, or without one of ``keys``, or later without any
-    name asked of it) and what mends it."""
+    what is wrong with it (missing, unreadable, or, when a name is asked of it, without that
+    array) and what mends it."""
     path = Path(path)
     mend = "reinstall NIT"
     if path.name in _BUILDS:
@@ -81,9 +78,6 @@ def read_asset(path: str | Path, keys: tuple[str, ...] = ()) -> dict[str, np.nda
             a = _Asset({k: z[k] for k in z.files}, path, mend)
     except Exception as e:  # a damaged zip raises from zipfile, zlib or numpy's format reader
         raise AssetError(f"NIT's asset {path} is damaged and cannot be read ({e}); {mend}") from e
-    missing = [k for k in keys if k not in a]
-    if missing:
-        raise a.lacks(*missing)
     return a
 
 
@@ -140,7 +134,7 @@ class Template:
 def load_template(path: str | Path = TEMPLATE_PATH) -> Template:
     """Load and cache the template assets. Raises AssetError (a ValueError) that says what is
     wrong with a missing or damaged file and the command that builds it."""
-    a = read_asset(path, ("meta_json", "neutral_vertices", "faces"))
+    a = read_asset(path)
     meta = json.loads(a["meta_json"].tobytes().decode())
     neutral = a["neutral_vertices"]
     parts = a["part_labels"].astype(np.int64)

@@ -112,13 +112,10 @@ def test_an_asset_of_another_version_is_named(tmp_path):
 
     np.savez(tmp_path / "body_space.npz", mean=np.zeros((3, 3)))
     with pytest.raises(AssetError, match="lacks basis.*--body-space-only"):
-        read_asset(tmp_path / "body_space.npz", ("mean", "basis"))
+        read_asset(tmp_path / "body_space.npz")["basis"]
     (tmp_path / "pickled.npz").write_bytes(b"PK\x03\x04 not really a zip")
     with pytest.raises(AssetError, match="pickled.npz is damaged.*reinstall NIT$"):
         read_asset(tmp_path / "pickled.npz")
-    # a name asked of it later, not in ``keys``, is an AssetError too (not a KeyError)
-    with pytest.raises(AssetError, match="lacks basis"):
-        read_asset(tmp_path / "body_space.npz")["basis"]
     # damage inside a compressed array that zlib, not the checksum, finds
     np.savez_compressed(tmp_path / "rig.npz", a=np.arange(20000.0))
     data = bytearray((tmp_path / "rig.npz").read_bytes())
