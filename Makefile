@@ -33,7 +33,8 @@ assets: $(STAMP)
 # the set with wide identities and hard poses nit-v6 and nit-v7 train on, the hard validation
 # set, a validation set of dressed identities that chose where refined results stand, and the set
 # like the wide one whose poses move the shoulder girdle, nit-v10's, and the same with a third of its
-# identities dressed, nit-v11's, a run not shipped: the research log of 2026-12-24), and
+# identities dressed, nit-v11's, a run not shipped: the research log of 2026-12-24; and three sets
+# that no run trains on, whose readings the turn corrector is fitted on: extanny-corr, -corr2, -corr3), and
 # the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1
 # from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4, nit-v6 from nit-v5,
 # nit-v7 from 0.7 nit-v6 + 0.3 nit-v5 (the weights shipped until 2026-12-19), nit-v8 from
@@ -61,6 +62,10 @@ data: $(STAMP)
 	$(BIN)/nit make-dataset data/extanny-dressed --identities 64 --poses 80 --weak-identities 0 --test-identities 2 \
 		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
 		--wide-identities 0.4 --girdle 0.6 --dressed 0.35 --seed 4 --overwrite
+	for s in 21 22 23; do n=$$([ $$s = 21 ] && echo corr || echo corr$$((s - 20))); \
+		$(BIN)/nit make-dataset data/extanny-$$n --identities 48 --poses 41 --weak-identities 0 --test-identities 2 \
+		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
+		--wide-identities 0.5 --girdle 0.6 --seed $$s --overwrite || exit 1; done
 
 V4_STEPS ?= 6678
 V5_STEPS ?= 9652
@@ -93,6 +98,8 @@ train: $(STAMP)
 	$(BIN)/nit export-weights runs/nit-v10 -o runs/nit-v10/nit-v10.safetensors
 	$(BIN)/nit export-weights runs/nit-v10 -o runs/nit-v10/shipped.safetensors \
 		--average-with runs/nit-v8/shipped.safetensors --average-weight 0.5
+	$(BIN)/python -m nit_addon.lab.build_corrector data/extanny-corr data/extanny-corr2 data/extanny-corr3 \
+		--weights runs/nit-v10/shipped.safetensors
 	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v10/shipped.safetensors --max-triplets 40 \
 		--json docs/eval.json --plot docs/curve.png --sheet docs/sheet.png
 	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v10/shipped.safetensors --set motion --json docs/eval.json

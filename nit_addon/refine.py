@@ -68,6 +68,7 @@ from .prior import RotationPrior, neutral_frames_inv, polar_rotation, triangle_f
 from .template import load_template
 from .tensors import device_of, to_numpy, to_tensor
 from .validate import array_key, checked_result
+from .weights import digest as weights_digest
 
 CYCLE_WEIGHT = 0.5  # the cycle's share while the routes agree; direct and mirrored split the rest
 # disagreement (mm) beyond which the cycle's share falls off as (gate / d)^GATE_POWER: GATE_MM for
@@ -159,7 +160,8 @@ def anchor(r: Routes) -> np.ndarray:
     validation sets, 12 triplets each; aligned 6.92 both)."""
     if r.skinned is None:
         return np.full(r.direct.shape, np.nan)
-    return np.where(r.rig_fitted[:, None, None], rig_route(r, rest_share=1.0), np.nan)
+    placed = r._replace(from_rest=r.placed)
+    return np.where(r.rig_fitted[:, None, None], rig_route(placed, rest_share=1.0), np.nan)
 
 
 def cycle_weight(
@@ -288,6 +290,9 @@ class Routes(NamedTuple):
     # the rig route from anny's own rest (``skinning.rest_route``), non-finite where a rest could
     # not be unposed; None with skinned
     from_rest: np.ndarray | None = None
+    # the same with the source's turns as fitted, uncorrected (``skinning.corrected_turns``):
+    # where the result stands (``anchor``); None with skinned
+    placed: np.ndarray | None = None
 
 
 def rig_route(r: Routes, rest_share: float | None = None) -> np.ndarray:
@@ -360,18 +365,30 @@ def answers(
     # (``rig_route``)
     settled = [skinning.settled_rest(src, rest) for src, rest in zip(sources, s_in_i, strict=True)]
     turns = [skinning.bone_turns(src, rest) for src, rest in zip(sources, settled, strict=True)]
+    # less the error that this network's reading makes on average (``skinning.corrected_turns``),
+    # where the shipped corrector was fitted on it; the result still stands where the turns as
+    # fitted put it (``anchor``)
+    corrector = skinning.turn_corrector(weights_digest(net))
+    changes = [None] * len(turns)
+    if corrector is not None:
+        for k, (tr, rest) in enumerate(zip(turns, settled, strict=True)):
+            if not np.shares_memory(rest, s_in_i):  # settled: a body the space of bodies holds
+                new = skinning.corrected_turns(tr, rest, corrector)
+                changes[k] = new.rotation @ np.swapaxes(tr.rotation, -1, -2)
+                turns[k] = new._replace(residual_mm=tr.residual_mm)
     heads = skinning.joints(identity)  # once for the chunk's sources
     skinned = np.stack([skinning.skinned(identity, tr, heads) for tr in turns])
     fitted = np.array([tr.residual_mm <= RIG_MAX_RESIDUAL_MM for tr in turns])
     fitted &= np.isfinite(skinned).all(axis=(1, 2))
     own = _identity_at_anny_rest(identity)
-    from_rest = np.stack(
-        [
-            skinning.rest_route(src, skinning.anny_rest(rest), own)
-            for src, rest in zip(sources, settled, strict=True)
-        ]
+    plain, from_rest = zip(
+        *[
+            skinning.rest_route(src, skinning.anny_rest(rest), own, (None, change))
+            for src, rest, change in zip(sources, settled, changes, strict=True)
+        ],
+        strict=True,
     )
-    return Routes(direct, mirrored, cycle, skinned, fitted, from_rest)
+    return Routes(direct, mirrored, cycle, skinned, fitted, np.stack(from_rest), np.stack(plain))
 
 
 def source_at_rest(source: np.ndarray, reading: np.ndarray) -> np.ndarray:

@@ -56,6 +56,7 @@ from .template import ASSETS, read_asset
 HEADS_PATH = ASSETS / "head_regressor.npz"
 FRAMES_PATH = ASSETS / "rest_frames.npz"
 BODY_SPACE_PATH = ASSETS / "body_space.npz"
+CORRECTOR_PATH = ASSETS / "turn_corrector.npz"
 
 # body vertices the fit compares: on 40 hard, extreme and pose-test triplets the route was 10.38 /
 # 10.49 / 10.49 mm with 1,500 / 3,000 / 6,000 of them (0.11 / 0.13 / 0.22 s with the skinning)
@@ -405,16 +406,94 @@ def anny_rest(ref: np.ndarray, steps: int = REST_STEPS) -> AnnyRest:
     return AnnyRest(body, frames, joints(body))
 
 
-def rest_route(source: np.ndarray, source_rest: AnnyRest, identity: AnnyRest) -> np.ndarray:
-    """(V, 3) float64: ``identity`` (at anny's rest) in the pose of ``source``, from the source's
+def rest_route(
+    source: np.ndarray,
+    source_rest: AnnyRest,
+    identity: AnnyRest,
+    changes: tuple[np.ndarray | None, ...] = (None,),
+) -> list[np.ndarray]:
+    """[(V, 3) float64]: ``identity`` (at anny's rest) in the pose of ``source``, from the source's
     own anny rest: each bone's turn from its rest orientation is the same for every identity, so
-    the source's turns R carry over as R R_s R_i^T (s, i: their ``rest_frames``). Non-finite
-    where a rest could not be unposed."""
+    the source's turns R carry over as R R_s R_i^T (s, i: their ``rest_frames``). One body for
+    each of ``changes``: None, the turns as fitted; or (bones, 3, 3) world turns put on them
+    first (``corrected_turns``'s, one fit for all). Non-finite where a rest could not be
+    unposed."""
     if not (np.isfinite(source_rest.body).all() and np.isfinite(identity.body).all()):
-        return np.full(identity.body.shape, np.nan)
+        return [np.full(identity.body.shape, np.nan) for _ in changes]
     tu = bone_turns(source, source_rest.body, heads=source_rest.heads)
-    rotation = tu.rotation @ source_rest.frames @ np.swapaxes(identity.frames, -1, -2)
-    return skinned(identity.body, tu._replace(rotation=rotation), identity.heads)
+    carry = source_rest.frames @ np.swapaxes(identity.frames, -1, -2)
+    out = []
+    for change in changes:
+        rotation = tu.rotation if change is None else change @ tu.rotation
+        out.append(skinned(identity.body, tu._replace(rotation=rotation @ carry), identity.heads))
+    return out
+
+
+class Corrector(NamedTuple):
+    """A linear map from a fitted pose to the error of its turns (``corrected_turns``)."""
+
+    bones: np.ndarray  # (k,) the rig's bones it corrects (the body's, no finger, toe or eye)
+    carrier: np.ndarray  # (bones,) each rig bone's nearest ancestor among them, as an index in k
+    mean: np.ndarray  # (f,) float64 the features' mean and scale, as fitted
+    scale: np.ndarray  # (f,)
+    weights: np.ndarray  # (f + 1, 3k) float64, the ridge map (its last row the constant)
+    shape_components: int  # the body space's components among the features
+    digest: str  # ``weights.digest`` of the network whose readings it was fitted on
+
+
+@cache
+def _corrector() -> Corrector:
+    z = read_asset(CORRECTOR_PATH)
+    return Corrector(
+        z["bones"].astype(np.intp),
+        z["carrier"].astype(np.intp),
+        z["mean"].astype(np.float64),
+        z["scale"].astype(np.float64),
+        z["weights"].astype(np.float64),
+        int(z["shape_components"]),
+        str(z["digest"]),
+    )
+
+
+def turn_corrector(digest: str) -> Corrector | None:
+    """The shipped corrector (``assets/turn_corrector.npz``) if it was fitted on the readings of
+    the network whose ``weights.digest`` this is, else None: another network errs otherwise."""
+    c = _corrector()
+    return c if c.digest == digest else None
+
+
+def _log_rotation(r: np.ndarray) -> np.ndarray:
+    """(..., 3) the rotation vectors of (..., 3, 3) rotations (under 180 degrees)."""
+    from scipy.spatial.transform import Rotation
+
+    flat = Rotation.from_matrix(r.reshape(-1, 3, 3)).as_rotvec()
+    return flat.reshape(*r.shape[:-2], 3)
+
+
+def corrector_features(rotation: np.ndarray, rest: np.ndarray, bones, components) -> np.ndarray:
+    """(f,) what the corrector reads: each corrected bone's turn from its parent (the root's from
+    the world) as a rotation vector, and ``components`` coefficients of the (V, 3) ``rest`` body
+    in the space of bodies."""
+    t = _tables()
+    parent = t.parents[bones]
+    base = np.where((parent >= 0)[:, None, None], rotation[np.maximum(parent, 0)], np.eye(3))
+    local = _log_rotation(np.swapaxes(base, -1, -2) @ rotation[bones])
+    space = _body_space()
+    coef = space.q[:, :components].T @ (np.asarray(rest)[space.kept] - space.mean).ravel()
+    return np.concatenate([local.ravel(), coef])
+
+
+def corrected_turns(turns: Turns, rest: np.ndarray, corrector: Corrector) -> Turns:
+    """``turns`` fitted from a source's (V, 3) ``rest`` as NIT reads it (``settled_rest``), less
+    the error that reading makes on average for such a pose and body (``corrector``, fitted on
+    anny bodies whose true rest was known: ``lab.build_corrector``). Each body bone's turn is
+    corrected in its own frame; a finger, toe or eye turns with its nearest body bone."""
+    c = corrector
+    x = corrector_features(turns.rotation, rest, c.bones, c.shape_components)
+    delta = (np.append((x - c.mean) / c.scale, 1.0) @ c.weights).reshape(len(c.bones), 3)
+    new = turns.rotation[c.bones] @ rotation_from_vector(delta)
+    change = (new @ np.swapaxes(turns.rotation[c.bones], -1, -2))[c.carrier]
+    return turns._replace(rotation=change @ turns.rotation)
 
 
 def transfer(source: np.ndarray, source_rest: np.ndarray, identity: np.ndarray) -> np.ndarray:

@@ -41,6 +41,8 @@ _BUILDS = {
     "rest_frames.npz": "python -m nit_addon.lab.build_rig --frames-only",
     "body_space.npz": "python -m nit_addon.lab.build_rig --body-space-only",
     "samples.npz": "python -m nit_addon.lab.samples",
+    "turn_corrector.npz": "python -m nit_addon.lab.build_corrector data/extanny-corr "
+    "data/extanny-corr2 data/extanny-corr3",
 }
 
 

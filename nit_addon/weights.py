@@ -4,6 +4,7 @@ unpickles anything."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -44,6 +45,16 @@ def save_model(model: NIT, path: str | Path, card: dict | None = None) -> Path:
 
 
 _MODELS: LRUCache[NIT] = LRUCache(2)
+
+
+def digest(model: NIT) -> str:
+    """A hex digest of a network's parameters (its state, not its file): which network a
+    corrector fitted on its readings belongs to (``skinning.turn_corrector``). About 3 ms."""
+    h = hashlib.sha256()
+    for name, value in sorted(model.state_dict().items()):
+        h.update(name.encode())
+        h.update(value.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
 
 
 def load_model(path: str | Path | None = None, device: str = "cpu") -> NIT:

@@ -59,7 +59,7 @@ def shipped_asset(tmp_path, monkeypatch):
     from nit_addon import api, refine, skinning
     from nit_addon.caches import LRUCache
 
-    caches = (skinning._tables, skinning._frames_arrays, skinning._body_space)
+    caches = (skinning._tables, skinning._frames_arrays, skinning._body_space, skinning._corrector)
 
     def use(attribute: str):
         copy = tmp_path / getattr(skinning, attribute).name
@@ -84,6 +84,7 @@ def shipped_asset(tmp_path, monkeypatch):
         ("BODY_SPACE_PATH", "flip", "body_space.npz is damaged"),
         ("HEADS_PATH", "truncate", "head_regressor.npz is damaged"),
         ("FRAMES_PATH", "remove", "rest_frames.npz is missing"),
+        ("CORRECTOR_PATH", "truncate", "turn_corrector.npz is damaged"),
     ],
 )
 def test_a_damaged_asset_is_named_and_the_inputs_are_kept(
@@ -103,7 +104,7 @@ def test_a_damaged_asset_is_named_and_the_inputs_are_kept(
         path.unlink()
     with pytest.raises(AssetError, match=message) as e:
         transfer(src, ident, model=model)
-    assert "reinstall NIT, or rebuild it with `python -m nit_addon.lab.build_rig" in str(e.value)
+    assert "reinstall NIT, or rebuild it with `python -m nit_addon.lab.build_" in str(e.value)
     assert np.array_equal(src, src_before) and np.array_equal(ident, ident_before)
 
 
@@ -197,9 +198,9 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     answers (the source's body in the identity's pose: at rest, read with the neutral body as the
     pose source) to the source, the last weighted by the rest gate; those with the rig route
     (the identity skinned with the bone turns read from the source and that reverse answer
-    settled into the space of bodies, as given and from both bodies at anny's rest), by
-    RIG_WEIGHT; then stood rigidly on the route from
-    anny's rest and moved halfway to where ``placement.Stance`` stands it."""
+    settled into the space of bodies and corrected by the shipped corrector, as given and from both
+    bodies at anny's rest), by RIG_WEIGHT; then stood rigidly on the route from anny's rest (the
+    turns as fitted) and moved halfway to where ``placement.Stance`` stands it."""
     from nit_addon import skinning
     from nit_addon.geometry import mean_vertex_error_mm, procrustes_align
     from nit_addon.placement import Stance, to_canonical
@@ -207,6 +208,7 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     from nit_addon.refine import GATE_POWER, GATE_REST_MM, RIG_REST_SHARE, RIG_WEIGHT, at_rest
     from nit_addon.template import load_template
     from nit_addon.tensors import to_numpy, to_tensor
+    from nit_addon.weights import digest
 
     model, _ = shipped_model
     t = load_template()
@@ -239,12 +241,20 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     w = 0.5 * min(1.0, (GATE_REST_MM / mean_vertex_error_mm(cycle, answer)) ** GATE_POWER)
     # the rig routes start from that rest settled into the space of bodies; the cycle from it
     settled = skinning.settled_rest(src, src_in_ident)
-    from_rest = skinning.rest_route(src, skinning.anny_rest(settled), skinning.anny_rest(ident))
-    rig = (1 - RIG_REST_SHARE) * skinning.transfer(src, settled, ident)
+    # the turns fitted from it, corrected by the shipped corrector (fitted on these weights)
+    fitted = skinning.bone_turns(src, settled)
+    corrector = skinning.turn_corrector(digest(model))
+    assert corrector is not None
+    turns = skinning.corrected_turns(fitted, settled, corrector)
+    change = turns.rotation @ np.swapaxes(fitted.rotation, -1, -2)
+    rests = skinning.anny_rest(settled), skinning.anny_rest(ident)
+    placed, from_rest = skinning.rest_route(src, *rests, (None, change))
+    rig = (1 - RIG_REST_SHARE) * skinning.skinned(ident, turns)
     rig = rig + RIG_REST_SHARE * from_rest
     network = (1 - w) * answer + w * cycle
-    # stood rigidly on the route from anny's rest, then halfway to where Stance places it
-    anchored = procrustes_align((1 - RIG_WEIGHT) * network + RIG_WEIGHT * rig, from_rest)
+    # stood rigidly on the route from anny's rest with the turns as fitted, then halfway to where
+    # Stance places it
+    anchored = procrustes_align((1 - RIG_WEIGHT) * network + RIG_WEIGHT * rig, placed)
     by_hand = 0.5 * (Stance(ident).place(anchored, src) + anchored)
     refined = transfer(
         src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True, ground="pelvis"

@@ -156,7 +156,7 @@ def test_the_refinement_leaves_out_the_rig_route_where_the_rig_cannot_skin_the_s
     out = combine(parts)
     assert np.isfinite(out).all()
     # the walk's stands rigidly on the route from anny's rest: the best rigid motion onto it is none
-    moved = procrustes_align(out[0], r.from_rest[0])
+    moved = procrustes_align(out[0], r.placed[0])
     assert np.abs(moved - out[0]).max() < 1e-6
 
 
@@ -257,7 +257,7 @@ def test_the_rest_route_gives_a_body_its_own_pose_back(samples):
     (source and identity one body), comes back as it was posed, within 0.5 mm."""
     bruno = skinning.anny_rest(np.asarray(samples["rest"]["Bruno"], dtype=np.float64))
     posed = skinning.skinned(bruno.body, _pose(3), bruno.heads)
-    got = skinning.rest_route(posed, bruno, bruno)
+    [got] = skinning.rest_route(posed, bruno, bruno)
     assert np.linalg.norm(got - posed, axis=1).mean() < 5e-4
 
 
@@ -324,3 +324,41 @@ def test_a_rest_the_space_holds_stays_nearly_where_it_is(samples):
         assert mean_vertex_error_mm(skinning.settled_rest(posed, rest), rest) < 2.0
         noisy = posed + np.random.default_rng(0).normal(scale=0.04, size=posed.shape)
         assert np.array_equal(skinning.settled_rest(noisy, rest), rest)
+
+
+def _body_turn_error_deg(a: skinning.Turns, b: skinning.Turns, bones) -> float:
+    d = np.swapaxes(a.rotation[bones], -1, -2) @ b.rotation[bones]
+    cos = (np.trace(d, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).mean())
+
+
+def test_the_corrector_brings_a_read_sources_turns_nearer_the_true_rests(samples):
+    """The shipped corrector, on the shipped network's settled reading of a sample posed in the
+    walk (bodies no corrector fit saw), takes the body bones' turns nearer those fitted from the
+    true rest (0.85-1.44 -> 0.62-0.86 degrees over three frames); only the network it was fitted
+    on gets it."""
+    from nit_addon import load_model
+    from nit_addon.fitting import load_rig
+    from nit_addon.model import NIT
+    from nit_addon.refine import read_at_rest, source_at_rest
+    from nit_addon.template import load_template
+    from nit_addon.weights import digest
+
+    model = load_model()
+    corrector = skinning.turn_corrector(digest(model))
+    assert corrector is not None
+    assert skinning.turn_corrector(digest(NIT(model.config, load_template().levels))) is None
+    for name in samples["rest"]:
+        rest, posed = _sample_posed(samples, name)
+        true = skinning.bone_turns(posed, rest)
+        settled = skinning.settled_rest(posed, source_at_rest(posed, read_at_rest(model, posed)))
+        fitted = skinning.bone_turns(posed, settled)
+        turns = skinning.corrected_turns(fitted, settled, corrector)
+        before = _body_turn_error_deg(fitted, true, corrector.bones)
+        after = _body_turn_error_deg(turns, true, corrector.bones)
+        assert after < 0.85 * before, (name, before, after)
+        # a finger turns with its wrist: their world turns change alike
+        change = turns.rotation @ np.swapaxes(fitted.rotation, -1, -2)
+        bones = list(load_rig().bones)
+        wrist, finger = bones.index("wrist.L"), bones.index("finger2-3.L")
+        assert np.allclose(change[finger], change[wrist])

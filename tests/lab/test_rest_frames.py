@@ -73,6 +73,6 @@ def test_the_rest_route_poses_an_identity_as_anny_does(bodies):
     for p in posed:
         turns = skinning.bone_turns(p[0], ref[0])
         for k in range(1, len(ref)):
-            got.append(mean_vertex_error_mm(skinning.rest_route(p[0], rests[0], rests[k]), p[k]))
+            got.append(mean_vertex_error_mm(skinning.rest_route(p[0], rests[0], rests[k])[0], p[k]))
             before.append(mean_vertex_error_mm(skinning.skinned(ref[k], turns), p[k]))
     assert np.mean(got) < 5.0 and np.mean(got) < 0.85 * np.mean(before), (got, before)
