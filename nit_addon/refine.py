@@ -22,8 +22,9 @@ an identity I, both in the canonical frame (facing -Y, pelvis at the origin):
    S are fitted, and the identity is skinned with them about its own joints (``skinning``); half
    of it (RIG_REST_SHARE) from both bodies taken to anny's own rest first
    (``skinning.rest_route``). The rig's rest of the source is S_I settled into the space of
-   anny's bodies (``skinning.settled_rest``), which takes out an articulation no body has at rest;
-   the cycle keeps S_I as read.
+   anny's bodies (``skinning.settled_rest``), which takes out an articulation no body has at rest,
+   and the turns fitted from it are corrected for the error that the network's reading makes on
+   average (``skinning.corrected_turns``); the cycle keeps S_I as read.
 
 The network's result is ``(1 - w) (direct + mirrored) / 2 + w cycle``, with w = 1/2 min(1, (gate
 / d) ** GATE_POWER) and d the mean distance in mm between the network's answer (direct and
@@ -41,10 +42,12 @@ the parts of an unusual body worst). The gates, the power and the rig's share we
 chosen on the validation sets, which share no body with any test set
 (``benchmarks/refine_gate.py``; the README has the table).
 
-Where the consensus stands: rigidly on the rig route from anny's rest (``anchor``), which the rig
-places (the identity's root posed where the source's was fitted); the front door then moves it
-halfway to where ``placement.Stance`` places it (``api._Placing``). A consensus without a rig
-route (a posed identity, a source the rig does not carry) is placed by ``Stance`` alone.
+Where the consensus stands: rigidly on the rig route from anny's rest with the turns as fitted,
+uncorrected (``anchor``), which the rig places (the identity's root posed where the source's was
+fitted; placed by the corrected turns, the result stood further from the truth); the front door
+then moves it halfway to where ``placement.Stance`` places it (``api._Placing``). A consensus
+without a rig route (a posed identity, a source the rig does not carry) is placed by ``Stance``
+alone.
 
 Cost: four network passes, one factorisation of the source's mesh (for the reverse question's
 prior), one Poisson solve on the identity's, already factorised, the rig's three fits, an inverse
@@ -146,9 +149,14 @@ def anchored(parts: Parts) -> np.ndarray:
 
 
 def anchor(r: Routes) -> np.ndarray:
-    """(n, V, 3): where each refined result stands, the rig route from anny's rest (the
-    identity's own root put on the source's, turned as the fit turned it; the bodies as read
-    where it is not finite); NaN where the rig route is left out.
+    """(n, V, 3): where each refined result stands, the rig route from anny's rest with the
+    source's turns as fitted (``Routes.placed``: the identity's own root put on the source's,
+    turned as the fit turned it; the bodies as read where it is not finite); NaN where the rig
+    route is left out. The corrected turns (``skinning.corrected_turns``) shape the result but do
+    not place it: on the four validation sets (20 triplets each, a corrector fitted on 3,840
+    bodies) the default stood 11.41 mm from the truth without alignment (mean of four) placed by
+    them and 11.19 placed by the turns as fitted, the hard set's extreme identities 14.03 against
+    12.31; the mean aligned error was 5.50 either way.
 
     The rig route is placed by the rig: the identity's root head posed where the source's was
     fitted. ``placement.Stance`` (the hips carried onto the source's pelvis, the turn of the body

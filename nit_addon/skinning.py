@@ -36,6 +36,11 @@ own vertices (``joints``). So:
    carries an articulation error (each bone's fitted turn 1.9 degrees off the true rest's), which
    both rig routes carry to the identity. Taken into the space of anny's bodies in the reference
    pose (``assets/body_space.npz``) a few times, with its own surface, it is 1.0 degree off.
+7. **The turns, corrected** (``corrected_turns``): what is left of the reading's error repeats
+   from body to body in the same pose, so a ridge map fitted on anny bodies whose true rest is
+   known (``assets/turn_corrector.npz``, ``lab.build_corrector``) takes it out of the fitted
+   turns: the body bones 2.0 -> 1.5 degrees off on the hard set. It belongs to the network whose
+   readings it was fitted on (``turn_corrector``).
 
 Without the network's rest (the rig's shape fitted together with the turns) the turns absorb the
 build: a fit 2.4 mm from the source on pose-test, posed onto the source's own true rest body 8-17
@@ -81,6 +86,11 @@ SETTLE_STEPS = 5
 # default transfer 16.7 -> 15.2 mm, 24 triplets) and loses a little on dressed ones (21.9 -> 22.3,
 # 12), so the bound only keeps out bodies further than both
 BODY_SPACE_MAX_MM = 12.0
+# the most a body bone's turn is corrected, against a linear map's extrapolation: the errors it was
+# fitted on (5,760 bodies) were 2.0 degrees at the median, 13 at the 99th percentile, 23 at the
+# 99.9th (a shoulder or pelvis bone with no vertex of its own); its largest correction of a bone
+# there was 27.9, on the hard set 14.3
+MAX_CORRECTION_DEG = 30.0
 
 
 class _RigTables(NamedTuple):
@@ -487,10 +497,16 @@ def corrected_turns(turns: Turns, rest: np.ndarray, corrector: Corrector) -> Tur
     """``turns`` fitted from a source's (V, 3) ``rest`` as NIT reads it (``settled_rest``), less
     the error that reading makes on average for such a pose and body (``corrector``, fitted on
     anny bodies whose true rest was known: ``lab.build_corrector``). Each body bone's turn is
-    corrected in its own frame; a finger, toe or eye turns with its nearest body bone."""
+    corrected in its own frame; a finger, toe or eye turns with its nearest body bone. Turns or a
+    rest that are not finite come back as they are."""
     c = corrector
+    if not (np.isfinite(turns.rotation).all() and np.isfinite(rest).all()):
+        return turns  # a fit that failed is left out downstream (``refine``): nothing to correct
     x = corrector_features(turns.rotation, rest, c.bones, c.shape_components)
     delta = (np.append((x - c.mean) / c.scale, 1.0) @ c.weights).reshape(len(c.bones), 3)
+    # a linear map may extrapolate far for a pose unlike any it was fitted on: each turn is capped
+    size = np.linalg.norm(delta, axis=1, keepdims=True)
+    delta = delta * np.minimum(1.0, np.radians(MAX_CORRECTION_DEG) / np.maximum(size, 1e-12))
     new = turns.rotation[c.bones] @ rotation_from_vector(delta)
     change = (new @ np.swapaxes(turns.rotation[c.bones], -1, -2))[c.carrier]
     return turns._replace(rotation=change @ turns.rotation)

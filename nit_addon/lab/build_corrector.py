@@ -151,9 +151,9 @@ def build(sets, out: Path, weights: Path = WEIGHTS_PATH, ridge: float = RIDGE) -
             tmp,
             bones=bones.astype(np.int32),
             carrier=carriers(bones).astype(np.int32),
-            mean=mean,
-            scale=scale,
-            weights=w,
+            mean=mean.astype(np.float32),
+            scale=scale.astype(np.float32),
+            weights=w.astype(np.float32),
             shape_components=np.int32(SHAPE_COMPONENTS),
             digest=np.array(digest(model)),
         )

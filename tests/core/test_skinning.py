@@ -362,3 +362,12 @@ def test_the_corrector_brings_a_read_sources_turns_nearer_the_true_rests(samples
         bones = list(load_rig().bones)
         wrist, finger = bones.index("wrist.L"), bones.index("finger2-3.L")
         assert np.allclose(change[finger], change[wrist])
+    # a failed fit is left as it is; a pose far outside the fit's is corrected by a bounded turn
+    failed = fitted._replace(rotation=np.full_like(fitted.rotation, np.nan))
+    assert skinning.corrected_turns(failed, settled, corrector) is failed
+    wild = corrector._replace(weights=corrector.weights * 1e3)
+    change = skinning.corrected_turns(fitted, settled, wild).rotation @ np.swapaxes(
+        fitted.rotation, -1, -2
+    )
+    angle = np.degrees(np.arccos(np.clip((np.trace(change, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+    assert angle.max() <= skinning.MAX_CORRECTION_DEG + 1e-6 and angle.max() > 29.0
