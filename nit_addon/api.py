@@ -380,9 +380,21 @@ def iter_transfer_sequence(
 
 
 def _template_events(
-    frames, ident, method, finetune, steps, refine, reference, ground, model, chunk, floor=True
+    frames,
+    ident,
+    method,
+    finetune,
+    steps,
+    refine,
+    reference,
+    ground,
+    model,
+    chunk,
+    floor=True,
+    correct_turns=True,
 ):
-    """Frames and progress for template bodies, placed by ``_Placing(..., ground, floor)``."""
+    """Frames and progress for template bodies, placed by ``_Placing(..., ground, floor)``;
+    ``correct_turns``: False for frames read through a registration (``refine.answers``)."""
     if method == "prior":
         prior, derived = _prior(ident), _derived(ident)
         same, placing = derived.same, _Placing(derived.stance, ground, floor)
@@ -393,7 +405,16 @@ def _template_events(
             yield Frames(k, checked_result(out.astype(np.float32)[None], f"the prior's frame {k}"))
         return
     yield from _network_frames(
-        frames, ident, finetune, steps, refine, reference, (ground, floor), model, chunk
+        frames,
+        ident,
+        finetune,
+        steps,
+        refine,
+        reference,
+        (ground, floor),
+        model,
+        chunk,
+        correct_turns,
     )
 
 
@@ -538,8 +559,20 @@ def _foreign_events(poses, identity, pose_faces, identity_faces, options):
     frames = _Read(poses, pose_reg)
     ident, _, binding = _read_foreign(identity, identity_faces, "identity target")
     # placed and planted on the frames as read; the floor is the source's own mesh's, below
+    # a source read through its registration keeps its turns as fitted (``refine.answers``)
     events = _template_events(
-        frames, ident, method, finetune, steps, refine, reference, ground, model, chunk, False
+        frames,
+        ident,
+        method,
+        finetune,
+        steps,
+        refine,
+        reference,
+        ground,
+        model,
+        chunk,
+        False,
+        correct_turns=pose_faces is None,
     )
     for event in events:
         if isinstance(event, Progress):
@@ -555,7 +588,9 @@ def _foreign_events(poses, identity, pose_faces, identity_faces, options):
         yield Frames(event.start, checked_result(out.astype(np.float32), "the result"))
 
 
-def _network_frames(frames, ident, mode, steps, refine, reference, placed_by, model, chunk):
+def _network_frames(
+    frames, ident, mode, steps, refine, reference, placed_by, model, chunk, correct_turns=True
+):
     from .finetune import FinetuneConfig
     from .inference import run_chunks
 
@@ -589,6 +624,7 @@ def _network_frames(frames, ident, mode, steps, refine, reference, placed_by, mo
         cfg,
         chunk,
         refine,
+        correct_turns,
     ):
         if isinstance(event, Progress):
             yield event

@@ -41,6 +41,7 @@ def run_chunks(
     cfg: FinetuneConfig,
     chunk: int = 16,
     refine: bool = False,
+    correct_turns: bool = True,
 ) -> Iterator[Progress | Results]:
     """Batch transfer of ``n_frames`` canonical sources onto one canonical identity (V, 3), as
     events: ``Progress`` after every fine-tune step, ``Results`` of (n, V, 3) float32 canonical
@@ -48,7 +49,9 @@ def run_chunks(
     for a chunk at a time (and for the fine-tune's keyframes), so that no more than a chunk is in
     memory. ``prior()`` gives the identity's factorised RotationPrior (asked for only when needed).
     The fine-tune for mode "identity" runs before the first chunk; mode "frame" yields frame by
-    frame. ``refine`` replaces each network answer by the consensus of ``refine.consensus``."""
+    frame. ``refine`` replaces each network answer by the consensus of ``refine.consensus``;
+    ``correct_turns``: its rig route corrects the source's turns (False for sources read through a
+    registration: ``refine.consensus_parts``)."""
     steps = cfg.steps
     to_consensus = steps > 0 and mode != "none" and cfg.reference == "consensus"
     uses_prior = model.config.base == "prior"
@@ -75,7 +78,9 @@ def run_chunks(
             if parts is not None:
                 refined = combine(parts, stand=False)
             else:
-                refined = consensus(model, sources, identity, rp, b, stand=False)
+                refined = consensus(
+                    model, sources, identity, rp, b, stand=False, correct=correct_turns
+                )
             target = to_tensor(refined, dev)
         src_t = to_tensor(sources, dev)
         tuning = iter_finetune(model, src_t, ident_t, to_tensor(b, dev), cfg, target)
@@ -92,7 +97,7 @@ def run_chunks(
             b = bases(sources)
             parts = None
             if refine or to_consensus:
-                parts = consensus_parts(model, sources, identity, rp, b)
+                parts = consensus_parts(model, sources, identity, rp, b, correct_turns)
             tuned = yield from tune(sources, b, parts)
             out = direct(tuned, sources, b)
             placed = np.zeros(1, dtype=bool)
@@ -114,7 +119,7 @@ def run_chunks(
         b = bases(sources)
         placed = np.zeros(len(sources), dtype=bool)
         if refine:
-            parts = consensus_parts(model, sources, identity, rp, b)
+            parts = consensus_parts(model, sources, identity, rp, b, correct_turns)
             out = combine(parts, None if net is model else direct(net, sources, b, z))
             placed = anchored(parts)
         else:

@@ -120,12 +120,13 @@ def consensus(
     prior: RotationPrior | None,
     bases: np.ndarray | None,
     stand: bool = True,
+    correct: bool = True,
 ) -> np.ndarray:
     """Refined results (n, V, 3) float64 for canonical sources (n, V, 3) and one canonical identity
     (V, 3). ``prior`` is the identity's factorised RotationPrior (its solver does the deformation
     transfer), ``bases`` the sources' M_init from it (None for a network that rides on the
     source). ``stand``: as ``combine``'s."""
-    return combine(consensus_parts(net, sources, identity, prior, bases), stand=stand)
+    return combine(consensus_parts(net, sources, identity, prior, bases, correct), stand=stand)
 
 
 def combine(parts: Parts, direct: np.ndarray | None = None, stand: bool = True) -> np.ndarray:
@@ -191,14 +192,16 @@ def consensus_parts(
     identity: np.ndarray,
     prior: RotationPrior | None,
     bases: np.ndarray | None,
+    correct: bool = True,
 ) -> Parts:
     """``consensus`` in parts (``Parts``), so that a network fine-tuned for this identity may
     replace the direct answers. The other three questions are about other bodies (the mirrored
     identity, the source), so they stay with ``net``, the network as trained (measured: asked of the
     fine-tuned copy, the consensus was 29% worse, 12.2 against 9.5 mm on 12 pose-test triplets,
-    measured ungated); the gate, too, is measured on ``net``'s answers. Arrays are float64."""
+    measured ungated); the gate, too, is measured on ``net``'s answers. ``correct``: whether the
+    rig route corrects the sources' turns (``answers``). Arrays are float64."""
     resting = at_rest(identity)
-    r = answers(net, sources, identity, prior, bases, resting)
+    r = answers(net, sources, identity, prior, bases, resting, correct)
     w = cycle_weight(0.5 * (r.direct + r.mirrored), r.cycle, GATE_REST_MM if resting else GATE_MM)
     # the rig route's share, per source; the network's routes share the rest
     a = np.zeros(len(sources)) if r.skinned is None else np.where(r.rig_fitted, RIG_WEIGHT, 0.0)
@@ -346,11 +349,16 @@ def answers(
     prior: RotationPrior | None,
     bases: np.ndarray | None,
     resting: bool | None = None,
+    correct: bool = True,
 ) -> Routes:
     """The routes, ungated (``Routes``). ``resting``: whether the identity is at rest (None:
     ``at_rest`` tells), which picks the reverse question's pose source (``posed_like``) and
     whether the rig route runs: its reverse question then reads each source at rest, and the rig
-    skins the identity's rest body."""
+    skins the identity's rest body. ``correct``: whether the sources' turns are corrected for the
+    network's reading (``skinning.corrected_turns``, where a corrector was fitted on ``net``): not
+    for a source read through a registration, whose reading errs otherwise (on 12 triplets of
+    ``benchmarks/registration.py`` a foreign pose source went 8.8 -> 10.3 mm with it, while the
+    same sources on the template went 5.60 -> 5.65)."""
     uses_prior = net.config.base == "prior"
     prior = prior or RotationPrior(identity, load_template())
     idents = np.broadcast_to(identity, sources.shape)
@@ -376,7 +384,7 @@ def answers(
     # less the error that this network's reading makes on average (``skinning.corrected_turns``),
     # where the shipped corrector was fitted on it; the result still stands where the turns as
     # fitted put it (``anchor``)
-    corrector = skinning.turn_corrector(weights_digest(net))
+    corrector = skinning.turn_corrector(weights_digest(net)) if correct else None
     changes = [None] * len(turns)
     if corrector is not None:
         for k, (tr, rest) in enumerate(zip(turns, settled, strict=True)):

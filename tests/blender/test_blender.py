@@ -45,6 +45,7 @@ def test_zip_carries_the_assets_and_not_the_repository(zip_path):
         "__init__.py",
         "nit_addon/assets/nit_weights.safetensors",
         "nit_addon/assets/template.npz",
+        "nit_addon/assets/turn_corrector.npz",
         "operators/retarget.py",
         "blender/outputs.py",
         "LICENSE",
@@ -57,7 +58,7 @@ def test_zip_carries_the_assets_and_not_the_repository(zip_path):
     ]
     # run time only: no offline tool (synthesis, training, evaluation) ships
     assert not [n for n in names if n.startswith("nit_addon/lab/")]
-    assert zip_path.stat().st_size < 9_000_000  # recorded in the README: about 8.8 MB
+    assert zip_path.stat().st_size < 9_000_000  # recorded in the README: about 8.9 MB
 
 
 def _object_menu_entries() -> list[str]:

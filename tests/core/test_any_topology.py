@@ -81,6 +81,32 @@ def test_foreign_pose_source_and_both(registration, samples, mesh):
     assert centred_error_mm(both, mesh.apply(on_template)) < 15.0
 
 
+def test_only_a_source_on_the_template_has_its_turns_corrected(
+    registration, samples, mesh, monkeypatch
+):
+    """The turn corrector was fitted on the network's readings of template bodies: a pose source
+    read through a registration errs otherwise (the registration benchmark's foreign sources went
+    8.8 -> 10.3 mm with it), so its turns stay as fitted; an identity on another mesh does not
+    change that for a template source."""
+    from nit_addon import skinning
+
+    calls = []
+    corrected = skinning.corrected_turns
+
+    def counted(*a, **k):
+        calls.append(1)
+        return corrected(*a, **k)
+
+    monkeypatch.setattr(skinning, "corrected_turns", counted)
+    walk = placed(samples["walk"][9])
+    kw = {"finetune_steps": 0}
+    nit.transfer(mesh.apply(walk), samples["rest"]["Bruno"], pose_faces=registration, **kw)
+    assert not calls
+    bruno = placed(mesh.apply(samples["rest"]["Bruno"]))
+    nit.transfer(walk, bruno, identity_faces=registration, **kw)
+    assert len(calls) == 1
+
+
 def test_foreign_sequence_and_prior(registration, samples, mesh, chloe_foreign):
     frames = np.stack([mesh.apply(f) for f in samples["walk"][:3]])
     seq = nit.transfer_sequence(
