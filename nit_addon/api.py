@@ -572,7 +572,7 @@ def _foreign_events(poses, identity, pose_faces, identity_faces, options):
         model,
         chunk,
         False,
-        correct_turns=pose_faces is None,
+        correct_turns=pose_reg is None,  # None: frames on the template's own vertices
     )
     for event in events:
         if isinstance(event, Progress):

@@ -385,25 +385,30 @@ def answers(
     # where the shipped corrector was fitted on it; the result still stands where the turns as
     # fitted put it (``anchor``)
     corrector = skinning.turn_corrector(weights_digest(net)) if correct else None
+    fitted_turns = list(turns)
     changes = [None] * len(turns)
     if corrector is not None:
         for k, (tr, rest) in enumerate(zip(turns, settled, strict=True)):
             if not np.shares_memory(rest, s_in_i):  # settled: a body the space of bodies holds
                 new = skinning.corrected_turns(tr, rest, corrector)
-                changes[k] = new.rotation @ np.swapaxes(tr.rotation, -1, -2)
-                turns[k] = new._replace(residual_mm=tr.residual_mm)
+                if new is not tr:  # corrected (a fit that is not finite is not)
+                    changes[k] = new.rotation @ np.swapaxes(tr.rotation, -1, -2)
+                    turns[k] = new
     heads = skinning.joints(identity)  # once for the chunk's sources
     skinned = np.stack([skinning.skinned(identity, tr, heads) for tr in turns])
     fitted = np.array([tr.residual_mm <= RIG_MAX_RESIDUAL_MM for tr in turns])
     fitted &= np.isfinite(skinned).all(axis=(1, 2))
     own = _identity_at_anny_rest(identity)
-    plain, from_rest = zip(
-        *[
-            skinning.rest_route(src, skinning.anny_rest(rest), own, (None, change))
-            for src, rest, change in zip(sources, settled, changes, strict=True)
-        ],
-        strict=True,
-    )
+    plain, from_rest = [], []
+    for src, rest, change, tr in zip(sources, settled, changes, fitted_turns, strict=True):
+        asked = (None,) if change is None else (None, change)  # one fit serves both
+        routes = skinning.rest_route(src, skinning.anny_rest(rest), own, asked)
+        if change is None:
+            routes = [routes[0], routes[0]]
+        elif not np.isfinite(routes[0]).all():  # placed by the turns as fitted all the same
+            routes[0] = skinning.skinned(identity, tr, heads)
+        plain.append(routes[0])
+        from_rest.append(routes[1])
     return Routes(direct, mirrored, cycle, skinned, fitted, np.stack(from_rest), np.stack(plain))
 
 

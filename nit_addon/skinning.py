@@ -443,7 +443,7 @@ class Corrector(NamedTuple):
     """A linear map from a fitted pose to the error of its turns (``corrected_turns``)."""
 
     bones: np.ndarray  # (k,) the rig's bones it corrects (the body's, no finger, toe or eye)
-    carrier: np.ndarray  # (bones,) each rig bone's nearest ancestor among them, as an index in k
+    carrier: np.ndarray  # (bones,) each rig bone's nearest ancestor, or itself, among them (in k)
     mean: np.ndarray  # (f,) float64 the features' mean and scale, as fitted
     scale: np.ndarray  # (f,)
     weights: np.ndarray  # (f + 1, 3k) float64, the ridge map (its last row the constant)
@@ -453,8 +453,10 @@ class Corrector(NamedTuple):
 
 @cache
 def _corrector() -> Corrector:
+    from .template import AssetError
+
     z = read_asset(CORRECTOR_PATH)
-    return Corrector(
+    c = Corrector(
         z["bones"].astype(np.intp),
         z["carrier"].astype(np.intp),
         z["mean"].astype(np.float64),
@@ -463,6 +465,22 @@ def _corrector() -> Corrector:
         int(z["shape_components"]),
         str(z["digest"]),
     )
+    k, f = len(c.bones), 3 * len(c.bones) + c.shape_components
+    nb = len(_tables().parents)
+    fits = (
+        c.mean.shape == c.scale.shape == (f,)
+        and c.weights.shape == (f + 1, 3 * k)
+        and c.carrier.shape == (nb,)
+        and 0 <= c.carrier.min() <= c.carrier.max() < k
+        and 0 <= c.bones.min() <= c.bones.max() < nb
+        and c.shape_components <= _body_space().q.shape[1]
+    )
+    if not fits:
+        raise AssetError(
+            f"NIT's asset {CORRECTOR_PATH} does not fit this rig (its arrays' shapes); reinstall "
+            "NIT, or rebuild it with `python -m nit_addon.lab.build_corrector`"
+        )
+    return c
 
 
 def turn_corrector(digest: str) -> Corrector | None:

@@ -145,6 +145,9 @@ def build(sets, out: Path, weights: Path = WEIGHTS_PATH, ridge: float = RIDGE) -
     bones = bone_indices()
     got = [pairs(s, model) for s in sets]
     rs, rt, x = (np.concatenate([g[k] for g in got]) for k in ("Rs", "Rt", "x"))
+    # a fit that diverged would make the whole solution NaN
+    ok = np.isfinite(rs).all((1, 2, 3)) & np.isfinite(rt).all((1, 2, 3)) & np.isfinite(x).all(1)
+    rs, rt, x = rs[ok], rt[ok], x[ok]
     mean, scale, w = fit(x, local_errors(rs, rt, bones), ridge)
     with atomic_path(out) as tmp:
         np.savez_compressed(

@@ -4,8 +4,9 @@ small set made from the samples, read back by the refinement's code."""
 import json
 
 import numpy as np
+import pytest
 
-from nit_addon import skinning
+from nit_addon import AssetError, skinning
 from nit_addon.lab import build_corrector as bc
 from nit_addon.prior import rotation_from_vector
 
@@ -93,5 +94,10 @@ def test_a_build_on_a_small_set_is_read_back_for_its_network_only(tmp_path, monk
         np.savez(out, **{**np.load(out), "digest": np.array("0" * 64)})
         skinning._corrector.cache_clear()
         assert skinning.turn_corrector(digest(model)) is None
+        # one built for another list of bones is named, not used
+        np.savez(out, **{**np.load(out), "weights": np.load(out)["weights"][:, :-3]})
+        skinning._corrector.cache_clear()
+        with pytest.raises(AssetError, match="turn_corrector.npz does not fit this rig"):
+            skinning.turn_corrector(digest(model))
     finally:
         skinning._corrector.cache_clear()
