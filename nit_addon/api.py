@@ -559,21 +559,9 @@ def _foreign_events(poses, identity, pose_faces, identity_faces, options):
     frames = _Read(poses, pose_reg)
     ident, _, binding = _read_foreign(identity, identity_faces, "identity target")
     # placed and planted on the frames as read; the floor is the source's own mesh's, below
-    # a source read through its registration keeps its turns as fitted (``refine.answers``)
-    events = _template_events(
-        frames,
-        ident,
-        method,
-        finetune,
-        steps,
-        refine,
-        reference,
-        ground,
-        model,
-        chunk,
-        False,
-        correct_turns=pose_reg is None,  # None: frames on the template's own vertices
-    )
+    # a source read through its registration (pose_reg not None) keeps its turns as fitted
+    # (``refine.answers``)
+    events = _template_events(frames, ident, *options, False, correct_turns=pose_reg is None)
     for event in events:
         if isinstance(event, Progress):
             yield event
