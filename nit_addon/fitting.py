@@ -31,6 +31,7 @@ import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 import torch
 
 from . import landmarks
+from .prior import vector_from_rotation
 from .surface import Surface, face_normals, vertex_normals
 from .template import ASSETS, load_template, read_asset
 
@@ -407,15 +408,9 @@ class _Landmarks:
         h = rig.heads_mean[0].numpy().astype(np.float64)
         t = dc - scale * r @ sc
         with torch.no_grad():
-            params.rot[0] = torch.from_numpy(_rotvec(r).astype(np.float32))
+            params.rot[0] = torch.from_numpy(vector_from_rotation(r).astype(np.float32))
             params.log_scale.fill_(float(np.log(scale)))
             params.trans.copy_(torch.from_numpy((t - scale * h + scale * r @ h).astype(np.float32)))
-
-
-def _rotvec(r: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(r).as_rotvec()
 
 
 def _optimise(params: _Params, rig, objective, subset, steps, sigma, which, lr=0.02, marks=None):

@@ -72,6 +72,15 @@ def rotation_from_vector(v: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(theta) * kx + (1.0 - np.cos(theta)) * (kx @ kx)
 
 
+def vector_from_rotation(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) of rotation matrices (..., 3, 3): ``rotation_from_vector``
+    undone. Needs SciPy (imported here, not with this module, which runs on numpy alone)."""
+    from scipy.spatial.transform import Rotation
+
+    r = np.asarray(r)
+    return Rotation.from_matrix(r.reshape(-1, 3, 3)).as_rotvec().reshape(*r.shape[:-2], 3)
+
+
 def polar_rotation(f: np.ndarray, max_iters: int = 30, tol: float | None = None) -> np.ndarray:
     """The rotation R of the polar decomposition F = R S, for (..., 3, 3) matrices.
 

@@ -55,7 +55,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .prior import polar_rotation, rotation_from_vector, skew
+from .prior import polar_rotation, rotation_from_vector, skew, vector_from_rotation
 from .template import ASSETS, read_asset
 
 HEADS_PATH = ASSETS / "head_regressor.npz"
@@ -490,14 +490,6 @@ def turn_corrector(digest: str) -> Corrector | None:
     return c if c.digest == digest else None
 
 
-def _log_rotation(r: np.ndarray) -> np.ndarray:
-    """(..., 3) the rotation vectors of (..., 3, 3) rotations (under 180 degrees)."""
-    from scipy.spatial.transform import Rotation
-
-    flat = Rotation.from_matrix(r.reshape(-1, 3, 3)).as_rotvec()
-    return flat.reshape(*r.shape[:-2], 3)
-
-
 def corrector_features(rotation: np.ndarray, rest: np.ndarray, bones, components) -> np.ndarray:
     """(f,) what the corrector reads: each corrected bone's turn from its parent (the root's from
     the world) as a rotation vector, and ``components`` coefficients of the (V, 3) ``rest`` body
@@ -505,7 +497,7 @@ def corrector_features(rotation: np.ndarray, rest: np.ndarray, bones, components
     t = _tables()
     parent = t.parents[bones]
     base = np.where((parent >= 0)[:, None, None], rotation[np.maximum(parent, 0)], np.eye(3))
-    local = _log_rotation(np.swapaxes(base, -1, -2) @ rotation[bones])
+    local = vector_from_rotation(np.swapaxes(base, -1, -2) @ rotation[bones])
     space = _body_space()
     coef = space.q[:, :components].T @ (np.asarray(rest)[space.kept] - space.mean).ravel()
     return np.concatenate([local.ravel(), coef])

@@ -28,7 +28,7 @@ import numpy as np
 from ..files import atomic_path
 from ..fitting import load_rig
 from ..placement import to_canonical
-from ..prior import polar_rotation
+from ..prior import polar_rotation, vector_from_rotation
 from ..template import load_template
 from ..weights import WEIGHTS_PATH, digest, load_model
 from .dataset import load_dataset
@@ -125,10 +125,8 @@ def carriers(bones: np.ndarray) -> np.ndarray:
 
 def local_errors(rs: np.ndarray, rt: np.ndarray, bones: np.ndarray) -> np.ndarray:
     """(n, 3k): each bone's turn from the fitted rotation to the true one, in its own frame."""
-    from ..skinning import _log_rotation
-
     d = np.swapaxes(rs[:, bones], -1, -2) @ rt[:, bones]
-    return _log_rotation(polar_rotation(d)).reshape(len(rs), -1)
+    return vector_from_rotation(polar_rotation(d)).reshape(len(rs), -1)
 
 
 def fit(x: np.ndarray, y: np.ndarray, ridge: float = RIDGE):
