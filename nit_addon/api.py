@@ -167,7 +167,9 @@ class _Placing:
         self.stance, self.ground, self.floor = stance, ground, floor
         self.planting = Planting() if ground == "contact" else None
 
-    def __call__(self, out: np.ndarray, src: Body, anchored: bool = False) -> np.ndarray:
+    def __call__(
+        self, out: np.ndarray, src: Body, anchored: bool = False, build: np.ndarray | None = None
+    ) -> np.ndarray:
         """(V, 3) float64 world-space: a result in the source's own frame (``src.vertices``).
         ``anchored``: one that the refinement stood on its rig route (``refine.anchor``), which
         is then halfway between there and where ``Stance`` places it: the two placements' errors
@@ -175,7 +177,7 @@ class _Placing:
         hips), and their mean stood on the source's floor was 12.7 mm from the truth against 13.7
         (``Stance``) and 12.6 (the rig) on the four validation sets, 17.1 against 16.9 and 18.3
         on dressed identities (``refine.anchor``)."""
-        placed = self.stance.place(out, src.vertices)
+        placed = self.stance.place(out, src.vertices, build)
         if anchored:  # two rigid motions of one body, a fraction of a degree apart: their mean
             placed = 0.5 * (placed + out)  # is one too, to within 1 - cos(turn / 2) of its size
         out = placed + src.origin
@@ -617,12 +619,13 @@ def _network_frames(
         if isinstance(event, Progress):
             yield event
             continue
-        start, out_c, anchored = event
+        start, out_c, anchored, builds = event
         out = np.empty(out_c.shape, dtype=np.float64)
         for j, o in enumerate(out_c.astype(np.float64)):
             back, pelvis, f = placed.pop(start + j)
             o = from_canonical(o, back, pelvis)
-            out[j] = same.blend(placing(o, f, anchored=bool(anchored[j])), f)
+            build = None if builds is None else builds[j]
+            out[j] = same.blend(placing(o, f, anchored=bool(anchored[j]), build=build), f)
         out = _to_identity_labels(out, ident).astype(np.float32)
         yield Frames(
             start, checked_result(out, f"the result of frames {start}-{start + len(out) - 1}")

@@ -29,6 +29,9 @@ class Results(NamedTuple):
     start: int
     vertices: np.ndarray
     anchored: np.ndarray
+    # (n, V, 3) canonical: each source's build at rest (``refine.Parts.builds``), which
+    # ``placement.Stance`` turns the result from; None where the refinement did not read it
+    builds: np.ndarray | None = None
 
 
 def run_chunks(
@@ -100,11 +103,11 @@ def run_chunks(
                 parts = consensus_parts(model, sources, identity, rp, b, correct_turns)
             tuned = yield from tune(sources, b, parts)
             out = direct(tuned, sources, b)
-            placed = np.zeros(1, dtype=bool)
+            placed, builds = np.zeros(1, dtype=bool), None
             # the tuned copy answers the direct question; the other three stay as they were
             if refine:
-                out, placed = combine(parts, out), anchored(parts)
-            yield Results(k, out.astype(np.float32), placed)
+                out, placed, builds = combine(parts, out), anchored(parts), parts.builds
+            yield Results(k, out.astype(np.float32), placed, builds)
         return
     net = model
     if mode == "identity" and steps > 0:
@@ -117,14 +120,14 @@ def run_chunks(
     for s in range(0, n_frames, chunk):
         sources = frames_at(range(s, min(s + chunk, n_frames)))
         b = bases(sources)
-        placed = np.zeros(len(sources), dtype=bool)
+        placed, builds = np.zeros(len(sources), dtype=bool), None
         if refine:
             parts = consensus_parts(model, sources, identity, rp, b, correct_turns)
             out = combine(parts, None if net is model else direct(net, sources, b, z))
-            placed = anchored(parts)
+            placed, builds = anchored(parts), parts.builds
         else:
             out = direct(net, sources, b, z)
-        yield Results(s, out.astype(np.float32), placed)
+        yield Results(s, out.astype(np.float32), placed, builds)
 
 
 def morph_codes(

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .prior import neutral_frames_inv, polar_rotation, rotation_from_vector, triangle_frames
@@ -87,6 +89,11 @@ STANCE_REST_DEG = 20.0
 # an identity with fewer of its body triangles than this near their rest is taken as posed: its
 # rest is unknown, so a result on it is moved to the source's pelvis but not turned
 STANCE_REST_SHARE = 0.8
+# turned from a source's build (``skinning.build``), the triangles whose area there is within this
+# factor of the neutral body's: replayed on the same results, the default stood 10.63 mm from the
+# truth without alignment (five validation sets) with every triangle and with these, and the turn
+# no longer moves by 1e-4 for a change of 1e-8 m in the build
+BUILD_AREA_RATIO = 2.0
 
 
 class Stance:
@@ -98,8 +105,12 @@ class Stance:
     pelvis sat 11 mm off the truth's on pose-test, and its turn 0.8 degrees off, which the
     unaligned error shows. Two measures that a posed body keeps:
     - the turn: each body triangle of the result against the identity at rest, and of the source
-      against the neutral body, turn alike once the body is placed right; the mean of the
-      difference over sampled triangles (those near their rest on the identity) is the correction;
+      against its rest, turn alike once the body is placed right; the mean of the difference
+      over the triangles near their rest on the identity is the correction. The source's rest is
+      its build where the refinement read one (``skinning.build``; every body triangle: sampled,
+      the few that collapse in a build made the turn noisy), else the neutral body (sampled
+      triangles). From the build, the default stood 10.72 mm from the truth without alignment
+      on five validation sets (20 triplets each), against 11.06 from the neutral body;
     - the pelvis joint: the identity's, carried by the rigid fit of its hip vertices onto the
       result's (the affine pelvis regressor reads a noisy result's hips 11 mm off; it is exact on
       the source, an anny body or a body read through its registration).
@@ -108,38 +119,97 @@ class Stance:
     def __init__(self, identity: np.ndarray):
         t = load_template()
         ident = np.asarray(identity, dtype=np.float64)
+        self._ident = ident
         body = np.flatnonzero(t.components[t.faces[:, 0]] == 0)
         pick = np.sort(np.random.default_rng(0).choice(body, STANCE_TRIANGLES, replace=False))
-        self._faces = t.faces[pick]
-        self._neutral_inv = neutral_frames_inv(t)[pick]
-        frames = triangle_frames(ident, self._faces)
-        turned = polar_rotation(frames @ self._neutral_inv)
-        cos = (np.trace(turned, axis1=-2, axis2=-1) - 1.0) / 2.0
-        self._near_rest = cos > np.cos(np.radians(STANCE_REST_DEG))
-        self._rest = self._near_rest.mean() >= STANCE_REST_SHARE
-        self._ident_inv32 = np.linalg.inv(frames).astype(np.float32)
-        self._neutral_inv32 = self._neutral_inv.astype(np.float32)
+        self._sampled = _Triangles.of(ident, pick)
+        self._all = None  # every body triangle's, made when first asked for (a build)
+        self._rest = self._sampled.near_rest.mean() >= STANCE_REST_SHARE
         self._hips = np.flatnonzero(t.part_labels == t.part_names.index("hips"))
         self._ident_hips = ident[self._hips]
         self._ident_pelvis = t.pelvis(ident)
 
-    def turn(self, result: np.ndarray, source: np.ndarray) -> np.ndarray:
+    def turn(
+        self, result: np.ndarray, source: np.ndarray, build: np.ndarray | None = None
+    ) -> np.ndarray:
         """(3, 3) the rotation (column vectors) that turns ``result`` as ``source`` is turned; the
-        identity for an identity given posed."""
+        identity for an identity given posed. ``build``: the source's build at rest in the
+        canonical frame (``skinning.build``), which its turn is measured from, over every body
+        triangle; None or non-finite: the neutral body, over the sampled ones."""
         if not self._rest:
             return np.eye(3)
+        tri = self._sampled
+        rest_inv = tri.neutral_inv32
+        if build is not None and np.isfinite(build).all():
+            if self._all is None:
+                t = load_template()
+                self._all = _Triangles.of(
+                    self._ident, np.flatnonzero(t.components[t.faces[:, 0]] == 0)
+                )
+            tri = self._all
+            # the build is the space's coarse body up-sampled: a few fine triangles of the head,
+            # hands and feet (136 of 26,692 under a twentieth of their area) collapse there, and
+            # their frames, near singular, turned the result by 1e-4 for a change of 1e-8 m in it
+            ratio = _areas(build, tri.faces) / tri.neutral_area
+            kept = tri.near_rest & (ratio > 1.0 / BUILD_AREA_RATIO) & (ratio < BUILD_AREA_RATIO)
+            # det times the inverse: the triangles' polar rotations are the same (det > 0), and
+            # 26,692 of them cost 1 ms against np.linalg.inv's 24
+            rest_inv = _adjugates(_frames32(build, tri.faces[kept]))
+            tri = tri._replace(
+                faces=tri.faces[kept],
+                ident_inv32=tri.ident_inv32[kept],
+                near_rest=tri.near_rest[kept],
+            )
         # float32, as the prior's rotations (to 2e-7; half the time of float64)
-        mine = polar_rotation(_frames32(result, self._faces) @ self._ident_inv32)
-        theirs = polar_rotation(_frames32(source, self._faces) @ self._neutral_inv32)
-        diff = theirs[self._near_rest] @ np.swapaxes(mine[self._near_rest], -1, -2)
+        mine = polar_rotation(_frames32(result, tri.faces) @ tri.ident_inv32)
+        theirs = polar_rotation(_frames32(source, tri.faces) @ rest_inv)
+        diff = theirs[tri.near_rest] @ np.swapaxes(mine[tri.near_rest], -1, -2)
         return polar_rotation(diff.mean(0, keepdims=True, dtype=np.float64))[0]
 
-    def place(self, result: np.ndarray, source: np.ndarray) -> np.ndarray:
+    def place(
+        self, result: np.ndarray, source: np.ndarray, build: np.ndarray | None = None
+    ) -> np.ndarray:
         """(V, 3) float64: the (V, 3) result on this identity turned and moved so that it stands
-        where the (V, 3) pose source stands (both in one frame)."""
-        out = np.asarray(result, dtype=np.float64) @ self.turn(result, source).T
+        where the (V, 3) pose source stands (both in one frame); ``build`` as for ``turn``."""
+        out = np.asarray(result, dtype=np.float64) @ self.turn(result, source, build).T
         pelvis = _rigid_carry(self._ident_hips, out[self._hips], self._ident_pelvis)
         return out + (load_template().pelvis(source) - pelvis)
+
+
+class _Triangles(NamedTuple):
+    """The template triangles that ``Stance`` turns a result by, with what it keeps of them."""
+
+    faces: np.ndarray  # (n, 3)
+    ident_inv32: np.ndarray  # (n, 3, 3) float32 inverses of the identity's frames
+    neutral_inv32: np.ndarray  # (n, 3, 3) float32 inverses of the neutral body's
+    near_rest: np.ndarray  # (n,) bool: turned less than STANCE_REST_DEG on the identity
+    neutral_area: np.ndarray  # (n,) float64 m^2 on the neutral body
+
+    @classmethod
+    def of(cls, identity: np.ndarray, pick: np.ndarray) -> _Triangles:
+        t = load_template()
+        faces, neutral_inv = t.faces[pick], neutral_frames_inv(t)[pick]
+        frames = triangle_frames(identity, faces)
+        turned = polar_rotation(frames @ neutral_inv)
+        cos = (np.trace(turned, axis1=-2, axis2=-1) - 1.0) / 2.0
+        near = cos > np.cos(np.radians(STANCE_REST_DEG))
+        inv32 = np.linalg.inv(frames).astype(np.float32)
+        area = _areas(t.neutral.astype(np.float64), faces)
+        return cls(faces, inv32, neutral_inv.astype(np.float32), near, area)
+
+
+def _adjugates(m: np.ndarray) -> np.ndarray:
+    """(..., 3, 3): det(m) m^-1 of (..., 3, 3) matrices, its rows the cross products of m's
+    columns."""
+    a, b, c = m[..., 0], m[..., 1], m[..., 2]
+    return np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=-2)
+
+
+def _areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n,) float64: the areas of a body's ``faces`` triangles."""
+    v = np.asarray(verts, dtype=np.float64)
+    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
 
 
 def _frames32(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:

@@ -111,6 +111,8 @@ class Parts(NamedTuple):
     # (n, V, 3) where each result stands (``anchor``): non-finite where it has none (a posed
     # identity, a source the rig does not carry), and ``placement.Stance`` places it instead
     anchor: np.ndarray
+    # (n, V, 3) each source's build at rest (``Routes.builds``), or None (a posed identity)
+    builds: np.ndarray | None = None
 
 
 def consensus(
@@ -210,7 +212,7 @@ def consensus_parts(
     if r.skinned is not None:
         rig = np.where(r.rig_fitted[:, None, None], rig_route(r), 0.0)
         others = others + a[:, None, None] * rig
-    return Parts(r.direct, others, half, anchor(r))
+    return Parts(r.direct, others, half, anchor(r), r.builds)
 
 
 # an identity whose limbs and head are each turned less than this from the neutral body's (their
@@ -304,6 +306,9 @@ class Routes(NamedTuple):
     # the same with the source's turns as fitted, uncorrected (``skinning.corrected_turns``):
     # where the result stands (``anchor``); None with skinned
     placed: np.ndarray | None = None
+    # each source's build at rest (``skinning.build`` of its settled reading), which the result's
+    # turn is measured from (``placement.Stance``); None with skinned
+    builds: np.ndarray | None = None
 
 
 def rig_route(r: Routes, rest_share: float | None = None) -> np.ndarray:
@@ -409,7 +414,10 @@ def answers(
             routes[0] = skinning.skinned(identity, tr, heads)
         plain.append(routes[0])
         from_rest.append(routes[1])
-    return Routes(direct, mirrored, cycle, skinned, fitted, np.stack(from_rest), np.stack(plain))
+    builds = np.stack([skinning.build(rest) for rest in settled])
+    return Routes(
+        direct, mirrored, cycle, skinned, fitted, np.stack(from_rest), np.stack(plain), builds
+    )
 
 
 def source_at_rest(source: np.ndarray, reading: np.ndarray) -> np.ndarray:

@@ -42,6 +42,9 @@ own vertices (``joints``). So:
    turns: the body bones 2.0 -> 1.5 degrees off on the hard set. It belongs to the network whose
    readings it was fitted on (``turn_corrector``).
 
+8. **The source's build** (``build``): its settled reading as the space of bodies holds it, which
+   ``placement.Stance`` measures the source's turn from, in place of the neutral body.
+
 Without the network's rest (the rig's shape fitted together with the turns) the turns absorb the
 build: a fit 2.4 mm from the source on pose-test, posed onto the source's own true rest body 8-17
 mm off (the research log has the figures). numpy; no anny (the rig's arrays come through
@@ -91,6 +94,12 @@ BODY_SPACE_MAX_MM = 12.0
 # 99.9th (a shoulder or pelvis bone with no vertex of its own); its largest correction of a bone
 # there was 27.9, on the hard set 14.3
 MAX_CORRECTION_DEG = 30.0
+# the shape components of the space of bodies that a source's build keeps (``build``): the result
+# turned from the build (``placement.Stance``, over every body triangle) stood 10.68 / 10.74 mm
+# from the truth without alignment with 16 / 32 of them, against 11.09 from the neutral body, 12.08
+# from the settled reading itself and 10.38 from the true rest, an oracle (the default, five
+# validation sets of 20 triplets)
+BUILD_COMPONENTS = 16
 
 
 class _RigTables(NamedTuple):
@@ -388,6 +397,25 @@ def settled_rest(posed: np.ndarray, rest: np.ndarray, steps: int = SETTLE_STEPS)
             return given
         out = own + space.up @ move
     return out
+
+
+def build(rest: np.ndarray, components: int = BUILD_COMPONENTS) -> np.ndarray:
+    """(V, 3) float64: a source's build at rest, what the space of bodies holds of its reading:
+    the (V, 3) ``rest`` as read (``settled_rest``; canonical axes) put on its pelvis joint and
+    projected onto the first ``components`` shape components of the space (no move or turn),
+    up-sampled to the template. It is what ``placement.Stance`` turns a result from: the reading
+    itself errs in how each part is turned, the neutral body in how the source is built (anny's
+    builds also lean: a tip of the whole body forwards is 91% within the first 16 components).
+    Non-finite where ``rest`` is."""
+    from .template import load_template
+
+    space = _body_space()
+    rest = np.asarray(rest, dtype=np.float64)
+    if not np.isfinite(rest).all():
+        return np.full(rest.shape, np.nan)
+    coarse = (rest - load_template().pelvis(rest))[space.kept] - space.mean
+    q = space.q[:, :components]
+    return space.up @ (space.mean + (q @ (q.T @ coarse.ravel())).reshape(coarse.shape))
 
 
 class AnnyRest(NamedTuple):

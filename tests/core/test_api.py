@@ -253,9 +253,9 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     rig = rig + RIG_REST_SHARE * from_rest
     network = (1 - w) * answer + w * cycle
     # stood rigidly on the route from anny's rest with the turns as fitted, then halfway to where
-    # Stance places it
+    # Stance places it, turned from the source's build (its settled reading's shape)
     anchored = procrustes_align((1 - RIG_WEIGHT) * network + RIG_WEIGHT * rig, placed)
-    by_hand = 0.5 * (Stance(ident).place(anchored, src) + anchored)
+    by_hand = 0.5 * (Stance(ident).place(anchored, src, skinning.build(settled)) + anchored)
     refined = transfer(
         src @ back.T + pelvis, ident, finetune_steps=0, model=model, refine=True, ground="pelvis"
     )

@@ -219,6 +219,29 @@ def test_a_result_stands_where_the_source_stands_turned_as_it_is(samples):
     assert np.ptp(moved - off, axis=0).max() < 1e-9  # a translation alone
 
 
+def test_a_result_is_turned_from_its_sources_build_where_one_is_read(samples):
+    """Given the source's build (``skinning.build``), ``Stance`` measures the source's turn from
+    it, not from the neutral body: a source that is its build turned comes back turned exactly as
+    it is; the few triangles that collapse in a build are left out, so a change of 1e-8 m in it
+    changes the turn by less than 1e-6 (with them, by 1.4-2.4e-4 on the samples); a build that is
+    not finite falls back to the neutral body."""
+    from nit_addon import skinning
+    from nit_addon.placement import Stance, to_canonical
+    from nit_addon.prior import rotation_from_vector
+
+    turn = rotation_from_vector(np.radians([4.0, -2.0, 30.0]))
+    rng = np.random.default_rng(1)
+    for name, rest in samples["rest"].items():
+        rest = to_canonical(rest.astype(np.float64))[0]
+        build, stance = skinning.build(rest), Stance(rest)
+        assert np.abs(stance.turn(rest, build @ turn.T, build) - turn).max() < 1e-5, name
+        src = samples["walk"][3].astype(np.float64)
+        nudged = build + rng.normal(scale=1e-8, size=build.shape)
+        assert np.abs(stance.turn(rest, src, build) - stance.turn(rest, src, nudged)).max() < 1e-6
+        lost = np.full(build.shape, np.nan)
+        assert np.array_equal(stance.turn(rest, src, lost), stance.turn(rest, src))
+
+
 def test_a_foot_that_the_source_holds_on_its_floor_stays_held(samples):
     """Ada's walk made one that plants its feet, retargeted onto Chloe (shorter legs): with the
     feet on the floor (the default) each foot that Ada holds still is still on Chloe too, where

@@ -326,6 +326,23 @@ def test_a_rest_the_space_holds_stays_nearly_where_it_is(samples):
         assert np.array_equal(skinning.settled_rest(noisy, rest), rest)
 
 
+def test_a_build_is_the_body_as_the_space_of_bodies_holds_it(samples):
+    """``build``: an anny body at rest comes back within 4 mm of it (1.9-3.5 on the samples:
+    what 16 components of the space keep of it), wherever it stood; a rest that is not finite
+    gives a build that is not."""
+    from nit_addon.placement import to_canonical
+    from nit_addon.template import load_template
+
+    t = load_template()
+    for name, rest in samples["rest"].items():
+        rest = to_canonical(rest.astype(np.float64))[0]
+        build = skinning.build(rest)
+        assert mean_vertex_error_mm(build, rest - t.pelvis(rest)) < 4.0, name
+        assert np.allclose(skinning.build(rest + [0.2, -0.1, 0.9]), build, rtol=0, atol=1e-7)
+    rest[7] = np.nan
+    assert not np.isfinite(skinning.build(rest)).any()
+
+
 def _body_turn_error_deg(a: skinning.Turns, b: skinning.Turns, bones) -> float:
     d = np.swapaxes(a.rotation[bones], -1, -2) @ b.rotation[bones]
     cos = (np.trace(d, axis1=-2, axis2=-1) - 1.0) / 2.0
