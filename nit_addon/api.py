@@ -176,7 +176,9 @@ class _Placing:
         differ (the rig's follows the reading of the source at rest, ``Stance``'s the result's
         hips), and their mean stood on the source's floor was 12.7 mm from the truth against 13.7
         (``Stance``) and 12.6 (the rig) on the four validation sets, 17.1 against 16.9 and 18.3
-        on dressed identities (``refine.anchor``)."""
+        on dressed identities (``refine.anchor``). ``build``: the source's build at rest
+        (``skinning.build``) that ``Stance`` turns the result from, where the refinement read
+        one (``inference.Results.builds``)."""
         placed = self.stance.place(out, src.vertices, build)
         if anchored:  # two rigid motions of one body, a fraction of a degree apart: their mean
             placed = 0.5 * (placed + out)  # is one too, to within 1 - cos(turn / 2) of its size

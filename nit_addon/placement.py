@@ -90,9 +90,10 @@ STANCE_REST_DEG = 20.0
 # rest is unknown, so a result on it is moved to the source's pelvis but not turned
 STANCE_REST_SHARE = 0.8
 # turned from a source's build (``skinning.build``), the triangles whose area there is within this
-# factor of the neutral body's: replayed on the same results, the default stood 10.63 mm from the
-# truth without alignment (five validation sets) with every triangle and with these, and the turn
-# no longer moves by 1e-4 for a change of 1e-8 m in the build
+# factor of the neutral body's (about 1,000 of the 26,692 body triangles are not, in the head, hands
+# and feet, where the build is a coarse body up-sampled): replayed on one set of results, the
+# default stood 10.63 mm from the truth without alignment (five validation sets) with every body
+# triangle and with these, and the turn no longer moves by 1e-4 for a change of 1e-8 m in the build
 BUILD_AREA_RATIO = 2.0
 
 
@@ -107,10 +108,11 @@ class Stance:
     - the turn: each body triangle of the result against the identity at rest, and of the source
       against its rest, turn alike once the body is placed right; the mean of the difference
       over the triangles near their rest on the identity is the correction. The source's rest is
-      its build where the refinement read one (``skinning.build``; every body triangle: sampled,
-      the few that collapse in a build made the turn noisy), else the neutral body (sampled
-      triangles). From the build, the default stood 10.72 mm from the truth without alignment
-      on five validation sets (20 triplets each), against 11.06 from the neutral body;
+      its build where the refinement read one (``skinning.build``), over the body triangles that
+      keep their size there (BUILD_AREA_RATIO; sampled, the turn from a build was noisy), else
+      the neutral body, over sampled triangles. From the build the default stood 10.72 mm from
+      the truth without alignment on five validation sets (20 triplets each), against 11.06
+      from the neutral body;
     - the pelvis joint: the identity's, carried by the rigid fit of its hip vertices onto the
       result's (the affine pelvis regressor reads a noisy result's hips 11 mm off; it is exact on
       the source, an anny body or a body read through its registration).
@@ -120,9 +122,9 @@ class Stance:
         t = load_template()
         ident = np.asarray(identity, dtype=np.float64)
         self._ident = ident
-        body = np.flatnonzero(t.components[t.faces[:, 0]] == 0)
-        pick = np.sort(np.random.default_rng(0).choice(body, STANCE_TRIANGLES, replace=False))
-        self._sampled = _Triangles.of(ident, pick)
+        self._body = np.flatnonzero(t.components[t.faces[:, 0]] == 0)
+        pick = np.random.default_rng(0).choice(self._body, STANCE_TRIANGLES, replace=False)
+        self._sampled = _Triangles.of(ident, np.sort(pick))
         self._all = None  # every body triangle's, made when first asked for (a build)
         self._rest = self._sampled.near_rest.mean() >= STANCE_REST_SHARE
         self._hips = np.flatnonzero(t.part_labels == t.part_names.index("hips"))
@@ -134,36 +136,30 @@ class Stance:
     ) -> np.ndarray:
         """(3, 3) the rotation (column vectors) that turns ``result`` as ``source`` is turned; the
         identity for an identity given posed. ``build``: the source's build at rest in the
-        canonical frame (``skinning.build``), which its turn is measured from, over every body
-        triangle; None or non-finite: the neutral body, over the sampled ones."""
+        canonical frame (``skinning.build``), which its turn is measured from, over the body
+        triangles that keep their size there; None or non-finite: the neutral body, over the
+        sampled ones."""
         if not self._rest:
             return np.eye(3)
         tri = self._sampled
-        rest_inv = tri.neutral_inv32
+        faces, ident_inv, rest_inv = tri.faces, tri.ident_inv32, tri.neutral_inv32
+        near = tri.near_rest
         if build is not None and np.isfinite(build).all():
             if self._all is None:
-                t = load_template()
-                self._all = _Triangles.of(
-                    self._ident, np.flatnonzero(t.components[t.faces[:, 0]] == 0)
-                )
+                self._all = _Triangles.of(self._ident, self._body)
             tri = self._all
-            # the build is the space's coarse body up-sampled: a few fine triangles of the head,
-            # hands and feet (136 of 26,692 under a twentieth of their area) collapse there, and
-            # their frames, near singular, turned the result by 1e-4 for a change of 1e-8 m in it
-            ratio = _areas(build, tri.faces) / tri.neutral_area
-            kept = tri.near_rest & (ratio > 1.0 / BUILD_AREA_RATIO) & (ratio < BUILD_AREA_RATIO)
-            # det times the inverse: the triangles' polar rotations are the same (det > 0), and
-            # 26,692 of them cost 1 ms against np.linalg.inv's 24
-            rest_inv = _adjugates(_frames32(build, tri.faces[kept]))
-            tri = tri._replace(
-                faces=tri.faces[kept],
-                ident_inv32=tri.ident_inv32[kept],
-                near_rest=tri.near_rest[kept],
-            )
+            frames = _frames32(build, tri.faces)
+            # a coarse body up-sampled: fine triangles of the head, hands and feet collapse in
+            # it, and their frames, near singular, moved the turn by 1e-4 for 1e-8 m in the build
+            ratio = _area(frames) / tri.neutral_area
+            near = tri.near_rest & (ratio > 1.0 / BUILD_AREA_RATIO) & (ratio < BUILD_AREA_RATIO)
+            faces, ident_inv = tri.faces[near], tri.ident_inv32[near]
+            rest_inv = _inverses(frames[near])  # 26,692 in 2 ms, against np.linalg.inv's 24
+            near = np.ones(len(faces), dtype=bool)
         # float32, as the prior's rotations (to 2e-7; half the time of float64)
-        mine = polar_rotation(_frames32(result, tri.faces) @ tri.ident_inv32)
-        theirs = polar_rotation(_frames32(source, tri.faces) @ rest_inv)
-        diff = theirs[tri.near_rest] @ np.swapaxes(mine[tri.near_rest], -1, -2)
+        mine = polar_rotation(_frames32(result, faces) @ ident_inv)
+        theirs = polar_rotation(_frames32(source, faces) @ rest_inv)
+        diff = theirs[near] @ np.swapaxes(mine[near], -1, -2)
         return polar_rotation(diff.mean(0, keepdims=True, dtype=np.float64))[0]
 
     def place(
@@ -194,22 +190,23 @@ class _Triangles(NamedTuple):
         cos = (np.trace(turned, axis1=-2, axis2=-1) - 1.0) / 2.0
         near = cos > np.cos(np.radians(STANCE_REST_DEG))
         inv32 = np.linalg.inv(frames).astype(np.float32)
-        area = _areas(t.neutral.astype(np.float64), faces)
+        area = _area(triangle_frames(t.neutral.astype(np.float64), faces))
         return cls(faces, inv32, neutral_inv.astype(np.float32), near, area)
 
 
-def _adjugates(m: np.ndarray) -> np.ndarray:
-    """(..., 3, 3): det(m) m^-1 of (..., 3, 3) matrices, its rows the cross products of m's
-    columns."""
+def _area(frames: np.ndarray) -> np.ndarray:
+    """(...,) the areas of triangles from their (..., 3, 3) frames (``triangle_frames``: the third
+    column's squared length is twice the area)."""
+    return 0.5 * (frames[..., 2] ** 2).sum(-1)
+
+
+def _inverses(m: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) inverses of (..., 3, 3) matrices: the cross products of their columns (the rows
+    of det(m) m^-1) over the determinant."""
     a, b, c = m[..., 0], m[..., 1], m[..., 2]
-    return np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=-2)
-
-
-def _areas(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(n,) float64: the areas of a body's ``faces`` triangles."""
-    v = np.asarray(verts, dtype=np.float64)
-    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
-    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    bc = np.cross(b, c)
+    det = (a * bc).sum(-1)[..., None, None]
+    return np.stack([bc, np.cross(c, a), np.cross(a, b)], axis=-2) / det
 
 
 def _frames32(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:

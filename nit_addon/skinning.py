@@ -42,8 +42,10 @@ own vertices (``joints``). So:
    turns: the body bones 2.0 -> 1.5 degrees off on the hard set. It belongs to the network whose
    readings it was fitted on (``turn_corrector``).
 
-8. **The source's build** (``build``): its settled reading as the space of bodies holds it, which
-   ``placement.Stance`` measures the source's turn from, in place of the neutral body.
+8. **The source's build** (``build``), used by the placement, not the routes: its settled rest
+   projected onto the first BUILD_COMPONENTS shape components of the space of bodies (no move
+   or turn), which ``placement.Stance`` measures the source's turn from in place of the neutral
+   body.
 
 Without the network's rest (the rig's shape fitted together with the turns) the turns absorb the
 build: a fit 2.4 mm from the source on pose-test, posed onto the source's own true rest body 8-17
@@ -392,7 +394,7 @@ def settled_rest(posed: np.ndarray, rest: np.ndarray, steps: int = SETTLE_STEPS)
         if not np.isfinite(own).all():
             return given
         coarse = own[space.kept] - space.mean
-        move = (space.q @ (space.q.T @ coarse.ravel())).reshape(coarse.shape) - coarse
+        move = _projected(coarse, space.q) - coarse
         if 1000.0 * np.linalg.norm(move, axis=1).mean() > BODY_SPACE_MAX_MM:
             return given
         out = own + space.up @ move
@@ -414,8 +416,13 @@ def build(rest: np.ndarray, components: int = BUILD_COMPONENTS) -> np.ndarray:
     if not np.isfinite(rest).all():
         return np.full(rest.shape, np.nan)
     coarse = (rest - load_template().pelvis(rest))[space.kept] - space.mean
-    q = space.q[:, :components]
-    return space.up @ (space.mean + (q @ (q.T @ coarse.ravel())).reshape(coarse.shape))
+    return space.up @ (space.mean + _projected(coarse, space.q[:, :components]))
+
+
+def _projected(coarse: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(k, 3): the (k, 3) offsets from the space's mean projected onto the orthonormal columns
+    ``q`` (3k, c)."""
+    return (q @ (q.T @ coarse.ravel())).reshape(coarse.shape)
 
 
 class AnnyRest(NamedTuple):

@@ -200,7 +200,8 @@ def test_refinement_is_the_consensus_of_its_answers(samples, shipped_model):
     (the identity skinned with the bone turns read from the source and that reverse answer
     settled into the space of bodies and corrected by the shipped corrector, as given and from both
     bodies at anny's rest), by RIG_WEIGHT; then stood rigidly on the route from anny's rest (the
-    turns as fitted) and moved halfway to where ``placement.Stance`` stands it."""
+    turns as fitted) and moved halfway to where ``placement.Stance`` stands it, turned from the
+    source's build (``skinning.build`` of the settled reading)."""
     from nit_addon import skinning
     from nit_addon.geometry import mean_vertex_error_mm, procrustes_align
     from nit_addon.placement import Stance, to_canonical

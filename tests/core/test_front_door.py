@@ -224,9 +224,10 @@ def test_a_result_is_turned_from_its_sources_build_where_one_is_read(samples):
     it, not from the neutral body: a source that is its build turned comes back turned exactly as
     it is; the few triangles that collapse in a build are left out, so a change of 1e-8 m in it
     changes the turn by less than 1e-6 (with them, by 1.4-2.4e-4 on the samples); a build that is
-    not finite falls back to the neutral body."""
+    not finite falls back to the neutral body; moving and turning the source about Z moves and
+    turns the result alike."""
     from nit_addon import skinning
-    from nit_addon.placement import Stance, to_canonical
+    from nit_addon.placement import Stance, rot_z, to_canonical
     from nit_addon.prior import rotation_from_vector
 
     turn = rotation_from_vector(np.radians([4.0, -2.0, 30.0]))
@@ -240,6 +241,12 @@ def test_a_result_is_turned_from_its_sources_build_where_one_is_read(samples):
         assert np.abs(stance.turn(rest, src, build) - stance.turn(rest, src, nudged)).max() < 1e-6
         lost = np.full(build.shape, np.nan)
         assert np.array_equal(stance.turn(rest, src, lost), stance.turn(rest, src))
+        # moving the source and turning it about Z moves and turns the result alike
+        off = rest @ turn.T + [0.01, 0.02, 0.03]
+        about_z, shift = rot_z(rng.uniform(-np.pi, np.pi)), rng.normal(size=3)
+        placed = stance.place(off, src, build)
+        moved = stance.place(off @ about_z.T + shift, src @ about_z.T + shift, build)
+        assert np.abs(moved - (placed @ about_z.T + shift)).max() < 1e-6
 
 
 def test_a_foot_that_the_source_holds_on_its_floor_stays_held(samples):
