@@ -152,10 +152,10 @@ class Stance:
             # a coarse body up-sampled: fine triangles of the head, hands and feet collapse in
             # it, and their frames, near singular, moved the turn by 1e-4 for 1e-8 m in the build
             ratio = _area(frames) / tri.neutral_area
-            near = tri.near_rest & (ratio > 1.0 / BUILD_AREA_RATIO) & (ratio < BUILD_AREA_RATIO)
-            faces, ident_inv = tri.faces[near], tri.ident_inv32[near]
-            rest_inv = _inverses(frames[near])  # 26,692 in 2 ms, against np.linalg.inv's 24
-            near = np.ones(len(faces), dtype=bool)
+            kept = tri.near_rest & (ratio > 1.0 / BUILD_AREA_RATIO) & (ratio < BUILD_AREA_RATIO)
+            faces, ident_inv = tri.faces[kept], tri.ident_inv32[kept]
+            rest_inv = _inverses(frames[kept])  # 26,692 in 2 ms, against np.linalg.inv's 24
+            near = slice(None)  # every triangle kept is near its rest
         # float32, as the prior's rotations (to 2e-7; half the time of float64)
         mine = polar_rotation(_frames32(result, faces) @ ident_inv)
         theirs = polar_rotation(_frames32(source, faces) @ rest_inv)
