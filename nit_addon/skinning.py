@@ -96,6 +96,14 @@ BODY_SPACE_MAX_MM = 12.0
 # 99.9th (a shoulder or pelvis bone with no vertex of its own); its largest correction of a bone
 # there was 27.9, on the hard set 14.3
 MAX_CORRECTION_DEG = 30.0
+# where the corrector's features lie, as the root mean square of their distances from its fit's
+# mean in its fit's scales: it is used in full up to the first bound and not at all from the
+# second. Its fitting poses held some turns still (a foot about its shin's long axis and a forearm
+# bone about its own, 1-2 degrees there), which the IK of MPFB's walk cycle turns by tens of
+# degrees (``benchmarks/walk_cycle.py``): there it read 1.5-4.4, the correction made every one of
+# 27 walk triplets worse (by 1.7-56 mm) and the default stood 23.4 mm from the truth, against 9.2
+# without it. The sources of every validation and test set read 1.3 at most
+CORRECTOR_RANGE = (1.2, 2.0)
 # the shape components of the space of bodies that a source's build keeps (``build``): the result
 # turned from the build (``placement.Stance``, over every body triangle) stood 10.68 / 10.74 mm
 # from the truth without alignment with 16 / 32 of them, against 11.09 from the neutral body, 12.08
@@ -543,12 +551,17 @@ def corrected_turns(turns: Turns, rest: np.ndarray, corrector: Corrector) -> Tur
     the error that reading makes on average for such a pose and body (``corrector``, fitted on
     anny bodies whose true rest was known: ``lab.build_corrector``). Each body bone's turn is
     corrected in its own frame; a finger, toe or eye turns with its nearest body bone. Turns or a
-    rest that are not finite come back as they are."""
+    rest that are not finite, or a pose outside the range of the corrector's fit
+    (CORRECTOR_RANGE), come back as they are; towards that bound the correction fades."""
     c = corrector
     if not (np.isfinite(turns.rotation).all() and np.isfinite(rest).all()):
         return turns  # a fit that failed is left out downstream (``refine``): nothing to correct
-    x = corrector_features(turns.rotation, rest, c.bones, c.shape_components)
-    delta = (np.append((x - c.mean) / c.scale, 1.0) @ c.weights).reshape(len(c.bones), 3)
+    z = (corrector_features(turns.rotation, rest, c.bones, c.shape_components) - c.mean) / c.scale
+    lo, hi = CORRECTOR_RANGE
+    share = float(np.clip((hi - np.sqrt(np.mean(z**2))) / (hi - lo), 0.0, 1.0))
+    if share == 0.0:
+        return turns  # a pose unlike any the corrector was fitted on: it does not know its errors
+    delta = share * (np.append(z, 1.0) @ c.weights).reshape(len(c.bones), 3)
     # a linear map may extrapolate far for a pose unlike any it was fitted on: each turn is capped
     size = np.linalg.norm(delta, axis=1, keepdims=True)
     delta = delta * np.minimum(1.0, np.radians(MAX_CORRECTION_DEG) / np.maximum(size, 1e-12))

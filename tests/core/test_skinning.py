@@ -349,6 +349,48 @@ def _body_turn_error_deg(a: skinning.Turns, b: skinning.Turns, bones) -> float:
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).mean())
 
 
+def _toes_out(turns: skinning.Turns, deg: float) -> skinning.Turns:
+    """``turns`` with each foot, and the toes on it, turned ``deg`` degrees outwards about the
+    vertical."""
+    bones, parents = list(load_rig().bones), skinning._tables().parents
+    rotation = turns.rotation.copy()
+    for side, sign in (("L", 1.0), ("R", -1.0)):
+        turn = rotation_from_vector(np.array([0.0, 0.0, sign * np.radians(deg)]))
+        below = {bones.index(f"foot.{side}")}
+        for b, p in enumerate(parents):  # parents come before their children
+            if p in below:
+                below.add(b)
+        rotation[sorted(below)] = turn @ rotation[sorted(below)]
+    return turns._replace(rotation=rotation)
+
+
+def test_a_pose_outside_the_correctors_range_is_not_corrected(samples):
+    """The corrector's fitting poses never turned a foot about the vertical; people stand toes
+    out, and an IK walk turns the feet so. A sample posed in the walk with its feet turned 30
+    degrees out is not corrected (its features read 2.9 against at most 1.3 on every validation
+    set, ``CORRECTOR_RANGE``), and the default transfer puts another sample in that pose within
+    5 mm of the truth (2.7 and 3.2 measured); corrected as before, it stood 32-34 mm off."""
+    import nit_addon as nit
+    from nit_addon import load_model
+    from nit_addon.placement import to_canonical
+    from nit_addon.refine import read_at_rest, source_at_rest
+    from nit_addon.weights import digest
+
+    model = load_model()
+    corrector = skinning.turn_corrector(digest(model))
+    names = list(samples["rest"])
+    for a, b in zip(names, names[1:], strict=False):
+        rest, posed = _sample_posed(samples, a)
+        turns = _toes_out(skinning.bone_turns(posed, rest), 30.0)
+        posed = skinning.skinned(rest, turns)
+        settled = skinning.settled_rest(posed, source_at_rest(posed, read_at_rest(model, posed)))
+        fitted = skinning.bone_turns(posed, settled)
+        assert skinning.corrected_turns(fitted, settled, corrector) is fitted, a
+        other = to_canonical(np.asarray(samples["rest"][b], dtype=np.float64))[0]
+        truth = skinning.skinned(other, turns)
+        assert mean_vertex_error_mm(nit.transfer(posed, other, model=model), truth) < 5.0, (a, b)
+
+
 def test_the_corrector_brings_a_read_sources_turns_nearer_the_true_rests(samples):
     """The shipped corrector, on the shipped network's settled reading of a sample posed in the
     walk (bodies no corrector fit saw), takes the body bones' turns nearer those fitted from the
