@@ -29,6 +29,7 @@ def _make_dataset(a: argparse.Namespace) -> None:
         wide_identities=a.wide_identities,
         girdle=a.girdle,
         dressed=a.dressed,
+        free_turns=a.free_turns,
         overwrite=a.overwrite,
         progress=not a.quiet,
     )
@@ -342,6 +343,14 @@ def add_commands(sub) -> None:
         default=0.0,
         help="share of the labelled poses whose shoulder girdle (clavicles, shoulder blades) moves "
         "with the arms, as real bodies and MPFB's T-poses move it",
+    )
+    p.add_argument(
+        "--free-turns",
+        type=float,
+        default=0.0,
+        help="share of the labelled poses that also turn a foot about the vertical, an arm bone "
+        "about its length, a wrist to the side (turns the anatomical angles hold still and rigs' "
+        "IK makes)",
     )
     p.add_argument(
         "--dressed",

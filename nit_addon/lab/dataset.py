@@ -153,6 +153,14 @@ def _girdled(pose: tuple[str, dict], rng: np.random.Generator | None) -> tuple[s
     return pose if rng is None else (pose[0], _round_pose(P.with_girdle(pose[1], rng)))
 
 
+def _freed(pose: tuple[str, dict], rng: np.random.Generator | None) -> tuple[str, dict]:
+    """The pose with turns the anatomical ones hold still (``poses.with_free_turns``) when ``rng``
+    is given (a pose given bone by bone, MPFB's, has its own)."""
+    if rng is None or isinstance(pose[1], P.BonePose):
+        return pose
+    return pose[0], _round_pose(P.with_free_turns(pose[1], rng))
+
+
 def _dress(ids: list, share: float, rng: np.random.Generator) -> None:
     """Put a garment layer on ``share`` of the identities (in place): one of ``synth.GARMENTS``, or
     (three times in eight) two."""
@@ -185,10 +193,11 @@ def _pose_depth(body, check, ids, dofs: list, verts: np.ndarray) -> np.ndarray:
     return np.max(depth, axis=0)
 
 
-def _grid(body, check, ids, poses, rng, progress, stats, girdle_rng=None) -> tuple:
+def _grid(body, check, ids, poses, rng, progress, stats, girdle_rng=None, free_rng=None) -> tuple:
     """Every identity in every pose, (len(ids) * len(poses), V, 3) identity-major. A pose that makes
     any identity intersect itself is re-sampled from its family for all of them (its shoulder
-    girdle moved again from ``girdle_rng`` where it had been; ``_pose_depth``)."""
+    girdle moved again from ``girdle_rng``, its free turns from ``free_rng``, where it had them;
+    ``_pose_depth``)."""
     poses = list(poses)
     n_i, n_p = len(ids), len(poses)
     verts = body.generate([i for i in ids for _ in poses], [p for _ in ids for _, p in poses])
@@ -201,8 +210,9 @@ def _grid(body, check, ids, poses, rng, progress, stats, girdle_rng=None) -> tup
         stats["rejected_labelled_poses"] += len(bad)
         for k in bad:
             new_pose = _resample(rng, poses[k][0], attempt)  # (refuses MPFB's, first)
-            had = P.GIRDLE_DOFS[0] in poses[k][1]
-            poses[k] = _girdled(new_pose, girdle_rng if had else None)
+            had, freed = (d[0] in poses[k][1] for d in (P.GIRDLE_DOFS, P.FREE_DOFS))
+            new_pose = _girdled(new_pose, girdle_rng if had else None)
+            poses[k] = _freed(new_pose, free_rng if freed else None)
         new = body.generate([i for i in ids for _ in bad], [poses[k][1] for _ in ids for k in bad])
         rows = np.array([a * n_p + k for a in range(n_i) for k in bad])
         verts[rows] = new
@@ -259,6 +269,7 @@ def make_dataset(
     wide_identities: float = 0.0,
     girdle: float = 0.0,
     dressed: float = 0.0,
+    free_turns: float = 0.0,
 ) -> Path:
     """Generate ExtAnny into the folder ``out``, atomically: it is built beside ``out`` under a
     hidden temporary name and renamed into place only once complete, so a failure or Ctrl-C leaves
@@ -274,7 +285,9 @@ def make_dataset(
     drawn from a generator of its own (dressed=0 is the set made before; the poses are those of
     the set without garments, whose bodies are checked for self-intersection), so that a network
     trains on clothed bodies as pose sources, targets and truths. The held-out identities are
-    among those dressed: such a set is for training.
+    among those dressed: such a set is for training. free_turns: the share of the labelled poses
+    given turns that the anatomical ones hold still (``poses.with_free_turns``: a foot about the
+    vertical, an arm bone about its length), from a generator of its own, as for the girdle.
 
     The same arguments give byte-identical files. Returns ``out``.
     """
@@ -304,6 +317,8 @@ def make_dataset(
         raise ValueError(f"girdle is a share, in [0, 1]: got {girdle}")
     if not 0.0 <= dressed <= 1.0:
         raise ValueError(f"dressed is a share, in [0, 1]: got {dressed}")
+    if not 0.0 <= free_turns <= 1.0:
+        raise ValueError(f"free_turns is a share, in [0, 1]: got {free_turns}")
     if out.exists() and not overwrite:
         raise FileExistsError(
             f"{out} already exists; pass overwrite=True (--overwrite) to replace it"
@@ -345,7 +360,15 @@ def make_dataset(
                 _girdled(fp, girdle_rng) if girdle_rng.random() < girdle else fp
                 for fp in lab_poses[1:]
             ]
-        lab_verts, lab_poses = _grid(body, check, lab_ids, lab_poses, rng, bar, stats, girdle_rng)
+        free_rng = np.random.default_rng([seed, 23]) if free_turns > 0 else None
+        if free_rng is not None:
+            lab_poses = [lab_poses[0]] + [
+                _freed(fp, free_rng) if free_rng.random() < free_turns else fp
+                for fp in lab_poses[1:]
+            ]
+        lab_verts, lab_poses = _grid(
+            body, check, lab_ids, lab_poses, rng, bar, stats, girdle_rng, free_rng
+        )
         lab_identity = np.repeat(np.arange(identities), poses)
         lab_pose = np.tile(np.arange(poses), identities)
 
@@ -407,7 +430,8 @@ def make_dataset(
                 "wide_identities": wide_identities,
             }
             | ({"girdle": girdle} if girdle else {})
-            | ({"dressed": dressed} if dressed else {}),
+            | ({"dressed": dressed} if dressed else {})
+            | ({"free_turns": free_turns} if free_turns else {}),
             "units": "metres; Z up, facing -Y, pelvis (root bone head) at the origin",
             "pose_dofs": "anatomical joint angles in degrees, see nit_addon/poses.py",
             "identities": [i.to_json() for i in lab_ids + weak_ids],

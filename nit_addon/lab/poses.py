@@ -92,9 +92,44 @@ GIRDLE_DOFS = tuple(GIRDLE_LIMITS)
 GIRDLE_SHARE = (("clavicle", 0.55), ("shoulder01", 0.45))
 
 
+# Turns that the anatomical DOFS hold still and real rigs' poses make: MPFB's walk cycle through
+# its IK turns each foot about the vertical and each arm bone about its own length by tens of
+# degrees (``benchmarks/walk_cycle.py``), which no pose drawn from DOFS does. Apart from DOFS, like
+# the girdle, so that the poses drawn without them stay as they were; a pose holds these keys only
+# where ``with_free_turns`` gave them. Each turns one bone (FREE_BONES: the bone, and the axis in
+# its own rest frame, or "world" Z for the foot's turn about the vertical).
+FREE_LIMITS: dict[str, tuple[float, float]] = {}
+FREE_BONES: dict[str, tuple[str, int | str]] = {}
+for _s in SIDES:
+    for _dof, _lim, _bone, _axis in (
+        ("ankle.{}.yaw", (-35, 35), "foot.{}", "world"),
+        ("ankle.{}.roll", (-25, 25), "foot.{}", 1),
+        ("knee.{}.twist", (-25, 25), "lowerleg01.{}", 1),
+        ("shoulder.{}.roll", (-60, 60), "upperarm01.{}", 1),
+        ("forearm.{}.roll", (-60, 60), "lowerarm01.{}", 1),
+        ("wrist.{}.dev", (-30, 30), "wrist.{}", 2),
+        ("wrist.{}.twist", (-45, 45), "wrist.{}", 1),
+    ):
+        FREE_LIMITS[_dof.format(_s)] = _lim
+        FREE_BONES[_dof.format(_s)] = (_bone.format(_s), _axis)
+FREE_DOFS = tuple(FREE_LIMITS)
+FREE_RATE = 0.6  # the share of FREE_DOFS that a pose given them turns, each anywhere in its range
+
+
 def clip_to_limits(pose: dict[str, float]) -> dict[str, float]:
     out = {k: float(np.clip(pose.get(k, 0.0), *LIMITS[k])) for k in DOFS}
-    return out | {k: float(np.clip(pose[k], *GIRDLE_LIMITS[k])) for k in GIRDLE_DOFS if k in pose}
+    out |= {k: float(np.clip(pose[k], *GIRDLE_LIMITS[k])) for k in GIRDLE_DOFS if k in pose}
+    return out | {k: float(np.clip(pose[k], *FREE_LIMITS[k])) for k in FREE_DOFS if k in pose}
+
+
+def with_free_turns(pose: dict[str, float], rng: np.random.Generator) -> dict[str, float]:
+    """The pose with FREE_RATE of FREE_DOFS turned, each uniformly in its range (the others held
+    at 0). Draws from ``rng`` only."""
+    out = dict(pose)
+    for k, (lo, hi) in FREE_LIMITS.items():
+        turned = rng.random() < FREE_RATE
+        out[k] = rng.uniform(lo, hi) if turned else 0.0
+    return clip_to_limits(out)
 
 
 def arm_elevation(pose: dict[str, float], side: str) -> float:
@@ -206,6 +241,9 @@ def pose_matrices(
             add(f"upperleg02.{s}", axis(f"upperleg02.{s}", 1), out_sign * p[f"hip.{s}.twist"])
             add(f"lowerleg01.{s}", ex, p[f"knee.{s}.flex"])
             add(f"foot.{s}", ex, p[f"ankle.{s}.flex"])
+        for dof, (bone, k) in FREE_BONES.items():
+            if dof in p:
+                add(bone, ez if k == "world" else axis(bone, k), p[dof])
         for bone, vecs in rot.items():
             r = np.eye(3)
             for v in vecs:

@@ -256,6 +256,15 @@ def test_hard_poses_and_wide_identities_are_asked_for_and_recorded(tmp_path):
     assert "girdle.L.elev" not in girdled.meta["poses"][0]["dofs"]  # the rest pose stays at rest
     with pytest.raises(ValueError, match="girdle is a share"):
         make_dataset(tmp_path / "g", identities=4, poses=7, girdle=1.5, **kw)
+    assert "free_turns" not in girdled.meta["arguments"]
+    freed = load_dataset(
+        make_dataset(tmp_path / "free", identities=4, poses=7, free_turns=1.0, **kw)
+    )
+    assert freed.meta["arguments"]["free_turns"] == 1.0
+    assert all("ankle.L.yaw" in p["dofs"] for p in freed.meta["poses"][1:])
+    assert "ankle.L.yaw" not in freed.meta["poses"][0]["dofs"]
+    with pytest.raises(ValueError, match="free_turns is a share"):
+        make_dataset(tmp_path / "f", identities=4, poses=7, free_turns=-0.1, **kw)
     with pytest.raises(ValueError, match="unknown pose set 'yoga'"):
         make_dataset(tmp_path / "x", identities=4, poses=5, pose_set="yoga", **kw)
     assert not (tmp_path / "x").exists()

@@ -153,3 +153,36 @@ def test_the_shoulder_girdle_moves_only_where_asked_and_lifts_with_the_arm():
     lifted = rest | {k: 0.0 for k in P.GIRDLE_DOFS} | {"girdle.L.elev": 20.0, "girdle.R.elev": 20.0}
     for s in P.SIDES:
         assert float(shoulder(lifted, s)[2] - shoulder(rest, s)[2]) > 0.02
+
+
+def test_free_turns_turn_only_their_bones_and_only_where_asked():
+    """A pose without free-turn keys poses every bone as before (the sets drawn before them are
+    unchanged); with_free_turns turns only FREE_BONES, within FREE_LIMITS, and a foot's yaw turns
+    it about the vertical (anny's posed foot, checked)."""
+    anny = pytest.importorskip("anny")
+    import torch
+
+    m = anny.Anny().to(torch.float32)
+    labels = list(m.bone_labels)
+    ref = m.reference_bone_orientations.numpy()
+    rng = np.random.default_rng(0)
+    pose = P.random_pose(rng)
+    assert not set(P.FREE_DOFS) & set(pose)
+    free = P.with_free_turns(pose, rng)
+    for k in P.FREE_DOFS:
+        assert P.FREE_LIMITS[k][0] <= free[k] <= P.FREE_LIMITS[k][1]
+    assert sum(abs(free[k]) > 0 for k in P.FREE_DOFS) >= 4
+    plain, turned = P.pose_matrices([pose, free], labels, ref)
+    moved = {labels[b] for b in range(len(labels)) if not torch.allclose(plain[b], turned[b])}
+    assert moved == {P.FREE_BONES[k][0] for k in P.FREE_DOFS if free[k] != 0.0}
+
+    def foot(pose):
+        with torch.no_grad():
+            r = m(pose_parameters=P.pose_matrices([pose], labels, ref))["bone_poses"][0]
+        return r[labels.index("foot.L"), :3, :3].numpy().astype(np.float64)
+
+    rest = dict.fromkeys(P.DOFS, 0.0)
+    yawed = rest | dict.fromkeys(P.FREE_DOFS, 0.0) | {"ankle.L.yaw": 30.0}
+    turn = foot(yawed) @ foot(rest).T
+    assert np.allclose(turn[:, 2], [0, 0, 1], atol=1e-5)  # about the vertical
+    assert np.isclose(np.degrees(np.arctan2(turn[1, 0], turn[0, 0])), 30.0, atol=1e-3)
