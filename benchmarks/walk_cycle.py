@@ -22,7 +22,6 @@ Needs bpy, anny (the ``train`` extra) and MPFB's zip; about a minute.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import tempfile
@@ -40,7 +39,7 @@ def walk_turns(mpfb_zip: Path) -> dict[int, dict[str, list[float]]]:
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="nit-walk-"))
     import bpy
 
-    from nit_addon.lab.mpfb_poses import anny_data
+    from nit_addon.lab.mpfb_poses import deforming, key_walk_cycle, local_turns
 
     r = bpy.ops.extensions.package_install_files(
         filepath=str(mpfb_zip), repo="user_default", enable_on_install=True
@@ -49,44 +48,13 @@ def walk_turns(mpfb_zip: Path) -> dict[int, dict[str, list[float]]]:
     assert bpy.ops.mpfb.create_human() == {"FINISHED"}
     assert bpy.ops.mpfb.add_standard_rig() == {"FINISHED"}
     rig = bpy.context.active_object
-    deform = [b.name for b in rig.data.bones if b.use_deform]
+    bones = deforming(rig)
     assert bpy.ops.mpfb.add_helpers() == {"FINISHED"}
-    from bl_ext.user_default.mpfb.services import RigService
-
-    cycle = json.loads(
-        (anny_data() / "mpfb2" / "walkcycles" / "crappy_experimental_female.json").read_text()
-    )
-    meta = cycle["metadata"]
-    leg = RigService.find_leg_length(rig) / meta["leg_length"]
-    arm = RigService.find_arm_length(rig) / meta["arm_length"]
-    bpy.ops.object.mode_set(mode="POSE")
-    for bone, keys in cycle["animation_data"].items():
-        pb = rig.pose.bones[bone]
-        pb.rotation_mode = "XYZ"
-        reach = arm if ("hand" in bone or "elbow" in bone) else leg
-        for frame, key in keys.items():
-            f = int(frame)
-            for path in ("rotation_euler", "location", "scale"):
-                if path in key:
-                    v = list(key[path]["values"])
-                    if path == "location" and (bone.endswith("_ik") or bone == "root"):
-                        v = [x * reach for x in v]  # a target's move, for this human's reach
-                    setattr(pb, path, v)
-                    pb.keyframe_insert(path, frame=f)
-    bpy.ops.object.mode_set(mode="OBJECT")
+    key_walk_cycle(rig)
     out = {}
     for f in FRAMES:
         bpy.context.scene.frame_set(f)
-        turns = {}
-        for name in deform:
-            pb = rig.pose.bones[name]
-            m = rig.convert_space(
-                pose_bone=pb, matrix=pb.matrix, from_space="POSE", to_space="LOCAL"
-            )
-            e = m.to_euler("XYZ")
-            if max(abs(a) for a in e) > 1e-6:
-                turns[name] = [float(a) for a in e]
-        out[f] = turns
+        out[f] = local_turns(rig, bones)
     return out
 
 

@@ -47,6 +47,63 @@ RIGS: dict[str, dict[str, str] | None] = {
 }
 
 
+WALK_CYCLE = "mpfb2/walkcycles/crappy_experimental_female.json"
+
+
+def key_walk_cycle(rig, data: Path | None = None) -> list[int]:
+    """Key MPFB's walk cycle (anny's copy, WALK_CYCLE) on ``rig``, a Blender armature made by MPFB
+    (its default rig with or without toes) with MPFB's IK helpers added (``mpfb.add_helpers``):
+    its IK targets' moves scaled by this rig's leg and arm lengths against the cycle's, as the
+    cycle was made on another body. Returns the keyed frames. Needs bpy and MPFB; the walk's frames
+    are for held-out checks only (issue 15), never for training or validation."""
+    import bpy
+    from bl_ext.user_default.mpfb.services import RigService
+
+    data = anny_data() if data is None else Path(data)
+    cycle = json.loads((data / WALK_CYCLE).read_text())
+    meta = cycle["metadata"]
+    leg = RigService.find_leg_length(rig) / meta["leg_length"]
+    arm = RigService.find_arm_length(rig) / meta["arm_length"]
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="POSE")
+    frames = set()
+    for bone, keys in cycle["animation_data"].items():
+        pb = rig.pose.bones[bone]
+        pb.rotation_mode = "XYZ"
+        reach = arm if ("hand" in bone or "elbow" in bone) else leg
+        for frame, key in keys.items():
+            frames.add(int(frame))
+            for path in ("rotation_euler", "location", "scale"):
+                if path in key:
+                    v = list(key[path]["values"])
+                    if path == "location" and (bone.endswith("_ik") or bone == "root"):
+                        v = [x * reach for x in v]  # a target's move, for this rig's reach
+                    setattr(pb, path, v)
+                    pb.keyframe_insert(path, frame=int(frame))
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return sorted(frames)
+
+
+def deforming(rig) -> list[str]:
+    """The names of ``rig``'s deforming bones: ask before adding MPFB's helpers, whose IK targets
+    are marked deforming too."""
+    return [b.name for b in rig.data.bones if b.use_deform]
+
+
+def local_turns(rig, bones) -> dict[str, list[float]]:
+    """{bone: XYZ Euler radians in its own rest frame} of ``rig``'s ``bones`` as they are turned at
+    the current frame, constraints (IK) included: a pose as MPFB's FK pose files store one, for
+    ``poses.BonePose``. Bones at rest are left out."""
+    out = {}
+    for name in bones:
+        pb = rig.pose.bones[name]
+        m = rig.convert_space(pose_bone=pb, matrix=pb.matrix, from_space="POSE", to_space="LOCAL")
+        e = m.to_euler("XYZ")
+        if max(abs(a) for a in e) > 1e-6:
+            out[name] = [float(a) for a in e]
+    return out
+
+
 def anny_data() -> Path:
     import anny
 

@@ -221,6 +221,41 @@ def test_a_random_human_is_an_identity(empty):
     assert 0.9 < stature(core, world) / stature(core, full_world(identity)) < 1.1
 
 
+def test_mpfbs_walk_cycle_through_its_ik_is_retargeted(empty):
+    """MPFB's own walk cycle (anny's copy), keyed on MPFB's default rig through MPFB's IK helpers:
+    poses no training or validation set holds (issue 15 keeps them for held-out checks), whose IK
+    turns the feet about the vertical and the forearms about their length. A frame of it,
+    transferred by the operator onto a taller human at rest, comes within 15 mm of that human
+    posed by the same bone turns (frame 20: 12.1 mm measured, the worst on the feet and shins; one
+    pass 12.5; before the turn corrector was kept to the range it was fitted on, 2026-12-24,
+    29.3)."""
+    from nit_addon.geometry import mean_vertex_error_mm
+    from nit_addon.lab.mpfb_poses import deforming, key_walk_cycle, local_turns
+
+    core = empty
+    _, _, t = core
+    walker = human("Walker", rig="default_no_toes")
+    bones = deforming(walker.parent)
+    bpy.context.view_layer.objects.active = walker.parent
+    assert bpy.ops.mpfb.add_helpers() == {"FINISHED"}
+    assert key_walk_cycle(walker.parent)[:3] == [0, 5, 10]
+    build = {"height": 0.65, "weight": 0.6, "gender": 0.0}
+    human("Tall", x=-1.2, **build)
+    truth = human("Truth", x=-2.4, rig="default_no_toes", **build)
+    bpy.context.scene.frame_set(20)
+    for name, turn in local_turns(walker.parent, bones).items():  # the walker's turns, as FK
+        pb = truth.parent.pose.bones[name]
+        pb.rotation_mode = "XYZ"
+        pb.rotation_euler = turn
+    bpy.context.view_layer.update()
+    r = bpy.ops.nit.transfer_identity(pose_object="Walker", identity_object="Tall")
+    assert r == {"FINISHED"}
+    body = t.base_mesh_vertex_indices
+    result = full_world(bpy.data.objects["Tall in Walker"])[body]
+    err = float(mean_vertex_error_mm(result, full_world(truth)[body]))
+    assert err < 15.0, err
+
+
 def test_a_human_whose_helpers_were_deleted_is_named(empty):
     import bmesh
 
