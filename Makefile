@@ -34,7 +34,9 @@ assets: $(STAMP)
 # set, a validation set of dressed identities that chose where refined results stand, and the set
 # like the wide one whose poses move the shoulder girdle, nit-v10's, and the same with a third of its
 # identities dressed, nit-v11's, a run not shipped: the research log of 2026-12-24; and three sets
-# that no run trains on, whose readings the turn corrector is fitted on: extanny-corr, -corr2, -corr3), and
+# that no run trains on, whose readings the turn corrector is fitted on: extanny-corr, -corr2, -corr3, and
+# -corr4, whose poses also make free turns (a foot about the vertical, an arm bone about its length),
+# with a small validation set of such poses, extanny-fval), and
 # the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1
 # from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4, nit-v6 from nit-v5,
 # nit-v7 from 0.7 nit-v6 + 0.3 nit-v5 (the weights shipped until 2026-12-19), nit-v8 from
@@ -66,6 +68,12 @@ data: $(STAMP)
 		$(BIN)/nit make-dataset data/extanny-$$n --identities 48 --poses 41 --weak-identities 0 --test-identities 2 \
 		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
 		--wide-identities 0.5 --girdle 0.6 --seed $$s --overwrite || exit 1; done
+	$(BIN)/nit make-dataset data/extanny-corr4 --identities 48 --poses 41 --weak-identities 0 --test-identities 2 \
+		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
+		--wide-identities 0.5 --girdle 0.6 --free-turns 0.8 --seed 24 --overwrite
+	$(BIN)/nit make-dataset data/extanny-fval --identities 8 --poses 10 --weak-identities 0 --test-identities 3 \
+		--test-poses 4 --extreme-identities 6 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
+		--girdle 0.6 --free-turns 0.8 --seed 29 --overwrite
 
 V4_STEPS ?= 6678
 V5_STEPS ?= 9652
@@ -99,7 +107,7 @@ train: $(STAMP)
 	$(BIN)/nit export-weights runs/nit-v10 -o runs/nit-v10/shipped.safetensors \
 		--average-with runs/nit-v8/shipped.safetensors --average-weight 0.5
 	$(BIN)/python -m nit_addon.lab.build_corrector data/extanny-corr data/extanny-corr2 data/extanny-corr3 \
-		--weights runs/nit-v10/shipped.safetensors
+		data/extanny-corr4 --weights runs/nit-v10/shipped.safetensors
 	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v10/shipped.safetensors --max-triplets 40 \
 		--json docs/eval.json --plot docs/curve.png --sheet docs/sheet.png
 	$(BIN)/nit evaluate --dataset data/extanny --weights runs/nit-v10/shipped.safetensors --set motion --json docs/eval.json

@@ -92,18 +92,20 @@ SETTLE_STEPS = 5
 # 12), so the bound only keeps out bodies further than both
 BODY_SPACE_MAX_MM = 12.0
 # the most a body bone's turn is corrected, against a linear map's extrapolation: the errors it was
-# fitted on (5,760 bodies) were 2.0 degrees at the median, 13 at the 99th percentile, 23 at the
-# 99.9th (a shoulder or pelvis bone with no vertex of its own); its largest correction of a bone
-# there was 27.9, on the hard set 14.3
+# fitted on (5,760 bodies, before the fourth set) were 2.0 degrees at the median, 13 at the 99th
+# percentile, 23 at the 99.9th (a shoulder or pelvis bone with no vertex of its own); its largest
+# correction of a bone there was 27.9, on the hard set 14.3
 MAX_CORRECTION_DEG = 30.0
 # where the corrector's features lie, as the root mean square of their distances from its fit's
 # mean in its fit's scales: it is used in full up to the first bound and not at all from the
-# second. Its fitting poses held some turns still (a foot about its shin's long axis and a forearm
-# bone about its own, 1-2 degrees there), which the IK of MPFB's walk cycle turns by tens of
-# degrees (``benchmarks/walk_cycle.py``): there it read 1.5-4.4, the correction made every one of
-# 27 walk triplets worse (by 1.7-56 mm) and the default stood 23.4 mm from the truth, against 9.2
-# without it. The sources of every validation and test set read 1.3 at most
-CORRECTOR_RANGE = (1.2, 2.0)
+# second. A linear map knows nothing of poses unlike those it was fitted on: the corrector fitted
+# before free turns (``poses.with_free_turns``) were among its poses read MPFB's walk cycle through
+# its IK (``benchmarks/walk_cycle.py``), which turns the feet about the vertical and the forearm
+# bones about their length, at 1.5-4.4, made every one of 27 walk triplets worse (by 1.7-56 mm) and
+# put the default 23.4 mm from the truth, against 9.2 without it. The one shipped, fitted on such
+# poses too, reads the walk at 1.1-1.4, every validation and test set at 1.4 at most, and clothed
+# pose sources at up to 2.2 (which it helps: 13.1 mm against 14.8 with the bounds at 1.2 and 2.0)
+CORRECTOR_RANGE = (2.0, 3.0)
 # the shape components of the space of bodies that a source's build keeps (``build``): the result
 # turned from the build (``placement.Stance``, over every body triangle) stood 10.68 / 10.74 mm
 # from the truth without alignment with 16 / 32 of them, against 11.09 from the neutral body, 12.08

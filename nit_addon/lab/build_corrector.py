@@ -9,10 +9,12 @@ network trained on, each posed body's turns are fitted from its settled reading 
 rest, and a ridge regression maps the first (each body bone's turn from its parent, and the body's
 coefficients in the space of bodies) to the difference, each bone's in its own frame.
 
-    python -m nit_addon.lab.build_corrector data/extanny-corr data/extanny-corr2 data/extanny-corr3
+    python -m nit_addon.lab.build_corrector data/extanny-corr data/extanny-corr2 \
+        data/extanny-corr3 data/extanny-corr4
 
-(``make data`` builds the three sets: 48 identities in 40 poses each, seeds 21-23.) About 0.36 s a
-body on 2 CPU cores: 5,760 bodies, 35 minutes. The corrector belongs to the weights it read with
+(``make data`` builds the four sets: 48 identities in 40 poses each, seeds 21-24; the fourth's
+poses also make free turns, ``poses.with_free_turns``, as MPFB's IK does.) About 0.35 s a body on
+2 CPU cores: 7,619 bodies, 44 minutes. The corrector belongs to the weights it read with
 (their ``weights.digest`` is stored): with other weights the refinement runs without it.
 """
 

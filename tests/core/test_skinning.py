@@ -364,12 +364,13 @@ def _toes_out(turns: skinning.Turns, deg: float) -> skinning.Turns:
     return turns._replace(rotation=rotation)
 
 
-def test_a_pose_outside_the_correctors_range_is_not_corrected(samples):
-    """The corrector's fitting poses never turned a foot about the vertical; people stand toes
-    out, and an IK walk turns the feet so. A sample posed in the walk with its feet turned 30
-    degrees out is not corrected (its features read 2.9 against at most 1.3 on every validation
-    set, ``CORRECTOR_RANGE``), and the default transfer puts another sample in that pose within
-    5 mm of the truth (2.7 and 3.2 measured); corrected as before, it stood 32-34 mm off."""
+def test_a_source_standing_toes_out_is_corrected_within_range(samples, monkeypatch):
+    """People stand toes out, and an IK walk turns the feet so; the corrector fitted before free
+    turns were among its poses had never seen a foot turned about the vertical, and a sample
+    posed in the walk with its feet turned 30 degrees out put another sample 32-34 mm from the
+    truth. The shipped corrector reads such a pose within its range and the default transfer
+    comes within 5 mm (2-3 measured). Beyond ``CORRECTOR_RANGE`` the turns are left as they are,
+    and between its bounds the correction fades (halfway: half each bone's turn)."""
     import nit_addon as nit
     from nit_addon import load_model
     from nit_addon.placement import to_canonical
@@ -385,16 +386,32 @@ def test_a_pose_outside_the_correctors_range_is_not_corrected(samples):
         posed = skinning.skinned(rest, turns)
         settled = skinning.settled_rest(posed, source_at_rest(posed, read_at_rest(model, posed)))
         fitted = skinning.bone_turns(posed, settled)
-        assert skinning.corrected_turns(fitted, settled, corrector) is fitted, a
+        z = skinning.corrector_features(fitted.rotation, settled, corrector.bones, 32)
+        rms = float(np.sqrt(np.mean(((z - corrector.mean) / corrector.scale) ** 2)))
+        assert rms < skinning.CORRECTOR_RANGE[0], (a, rms)
         other = to_canonical(np.asarray(samples["rest"][b], dtype=np.float64))[0]
         truth = skinning.skinned(other, turns)
         assert mean_vertex_error_mm(nit.transfer(posed, other, model=model), truth) < 5.0, (a, b)
+
+    def turned_deg(bounds) -> np.ndarray:
+        monkeypatch.setattr(skinning, "CORRECTOR_RANGE", bounds)
+        change = skinning.corrected_turns(fitted, settled, corrector).rotation @ np.swapaxes(
+            fitted.rotation, -1, -2
+        )
+        cos = (np.trace(change, axis1=-2, axis2=-1) - 1.0) / 2.0
+        return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))[corrector.bones]
+
+    full, half = turned_deg((rms + 1.0, rms + 2.0)), turned_deg((rms - 1.0, rms + 1.0))
+    assert full.max() > 1.0 and np.allclose(half, 0.5 * full, rtol=0.05, atol=1e-3)
+    monkeypatch.setattr(skinning, "CORRECTOR_RANGE", (rms - 2.0, rms - 1.0))
+    assert skinning.corrected_turns(fitted, settled, corrector) is fitted
 
 
 def test_the_corrector_brings_a_read_sources_turns_nearer_the_true_rests(samples):
     """The shipped corrector, on the shipped network's settled reading of a sample posed in the
     walk (bodies no corrector fit saw), takes the body bones' turns nearer those fitted from the
-    true rest (0.85-1.44 -> 0.62-0.86 degrees over three frames); only the network it was fitted
+    true rest (1.01-1.44 -> 0.49-0.88 degrees for the three samples; 0.85-1.44 -> 0.62-0.86 with the
+    corrector fitted before free turns); only the network it was fitted
     on gets it."""
     from nit_addon import load_model
     from nit_addon.fitting import load_rig
