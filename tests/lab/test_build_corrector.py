@@ -88,6 +88,10 @@ def test_a_build_on_a_small_set_is_read_back_for_its_network_only(tmp_path, monk
         posed = to_canonical(np.asarray(verts[1], dtype=np.float64))[0]
         rest = np.asarray(verts[0], dtype=np.float64)
         fitted = skinning.bone_turns(posed, rest)
+        # four bodies hold almost no range: a fit from the true rest lies outside it and is left
+        # as it is (``CORRECTOR_RANGE``); with the range opened the corrector is read and used
+        assert skinning.corrected_turns(fitted, rest, c) is fitted
+        monkeypatch.setattr(skinning, "CORRECTOR_RANGE", (1e9, 2e9))
         turns = skinning.corrected_turns(fitted, rest, c)
         assert np.isfinite(turns.rotation).all()
         assert not np.allclose(turns.rotation, fitted.rotation)
