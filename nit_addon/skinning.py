@@ -96,15 +96,16 @@ BODY_SPACE_MAX_MM = 12.0
 # percentile, 23 at the 99.9th (a shoulder or pelvis bone with no vertex of its own); its largest
 # correction of a bone there was 27.9, on the hard set 14.3
 MAX_CORRECTION_DEG = 30.0
-# where the corrector's features lie, as the root mean square of their distances from its fit's
-# mean in its fit's scales: it is used in full up to the first bound and not at all from the
-# second. A linear map knows nothing of poses unlike those it was fitted on: the corrector fitted
-# before free turns (``poses.with_free_turns``) were among its poses read MPFB's walk cycle through
-# its IK (``benchmarks/walk_cycle.py``), which turns the feet about the vertical and the forearm
-# bones about their length, at 1.5-4.4, made every one of 27 walk triplets worse (by 1.7-56 mm) and
-# put the default 23.4 mm from the truth, against 9.2 without it. The one shipped, fitted on such
-# poses too, reads the walk at 1.1-1.4, every validation and test set at 1.4 at most, and clothed
-# pose sources at up to 2.2 (which it helps: 13.1 mm against 14.8 with the bounds at 1.2 and 2.0)
+# where the corrector's features lie (``corrector_rms``: the root mean square of their distances
+# from its fit's mean in its fit's scales): it is used in full up to the first bound and not at
+# all from the second. A linear map knows nothing of poses unlike those it was fitted on: the
+# corrector fitted before free turns (``poses.with_free_turns``) were among its poses read MPFB's
+# walk cycle through its IK (``benchmarks/walk_cycle.py``), which turns the feet about the
+# vertical and the forearm bones about their length, at 1.5-4.4, made every one of 27 walk
+# triplets worse (by 1.7-56 mm) and put the default 23.4 mm from the truth, against 9.2 without
+# it (one draw of 27 triplets). The one shipped, fitted on such poses too, reads the walk at
+# 1.1-1.4, every validation and test set at 1.4 at most, and clothed pose sources at up to 2.2
+# (which it helps: 13.1 mm against 14.8 with the bounds at 1.2 and 2.0)
 CORRECTOR_RANGE = (2.0, 3.0)
 # the shape components of the space of bodies that a source's build keeps (``build``): the result
 # turned from the build (``placement.Stance``, over every body triangle) stood 10.68 / 10.74 mm
@@ -548,6 +549,14 @@ def corrector_features(rotation: np.ndarray, rest: np.ndarray, bones, components
     return np.concatenate([local.ravel(), coef])
 
 
+def corrector_rms(z: np.ndarray, corrector: Corrector) -> float:
+    """Where (f,) features ``z``, standardised by ``corrector``'s fit, lie: their root mean square
+    over the features that varied in the fit (the root's turn, which no fitted body had, is left
+    out: its scale is 1e-9, and a turn of 1e-7 there would read 100)."""
+    live = corrector.scale > 1e-6
+    return float(np.sqrt(np.mean(z[live] ** 2)))
+
+
 def corrected_turns(turns: Turns, rest: np.ndarray, corrector: Corrector) -> Turns:
     """``turns`` fitted from a source's (V, 3) ``rest`` as NIT reads it (``settled_rest``), less
     the error that reading makes on average for such a pose and body (``corrector``, fitted on
@@ -560,7 +569,7 @@ def corrected_turns(turns: Turns, rest: np.ndarray, corrector: Corrector) -> Tur
         return turns  # a fit that failed is left out downstream (``refine``): nothing to correct
     z = (corrector_features(turns.rotation, rest, c.bones, c.shape_components) - c.mean) / c.scale
     lo, hi = CORRECTOR_RANGE
-    share = float(np.clip((hi - np.sqrt(np.mean(z**2))) / (hi - lo), 0.0, 1.0))
+    share = float(np.clip((hi - corrector_rms(z, c)) / (hi - lo), 0.0, 1.0))
     if share == 0.0:
         return turns  # a pose unlike any the corrector was fitted on: it does not know its errors
     delta = share * (np.append(z, 1.0) @ c.weights).reshape(len(c.bones), 3)

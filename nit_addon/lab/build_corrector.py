@@ -14,7 +14,8 @@ coefficients in the space of bodies) to the difference, each bone's in its own f
 
 (``make data`` builds the four sets: 48 identities in 40 poses each, seeds 21-24; the fourth's
 poses also make free turns, ``poses.with_free_turns``, as MPFB's IK does.) About 0.35 s a body on
-2 CPU cores: 7,619 bodies, 44 minutes. The corrector belongs to the weights it read with
+2 CPU cores: 7,619 bodies used (of 7,680: a body whose reading the space of bodies does not hold
+is left out), 44 minutes. The corrector belongs to the weights it read with
 (their ``weights.digest`` is stored): with other weights the refinement runs without it.
 """
 

@@ -97,7 +97,10 @@ GIRDLE_SHARE = (("clavicle", 0.55), ("shoulder01", 0.45))
 # degrees (``benchmarks/walk_cycle.py``), which no pose drawn from DOFS does. Apart from DOFS, like
 # the girdle, so that the poses drawn without them stay as they were; a pose holds these keys only
 # where ``with_free_turns`` gave them. Each turns one bone (FREE_BONES: the bone, and the axis in
-# its own rest frame, or "world" Z for the foot's turn about the vertical).
+# its own rest frame, or "world" Z for the foot's turn about the vertical), after the anatomical
+# turns of that bone in ``pose_matrices``' order (so the foot's yaw acts before its flexion, which
+# stays about world X), with no left/right sign: +ankle.L.yaw turns the left toes out, +ankle.R.yaw
+# the right ones in (the ranges are symmetric, so the draws are too).
 FREE_LIMITS: dict[str, tuple[float, float]] = {}
 FREE_BONES: dict[str, tuple[str, int | str]] = {}
 for _s in SIDES:

@@ -386,8 +386,10 @@ def test_a_source_standing_toes_out_is_corrected_within_range(samples, monkeypat
         posed = skinning.skinned(rest, turns)
         settled = skinning.settled_rest(posed, source_at_rest(posed, read_at_rest(model, posed)))
         fitted = skinning.bone_turns(posed, settled)
-        z = skinning.corrector_features(fitted.rotation, settled, corrector.bones, 32)
-        rms = float(np.sqrt(np.mean(((z - corrector.mean) / corrector.scale) ** 2)))
+        z = skinning.corrector_features(
+            fitted.rotation, settled, corrector.bones, corrector.shape_components
+        )
+        rms = skinning.corrector_rms((z - corrector.mean) / corrector.scale, corrector)
         assert rms < skinning.CORRECTOR_RANGE[0], (a, rms)
         other = to_canonical(np.asarray(samples["rest"][b], dtype=np.float64))[0]
         truth = skinning.skinned(other, turns)
@@ -410,8 +412,7 @@ def test_a_source_standing_toes_out_is_corrected_within_range(samples, monkeypat
 def test_the_corrector_brings_a_read_sources_turns_nearer_the_true_rests(samples):
     """The shipped corrector, on the shipped network's settled reading of a sample posed in the
     walk (bodies no corrector fit saw), takes the body bones' turns nearer those fitted from the
-    true rest (1.01-1.44 -> 0.49-0.88 degrees for the three samples; 0.85-1.44 -> 0.62-0.86 with the
-    corrector fitted before free turns); only the network it was fitted
+    true rest (1.01-1.44 -> 0.49-0.88 degrees for the three samples); only the network it was fitted
     on gets it."""
     from nit_addon import load_model
     from nit_addon.fitting import load_rig
