@@ -549,6 +549,14 @@ def corrector_features(rotation: np.ndarray, rest: np.ndarray, bones, components
     return np.concatenate([local.ravel(), coef])
 
 
+def corrector_z(turns: Turns, rest: np.ndarray, corrector: Corrector) -> np.ndarray:
+    """(f,) ``corrector_features`` of ``turns`` and ``rest`` in the corrector's fitted scales."""
+    c = corrector
+    return (
+        corrector_features(turns.rotation, rest, c.bones, c.shape_components) - c.mean
+    ) / c.scale
+
+
 def corrector_rms(z: np.ndarray, corrector: Corrector) -> float:
     """Where (f,) features ``z``, standardised by ``corrector``'s fit, lie: their root mean square
     over the features that varied in the fit (the root's turn, which no fitted body had, is left
@@ -567,7 +575,7 @@ def corrected_turns(turns: Turns, rest: np.ndarray, corrector: Corrector) -> Tur
     c = corrector
     if not (np.isfinite(turns.rotation).all() and np.isfinite(rest).all()):
         return turns  # a fit that failed is left out downstream (``refine``): nothing to correct
-    z = (corrector_features(turns.rotation, rest, c.bones, c.shape_components) - c.mean) / c.scale
+    z = corrector_z(turns, rest, c)
     lo, hi = CORRECTOR_RANGE
     share = float(np.clip((hi - corrector_rms(z, c)) / (hi - lo), 0.0, 1.0))
     if share == 0.0:

@@ -161,6 +161,14 @@ def _freed(pose: tuple[str, dict], rng: np.random.Generator | None) -> tuple[str
     return pose[0], _round_pose(P.with_free_turns(pose[1], rng))
 
 
+def _moved_share(poses: list, share: float, rng: np.random.Generator | None, move) -> list:
+    """``poses`` with ``share`` of them after the first (the rest pose) moved by ``move(pose,
+    rng)``, each picked by a draw from ``rng``; as they are where ``rng`` is None."""
+    if rng is None:
+        return poses
+    return [poses[0]] + [move(fp, rng) if rng.random() < share else fp for fp in poses[1:]]
+
+
 def _dress(ids: list, share: float, rng: np.random.Generator) -> None:
     """Put a garment layer on ``share`` of the identities (in place): one of ``synth.GARMENTS``, or
     (three times in eight) two."""
@@ -355,17 +363,9 @@ def make_dataset(
             _dress(lab_ids, dressed, np.random.default_rng([seed, 19]))
         lab_poses = _labelled_poses(rng, poses, pose_set, list(body.model.bone_labels))
         girdle_rng = np.random.default_rng([seed, 15]) if girdle > 0 else None
-        if girdle_rng is not None:
-            lab_poses = [lab_poses[0]] + [
-                _girdled(fp, girdle_rng) if girdle_rng.random() < girdle else fp
-                for fp in lab_poses[1:]
-            ]
+        lab_poses = _moved_share(lab_poses, girdle, girdle_rng, _girdled)
         free_rng = np.random.default_rng([seed, 23]) if free_turns > 0 else None
-        if free_rng is not None:
-            lab_poses = [lab_poses[0]] + [
-                _freed(fp, free_rng) if free_rng.random() < free_turns else fp
-                for fp in lab_poses[1:]
-            ]
+        lab_poses = _moved_share(lab_poses, free_turns, free_rng, _freed)
         lab_verts, lab_poses = _grid(
             body, check, lab_ids, lab_poses, rng, bar, stats, girdle_rng, free_rng
         )

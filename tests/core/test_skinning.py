@@ -386,10 +386,7 @@ def test_a_source_standing_toes_out_is_corrected_within_range(samples, monkeypat
         posed = skinning.skinned(rest, turns)
         settled = skinning.settled_rest(posed, source_at_rest(posed, read_at_rest(model, posed)))
         fitted = skinning.bone_turns(posed, settled)
-        z = skinning.corrector_features(
-            fitted.rotation, settled, corrector.bones, corrector.shape_components
-        )
-        rms = skinning.corrector_rms((z - corrector.mean) / corrector.scale, corrector)
+        rms = skinning.corrector_rms(skinning.corrector_z(fitted, settled, corrector), corrector)
         assert rms < skinning.CORRECTOR_RANGE[0], (a, rms)
         other = to_canonical(np.asarray(samples["rest"][b], dtype=np.float64))[0]
         truth = skinning.skinned(other, turns)
