@@ -258,10 +258,21 @@ def test_hard_poses_and_wide_identities_are_asked_for_and_recorded(tmp_path):
         make_dataset(tmp_path / "g", identities=4, poses=7, girdle=1.5, **kw)
     assert "free_turns" not in girdled.meta["arguments"]
     freed = load_dataset(
-        make_dataset(tmp_path / "free", identities=4, poses=7, free_turns=1.0, **kw)
+        make_dataset(
+            tmp_path / "free",
+            identities=4,
+            poses=7,
+            pose_set="mixed",
+            girdle=1.0,
+            free_turns=1.0,
+            **kw,
+        )
     )
     assert freed.meta["arguments"]["free_turns"] == 1.0
+    # a pose that made a body intersect itself was drawn again, and kept its girdle and free turns
+    assert freed.meta["rejections"]["rejected_labelled_poses"] > 0
     assert all("ankle.L.yaw" in p["dofs"] for p in freed.meta["poses"][1:])
+    assert all("girdle.L.elev" in p["dofs"] for p in freed.meta["poses"][1:])
     assert "ankle.L.yaw" not in freed.meta["poses"][0]["dofs"]
     with pytest.raises(ValueError, match="free_turns is a share"):
         make_dataset(tmp_path / "f", identities=4, poses=7, free_turns=-0.1, **kw)
