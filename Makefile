@@ -33,10 +33,11 @@ assets: $(STAMP)
 # the set with wide identities and hard poses nit-v6 and nit-v7 train on, the hard validation
 # set, a validation set of dressed identities that chose where refined results stand, and the set
 # like the wide one whose poses move the shoulder girdle, nit-v10's, and the same with a third of its
-# identities dressed, nit-v11's, a run not shipped: the research log of 2026-12-24; and three sets
+# identities dressed, nit-v11's, a run not shipped: the research log of 2026-12-24; and four sets
 # that no run trains on, whose readings the turn corrector is fitted on: extanny-corr, -corr2, -corr3, and
 # -corr4, whose poses also make free turns (a foot about the vertical, an arm bone about its length),
-# with a small validation set of such poses, extanny-fval), and
+# with a small validation set of such poses, extanny-fval), the girdled set with free turns in half
+# its poses, nit-v12's, a run not shipped (the research log, late on 2026-12-24), and
 # the chain of runs behind the shipped weights, each resumable and deterministic: nit-v1
 # from scratch, nit-v3 from nit-v1, nit-v4 from nit-v3, nit-v5 from nit-v4, nit-v6 from nit-v5,
 # nit-v7 from 0.7 nit-v6 + 0.3 nit-v5 (the weights shipped until 2026-12-19), nit-v8 from
@@ -74,6 +75,9 @@ data: $(STAMP)
 	$(BIN)/nit make-dataset data/extanny-fval --identities 8 --poses 10 --weak-identities 0 --test-identities 3 \
 		--test-poses 4 --extreme-identities 6 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
 		--girdle 0.6 --free-turns 0.8 --seed 29 --overwrite
+	$(BIN)/nit make-dataset data/extanny-free --identities 64 --poses 80 --weak-identities 0 --test-identities 2 \
+		--test-poses 2 --extreme-identities 0 --dressed-identities 0 --motion-frames 0 --pose-set mixed \
+		--wide-identities 0.4 --girdle 0.6 --free-turns 0.5 --seed 5 --overwrite
 
 V4_STEPS ?= 6678
 V5_STEPS ?= 9652
