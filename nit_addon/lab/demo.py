@@ -46,8 +46,14 @@ def run_demo(out_png: str | Path, weights=None, n_show: int = 6) -> Path:
         for c, f in enumerate(show):
             axes[r, c + 1].imshow(render(verts[f], faces, view="side", extent=exts[c]))
             axes[r, c + 1].set_title(f"frame {f}" if r == 0 else "", fontsize=7)
+        # above the frame numbers on the first row
         axes[r, 1].text(
-            -0.1, 1.12, label, transform=axes[r, 1].transAxes, fontsize=8, weight="bold"
+            -0.1,
+            1.25 if r == 0 else 1.12,
+            label,
+            transform=axes[r, 1].transAxes,
+            fontsize=8,
+            weight="bold",
         )
         for ax in axes[r]:
             ax.axis("off")
